@@ -1,0 +1,35 @@
+# Two entry points, both self-contained on a fresh machine with Python 3.11:
+#   make run   - create .venv, install, run the main job
+#   make test  - create .venv, install with test extras, lint, type-check, run the tests
+PYTHON ?= python3.11
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+
+.PHONY: run test lint typecheck pytest bench clean
+
+$(BIN)/activate: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(BIN)/activate
+
+run: $(BIN)/activate
+	$(BIN)/roadheader plan --start 0.8,0.0,95
+
+lint: $(BIN)/activate
+	$(BIN)/ruff check planner api tests bench
+	$(BIN)/ruff format --check planner api tests bench
+
+typecheck: $(BIN)/activate
+	$(BIN)/mypy
+
+pytest: $(BIN)/activate
+	$(BIN)/pytest -q
+
+test: lint typecheck pytest
+
+bench: $(BIN)/activate
+	$(BIN)/python bench/plan_bench.py
+
+clean:
+	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache .hypothesis

@@ -1,0 +1,76 @@
+"""Errors raised by the planner core.
+
+The hierarchy::
+
+    PlannerError
+    ├── InvalidParameter   (also a ValueError) a parameter is out of its physical range
+    ├── InvalidGeometry    the scene cannot be built (e.g. corridor narrower than the machine)
+    ├── PlanInfeasible     no plan satisfies the requirements; names them and a relaxation
+    ├── SolverFailed       IPOPT did not converge for a reason other than infeasibility
+    └── FilterDiverged     the state estimator produced a non-finite state
+
+``api/`` is the one place that turns these into HTTP problem details.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class PlannerError(Exception):
+    """Root of every error the planner core raises."""
+
+
+class InvalidParameter(PlannerError, ValueError):
+    """A parameter is outside its physical or numerical range."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+class InvalidGeometry(PlannerError):
+    """The scene cannot be built, for example a corridor narrower than the vehicle."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Relaxation:
+    """One requirement that blocks a plan, and the value from which it would be feasible.
+
+    ``feasible_from`` is None when no relaxation of that requirement alone was found.
+    """
+
+    requirement: str  #: request field path, e.g. ``requirements.head_may_cross_centre_line``
+    current: float | bool | None
+    feasible_from: float | bool | None
+    unit: str  #: unit of ``current`` and ``feasible_from`` ("m", "deg", "steps", "")
+    message: str
+
+
+class PlanInfeasible(PlannerError):
+    """No plan satisfies the requirements; ``blocking`` lists them with relaxations."""
+
+    def __init__(self, message: str, blocking: tuple[Relaxation, ...]) -> None:
+        super().__init__(message)
+        self.message = message
+        self.blocking = blocking
+
+
+class SolverFailed(PlannerError):
+    """IPOPT stopped without a converged, verified plan (time or iteration budget, numerics)."""
+
+    def __init__(self, message: str, status: str, budget_exhausted: bool = False) -> None:
+        super().__init__(message)
+        self.message = message
+        self.status = status
+        self.budget_exhausted = budget_exhausted
+
+
+class FilterDiverged(PlannerError):
+    """The state estimator produced a non-finite state or covariance."""
