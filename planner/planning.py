@@ -1,0 +1,341 @@
+"""Optimal path-correction planning: solve NLP candidates, verify, score exactly, pick the best.
+
+The request is mapped into the NLP frame (roadway frame, start at s = 0, mirrored so the start
+head is on the d >= 0 side); candidates are solved with cached solvers (planner/nlp.py); every
+solution is re-simulated with the exact arc step and checked against every limit and requirement
+before it may be returned; the survivors are scored by the exact shapely metric and the least
+derived area wins (ties: fewer steps). When nothing is feasible, the elastic NLP measures the
+smallest relaxation of each blocking requirement and a ``PlanInfeasible`` names them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planner.assemble import head_clearance_m, make_plan, transition_errors
+from planner.baselines import arc_policy, controls
+from planner.errors import PlanInfeasible, Relaxation, SolverFailed
+from planner.nlp import PARAM_NAMES, NLPBounds, NLPResult, get_nlp
+from planner.plan import Candidate, Plan, SolverInfo
+from planner.problem import MAX_STEPS_CAP, PlanRequest
+from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
+
+AREA_TIE_M2 = 0.01
+"""Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
+SLACK_FEASIBLE = 1e-6
+"""An elastic slack below this (in its unit, m or rad) counts as zero: feasible."""
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """How hard the planner tries."""
+
+    time_budget_s: float = 2.0
+    """Wall-time budget of one plan request, all candidate solves included [s]."""
+    fewer_steps_fraction: float = 2.0 / 3.0
+    """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of
+    the step limit: on a tie the plan with fewer steps wins."""
+
+
+@dataclass(frozen=True)
+class NLPFrame:
+    """A request mapped into the NLP's frame."""
+
+    params: FloatArray
+    bounds: NLPBounds
+    mirror: bool
+    """True when d and the turns are negated (the start head was right of the line)."""
+
+
+def nlp_frame(request: PlanRequest) -> NLPFrame:
+    """Map a request to the NLP parameters and bounds (see planner/nlp.py)."""
+    veh, lim, req, road = request.vehicle, request.limits, request.requirements, request.roadway
+    s0, d0, th0 = (float(c) for c in road.pose_to_road(request.start.as_tuple()))
+    head_d = d0 + veh.reference_from_front_m * math.sin(th0)
+    mirror = head_d < 0.0 or (head_d == 0.0 and d0 < 0.0)
+    sign = -1.0 if mirror else 1.0
+    slip_l, slip_r = (request.slip.right, request.slip.left) if mirror else (
+        request.slip.left,
+        request.slip.right,
+    )
+    values = {
+        "d0": sign * d0,
+        "th0": sign * th0,
+        "front": veh.reference_from_front_m,
+        "rear": veh.rear_from_reference_m,
+        "half_width": veh.width_m / 2.0,
+        "gauge": veh.track_gauge_m,
+        "radius": veh.wheel_radius_m,
+        "slip_left": slip_l,
+        "slip_right": slip_r,
+        "corridor_half_width": road.half_width_m,
+    }
+    bounds = NLPBounds(
+        v_min=lim.min_step_m,
+        v_max=lim.max_step_m,
+        turn_max=lim.max_turn_rad_per_step,
+        turn_change_max=lim.max_turn_change_rad_per_step,
+        wheel_max=max_wheel_speed_rad_per_step(veh, lim.step_duration_s),
+        lateral_tol=req.terminal_lateral_tol_m,
+        heading_tol=req.terminal_heading_tol_rad,
+        head_may_cross=req.head_may_cross_centre_line,
+        along_min=-math.inf if req.final_along_min_m is None else req.final_along_min_m - s0,
+        along_max=math.inf if req.final_along_max_m is None else req.final_along_max_m - s0,
+        constant_controls=req.constant_controls,
+    )
+    return NLPFrame(np.array([values[k] for k in PARAM_NAMES]), bounds, mirror)
+
+
+def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[str]:
+    """Every limit or requirement the transition controls break, re-simulated exactly.
+
+    An empty list means the controls are a valid plan. Tolerances are those of the NLP solve
+    (1e-8 constraint violation) with margin.
+    """
+    lim, req, veh = request.limits, request.requirements, request.vehicle
+    out: list[str] = []
+    if v.size > lim.max_steps:
+        out.append(f"limits.max_steps: {v.size} steps > {lim.max_steps}")
+    if v.size and (v.min() < lim.min_step_m - 1e-7 or v.max() > lim.max_step_m + 1e-7):
+        out.append("limits.max_step_m: a step length is outside [min_step_m, max_step_m]")
+    if v.size and np.abs(omega).max() > lim.max_turn_rad_per_step + 1e-7:
+        out.append("limits.max_turn_deg_per_step: a turn exceeds the limit")
+    if v.size > 1 and np.abs(np.diff(omega)).max() > lim.max_turn_change_rad_per_step + 1e-7:
+        out.append("limits.max_turn_change_deg_per_step: a turn change exceeds the limit")
+    wl, wr = inverse_kinematics(v, omega, veh, request.slip)
+    w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
+    if v.size and max(np.abs(wl).max(), np.abs(wr).max()) > w_max * (1 + 1e-6):
+        out.append("vehicle.max_wheel_speed_rpm: a wheel speed exceeds the limit")
+    poses = rollout(request.start.as_tuple(), v, omega)
+    lat, head_err = transition_errors(request, poses)
+    if lat > req.terminal_lateral_tol_m + 1e-6:
+        out.append(f"requirements.terminal_lateral_tol_m: ends {lat:.4f} m off the line")
+    if head_err > req.terminal_heading_tol_rad + 1e-6:
+        out.append(f"requirements.terminal_heading_tol_deg: ends {math.degrees(head_err):.3f} deg off")
+    if not req.head_may_cross_centre_line and v.size and head_clearance_m(request, v, omega) < 0:
+        out.append("requirements.head_may_cross_centre_line: the head crosses the line")
+    s_end = float(request.roadway.to_road(poses[-1, :2])[0])
+    if req.final_along_min_m is not None and s_end < req.final_along_min_m - 1e-6:
+        out.append(f"requirements.final_along_min_m: ends at s = {s_end:.3f} m")
+    if req.final_along_max_m is not None and s_end > req.final_along_max_m + 1e-6:
+        out.append(f"requirements.final_along_max_m: ends at s = {s_end:.3f} m")
+    if req.constant_controls and v.size > 1:
+        if np.ptp(v) > 1e-6 or np.ptp(omega) > 1e-7:
+            out.append("requirements.constant_controls: the controls vary between steps")
+    return out
+
+
+def _fit(values: FloatArray, n: int, fill: float) -> FloatArray:
+    """Truncate or pad a control sequence to length n."""
+    out = np.full(n, fill)
+    k = min(n, values.size)
+    out[:k] = values[:k]
+    return out
+
+
+class _Search:
+    """One request's candidate solves, within its time budget."""
+
+    def __init__(self, request: PlanRequest, options: PlannerOptions) -> None:
+        self.request = request
+        self.options = options
+        self.frame = nlp_frame(request)
+        self.t0 = time.perf_counter()
+        self.candidates: list[Candidate] = []
+        self.results: list[tuple[Plan, NLPResult]] = []
+        self.budget_hit = False
+        sign = -1.0 if self.frame.mirror else 1.0
+        self.sign = sign
+        self.guess_v, guess_w = controls(request, arc_policy(request))
+        self.guess_w = sign * guess_w
+
+    def time_left(self) -> float:
+        return self.options.time_budget_s - (time.perf_counter() - self.t0)
+
+    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult | None:
+        """Solve the main NLP for n steps; keep the plan if it verifies."""
+        if self.time_left() <= 0:
+            self.budget_hit = True
+            return None
+        res = get_nlp(n).solve(self.frame.params, self.frame.bounds, gv, gw)
+        if res.status == "Maximum_WallTime_Exceeded":
+            self.budget_hit = True
+        v, w = res.v, self.sign * res.omega
+        ok = res.success and not violations(self.request, v, w)
+        area: float | None = None
+        if ok:
+            plan = make_plan(self.request, v, w, "optimal", _EMPTY_INFO)
+            area = plan.metrics.derived_area_m2
+            self.results.append((plan, res))
+        self.candidates.append(
+            Candidate(n, guess, res.status, ok, area, res.iterations, res.solve_time_ms)
+        )
+        return res
+
+    def elastic(self, n: int, bounds: NLPBounds | None = None) -> NLPResult:
+        b = bounds or self.frame.bounds
+        res = get_nlp(n, "elastic").solve(
+            self.frame.params, b, _fit(self.guess_v, n, b.v_max), _fit(self.guess_w, n, 0.0)
+        )
+        self.candidates.append(
+            Candidate(n, "elastic", res.status, False, None, res.iterations, res.solve_time_ms)
+        )
+        return res
+
+    def best(self) -> tuple[Plan, NLPResult] | None:
+        if not self.results:
+            return None
+        return min(
+            self.results,
+            key=lambda pr: (round(pr[0].metrics.derived_area_m2 / AREA_TIE_M2), pr[1].v.size),
+        )
+
+
+_EMPTY_INFO = SolverInfo("pending", 0, 0.0, ())
+
+
+def _feasible(res: NLPResult) -> bool:
+    return res.success and all(v < SLACK_FEASIBLE for v in res.slacks.values())
+
+
+def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
+    """The plan with the least exact derived area that meets every limit and requirement.
+
+    Raises
+    ------
+    PlanInfeasible
+        No plan meets the requirements; ``blocking`` names them with the relaxation found.
+    SolverFailed
+        The solver did not converge within the time budget or for numerical reasons.
+    """
+    options = options or PlannerOptions()
+    req = request.requirements
+    _, d0, th0 = request.roadway.pose_to_road(request.start.as_tuple())
+    if abs(d0) <= req.terminal_lateral_tol_m and abs(th0) <= req.terminal_heading_tol_rad:
+        info = SolverInfo("already_on_line", 0, 0.0, ())
+        return make_plan(request, np.zeros(0), np.zeros(0), "optimal", info)
+
+    search = _Search(request, options)
+    n_max = request.limits.max_steps
+    fill_v = request.limits.max_step_m
+    res = search.solve(n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0))
+    if not search.results and not search.budget_hit:
+        elastic = search.elastic(n_max)
+        if not elastic.success:
+            raise SolverFailed(f"the feasibility check did not converge ({elastic.status})", elastic.status)
+        if not _feasible(elastic):
+            raise explain_infeasible(search, elastic)
+        search.solve(n_max, "elastic", elastic.v, elastic.omega)
+    best = search.best()
+    if best is not None and best[0].metrics.derived_area_m2 <= AREA_TIE_M2:
+        n_few = max(1, math.ceil(options.fewer_steps_fraction * n_max))
+        if n_few < n_max and _feasible(search.elastic(n_few)):
+            search.solve(n_few, "arc", _fit(search.guess_v, n_few, fill_v), _fit(search.guess_w, n_few, 0.0))
+        best = search.best()
+    if best is None:
+        status = res.status if res is not None else "not_started"
+        raise SolverFailed(
+            f"no verified plan within the {options.time_budget_s:.2f} s budget (IPOPT: {status})",
+            status,
+            budget_exhausted=search.budget_hit,
+        )
+    chosen, chosen_res = best
+    info = SolverInfo(
+        status=chosen_res.status,
+        iterations=sum(c.iterations for c in search.candidates),
+        solve_time_ms=(time.perf_counter() - search.t0) * 1e3,
+        candidates=tuple(search.candidates),
+    )
+    return replace(chosen, solver=info)
+
+
+def explain_infeasible(search: _Search, elastic: NLPResult) -> PlanInfeasible:
+    """Name the requirements that block a plan, with the smallest relaxation found."""
+    request, frame = search.request, search.frame
+    req, n_max = request.requirements, request.limits.max_steps
+    blocking: list[Relaxation] = []
+    sl = elastic.slacks
+    if sl["head"] >= SLACK_FEASIBLE:
+        blocking.append(Relaxation(
+            "requirements.head_may_cross_centre_line", False, True, "",
+            f"the head must cross the centre line by {sl['head']:.3f} m",
+        ))
+    if sl["lateral"] >= SLACK_FEASIBLE:
+        tol = req.terminal_lateral_tol_m
+        blocking.append(Relaxation(
+            "requirements.terminal_lateral_tol_m", tol, round(tol + sl["lateral"], 4), "m",
+            f"terminal lateral tolerance {tol} m: feasible from {tol + sl['lateral']:.3f} m",
+        ))
+    if sl["heading"] >= SLACK_FEASIBLE:
+        tol = math.degrees(req.terminal_heading_tol_rad)
+        need = tol + math.degrees(sl["heading"])
+        blocking.append(Relaxation(
+            "requirements.terminal_heading_tol_deg", tol, round(need, 3), "deg",
+            f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg",
+        ))
+    if sl["along"] >= SLACK_FEASIBLE:
+        s_end = float(elastic.poses[-1, 0]) + float(request.roadway.pose_to_road(request.start.as_tuple())[0])
+        if req.final_along_min_m is not None and s_end < req.final_along_min_m:
+            blocking.append(Relaxation(
+                "requirements.final_along_min_m", req.final_along_min_m, round(s_end, 3), "m",
+                f"final along-line minimum {req.final_along_min_m} m: feasible from {s_end:.3f} m",
+            ))
+        else:
+            blocking.append(Relaxation(
+                "requirements.final_along_max_m", req.final_along_max_m, round(s_end, 3), "m",
+                f"final along-line maximum {req.final_along_max_m} m: feasible from {s_end:.3f} m",
+            ))
+    # requirements that are switches or counts: does dropping them alone make it feasible?
+    if req.constant_controls:
+        free = replace(frame.bounds, constant_controls=False)
+        if _feasible(search.elastic(n_max, free)):
+            blocking.append(Relaxation(
+                "requirements.constant_controls", True, False, "",
+                "feasible with per-step controls",
+            ))
+    n_ok = _smallest_feasible_steps(search)
+    if n_ok is not None:
+        blocking.append(Relaxation(
+            "limits.max_steps", n_max, n_ok, "steps",
+            f"step-count limit {n_max}: feasible from {n_ok} steps",
+        ))
+    elif n_max < MAX_STEPS_CAP:
+        blocking.append(Relaxation(
+            "limits.max_steps", n_max, None, "steps",
+            f"infeasible even with {MAX_STEPS_CAP} steps",
+        ))
+    message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
+    return PlanInfeasible(message, tuple(blocking))
+
+
+def _smallest_feasible_steps(search: _Search) -> int | None:
+    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack."""
+    lo = search.request.limits.max_steps  # infeasible
+    hi = MAX_STEPS_CAP
+    if lo >= hi:
+        return None
+    probe = min(hi, 2 * lo)
+    while not _feasible(search.elastic(probe)):
+        if probe == hi or search.time_left() <= 0:
+            return None
+        lo, probe = probe, min(hi, 2 * probe)
+    hi = probe
+    while hi - lo > 1 and search.time_left() > 0:
+        mid = (lo + hi) // 2
+        if _feasible(search.elastic(mid)):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def warm_up(max_steps: int = 15) -> float:
+    """Build the solvers a default request uses; returns the build time [s]."""
+    t0 = time.perf_counter()
+    get_nlp(max_steps)
+    get_nlp(max_steps, "elastic")
+    return time.perf_counter() - t0
