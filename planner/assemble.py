@@ -12,7 +12,7 @@ from planner.vehicle import FloatArray, body_points, rollout, subposes, wheel_sp
 
 def transition_errors(request: PlanRequest, poses: FloatArray) -> tuple[float, float]:
     """|d| [m] and |heading error| [rad] of the last pose, against the roadway."""
-    s, d, th = request.roadway.pose_to_road(poses[-1])
+    _, d, th = request.roadway.pose_to_road(poses[-1])
     return abs(float(d)), abs(float(th))
 
 
@@ -40,8 +40,11 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     omega = np.zeros(k)
     if k:
         _, _, th = request.roadway.pose_to_road(end_pose)
-        omega[0] = float(np.clip(-th, -request.limits.max_turn_rad_per_step,
-                                 request.limits.max_turn_rad_per_step))
+        omega[0] = float(
+            np.clip(
+                -th, -request.limits.max_turn_rad_per_step, request.limits.max_turn_rad_per_step
+            )
+        )
     return v, omega
 
 
@@ -65,9 +68,7 @@ def make_plan(
     all_w = np.concatenate([omega, fw])
     poses = rollout(request.start.as_tuple(), all_v, all_w)
     points = body_points(poses, request.vehicle)
-    region, areas = score(
-        request.start.as_tuple(), all_v, all_w, request.vehicle, request.roadway
-    )
+    region, areas = score(request.start.as_tuple(), all_v, all_w, request.vehicle, request.roadway)
     lat, head_err = transition_errors(request, transition)
     dt = request.limits.step_duration_s
     steps = tuple(

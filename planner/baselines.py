@@ -36,8 +36,13 @@ def _limited_step(request: PlanRequest, turn: float, prev_turn: float) -> tuple[
     """Clamp a wanted turn to the turn and turn-change limits; shorten the step if the wheel
     speed limit needs it. Returns (v [m/step], omega [rad/step])."""
     lim = request.limits
-    turn = float(np.clip(turn, prev_turn - lim.max_turn_change_rad_per_step,
-                         prev_turn + lim.max_turn_change_rad_per_step))
+    turn = float(
+        np.clip(
+            turn,
+            prev_turn - lim.max_turn_change_rad_per_step,
+            prev_turn + lim.max_turn_change_rad_per_step,
+        )
+    )
     turn = float(np.clip(turn, -lim.max_turn_rad_per_step, lim.max_turn_rad_per_step))
     v = lim.max_step_m
     w_max = max_wheel_speed_rad_per_step(request.vehicle, lim.step_duration_s)

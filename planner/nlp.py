@@ -23,7 +23,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
@@ -167,7 +167,7 @@ class CorrectionNLP:
             nxt = ca_arc(s_k, d_k, th_k, v[k], om[k])
             dyn += [S[k] - nxt[0], D[k] - nxt[1], TH[k] - nxt[2]]
             for j in range(1, m + 1):
-                fs, fd, fth = ca_arc(s_k, d_k, th_k, v[k] * j / m, om[k] * j / m)
+                _, fd, fth = ca_arc(s_k, d_k, th_k, v[k] * j / m, om[k] * j / m)
                 cth, sth = ca.cos(fth), ca.sin(fth)
                 head_d.append(fd + front * sth)
                 # Front corners lead the cut: all the ground they pass is new (docs/model.md).
@@ -216,9 +216,11 @@ class CorrectionNLP:
         # --- objective ----------------------------------------------------------------------
         om_prev = ca.vertcat(om[0], om[:-1])
         v_prev = ca.vertcat(v[0], v[:-1])
-        smooth = SMOOTHNESS_WEIGHT * (
-            ca.sumsqr((om - om_prev) / math.radians(3.0)) + ca.sumsqr((v - v_prev) / 0.8)
-        ) / max(n, 1)
+        smooth = (
+            SMOOTHNESS_WEIGHT
+            * (ca.sumsqr((om - om_prev) / math.radians(3.0)) + ca.sumsqr((v - v_prev) / 0.8))
+            / max(n, 1)
+        )
         if variant == "elastic":
             scales = [
                 SLACK_SCALE["lateral"],
@@ -233,7 +235,7 @@ class CorrectionNLP:
 
         g_all = ca.vertcat(*g)
         self._n_g = g_all.numel()
-        opts = {
+        opts: dict[str, Any] = {
             "print_time": 0,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
@@ -245,7 +247,9 @@ class CorrectionNLP:
             # planning.py spends the request's budget across candidates within it.
             "ipopt.max_wall_time": SOLVE_WALL_TIME_S,
         }
-        self._solver = ca.nlpsol(f"correction_{variant}_{n}", "ipopt", {"x": x, "p": p, "f": f, "g": g_all}, opts)
+        self._solver = ca.nlpsol(
+            f"correction_{variant}_{n}", "ipopt", {"x": x, "p": p, "f": f, "g": g_all}, opts
+        )
         self._lock = threading.Lock()
         self.build_time_s = time.perf_counter() - t0
 
@@ -261,9 +265,11 @@ class CorrectionNLP:
                 np.full(n, -inf),
             ]
         )
-        ubx = np.concatenate(
-            [np.full(n, b.v_max), np.full(n, b.turn_max), np.full(3 * n, inf)]
-        )
+        ubx = np.concatenate([np.full(n, b.v_max), np.full(n, b.turn_max), np.full(3 * n, inf)])
+        # the last turn must leave room to straighten out within the turn-change limit, since
+        # the follow-on steps drive straight (after removing the residual heading error)
+        last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
+        lbx[2 * n - 1], ubx[2 * n - 1] = -last, last
         if self.variant == "elastic":
             lbx = np.concatenate([lbx, np.zeros(4)])  # 0 <= slack
             ubx = np.concatenate([ubx, np.full(4, inf)])
@@ -285,8 +291,12 @@ class CorrectionNLP:
         put("constant", 0.0 if b.constant_controls else -inf, 0.0 if b.constant_controls else inf)
         put("head", -inf if b.head_may_cross else HEAD_MARGIN_M, inf)
         if self.variant == "elastic":
-            put("terminal_lateral", np.array([-inf, -b.lateral_tol]), np.array([b.lateral_tol, inf]))
-            put("terminal_heading", np.array([-inf, -b.heading_tol]), np.array([b.heading_tol, inf]))
+            put(
+                "terminal_lateral", np.array([-inf, -b.lateral_tol]), np.array([b.lateral_tol, inf])
+            )
+            put(
+                "terminal_heading", np.array([-inf, -b.heading_tol]), np.array([b.heading_tol, inf])
+            )
             put("along", np.array([b.along_min, -inf]), np.array([inf, b.along_max]))
         else:
             put("along", b.along_min, b.along_max)

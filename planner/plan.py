@@ -112,4 +112,3 @@ class Plan:
         """Poses of P, start included, shape (n+1, 3) (mine frame, heading in rad)."""
         rows = [self.request.start.as_tuple()] + [s.pose.as_tuple() for s in self.steps]
         return np.array(rows)
-

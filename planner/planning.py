@@ -16,9 +16,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from planner.assemble import head_clearance_m, make_plan, transition_errors
-from planner.baselines import arc_policy, controls
-from planner.errors import PlanInfeasible, Relaxation, SolverFailed
+from planner.assemble import follow_on_controls, head_clearance_m, make_plan, transition_errors
+from planner.baselines import BASELINES, arc_policy, controls
+from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverFailed
 from planner.nlp import PARAM_NAMES, NLPBounds, NLPResult, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
@@ -58,9 +58,13 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
     head_d = d0 + veh.reference_from_front_m * math.sin(th0)
     mirror = head_d < 0.0 or (head_d == 0.0 and d0 < 0.0)
     sign = -1.0 if mirror else 1.0
-    slip_l, slip_r = (request.slip.right, request.slip.left) if mirror else (
-        request.slip.left,
-        request.slip.right,
+    slip_l, slip_r = (
+        (request.slip.right, request.slip.left)
+        if mirror
+        else (
+            request.slip.left,
+            request.slip.right,
+        )
     )
     values = {
         "d0": sign * d0,
@@ -104,18 +108,22 @@ def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[s
         out.append("limits.max_step_m: a step length is outside [min_step_m, max_step_m]")
     if v.size and np.abs(omega).max() > lim.max_turn_rad_per_step + 1e-7:
         out.append("limits.max_turn_deg_per_step: a turn exceeds the limit")
-    if v.size > 1 and np.abs(np.diff(omega)).max() > lim.max_turn_change_rad_per_step + 1e-7:
+    poses = rollout(request.start.as_tuple(), v, omega)
+    _, follow_w = follow_on_controls(request, poses[-1])
+    turns = np.concatenate([omega, follow_w])
+    if turns.size > 1 and np.abs(np.diff(turns)).max() > lim.max_turn_change_rad_per_step + 1e-7:
         out.append("limits.max_turn_change_deg_per_step: a turn change exceeds the limit")
     wl, wr = inverse_kinematics(v, omega, veh, request.slip)
     w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
     if v.size and max(np.abs(wl).max(), np.abs(wr).max()) > w_max * (1 + 1e-6):
         out.append("vehicle.max_wheel_speed_rpm: a wheel speed exceeds the limit")
-    poses = rollout(request.start.as_tuple(), v, omega)
     lat, head_err = transition_errors(request, poses)
     if lat > req.terminal_lateral_tol_m + 1e-6:
         out.append(f"requirements.terminal_lateral_tol_m: ends {lat:.4f} m off the line")
     if head_err > req.terminal_heading_tol_rad + 1e-6:
-        out.append(f"requirements.terminal_heading_tol_deg: ends {math.degrees(head_err):.3f} deg off")
+        out.append(
+            f"requirements.terminal_heading_tol_deg: ends {math.degrees(head_err):.3f} deg off"
+        )
     if not req.head_may_cross_centre_line and v.size and head_clearance_m(request, v, omega) < 0:
         out.append("requirements.head_may_cross_centre_line: the head crosses the line")
     s_end = float(request.roadway.to_road(poses[-1, :2])[0])
@@ -123,9 +131,8 @@ def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[s
         out.append(f"requirements.final_along_min_m: ends at s = {s_end:.3f} m")
     if req.final_along_max_m is not None and s_end > req.final_along_max_m + 1e-6:
         out.append(f"requirements.final_along_max_m: ends at s = {s_end:.3f} m")
-    if req.constant_controls and v.size > 1:
-        if np.ptp(v) > 1e-6 or np.ptp(omega) > 1e-7:
-            out.append("requirements.constant_controls: the controls vary between steps")
+    if req.constant_controls and v.size > 1 and (np.ptp(v) > 1e-6 or np.ptp(omega) > 1e-7):
+        out.append("requirements.constant_controls: the controls vary between steps")
     return out
 
 
@@ -222,11 +229,15 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     search = _Search(request, options)
     n_max = request.limits.max_steps
     fill_v = request.limits.max_step_m
-    res = search.solve(n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0))
+    res = search.solve(
+        n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
+    )
     if not search.results and not search.budget_hit:
         elastic = search.elastic(n_max)
         if not elastic.success:
-            raise SolverFailed(f"the feasibility check did not converge ({elastic.status})", elastic.status)
+            raise SolverFailed(
+                f"the feasibility check did not converge ({elastic.status})", elastic.status
+            )
         if not _feasible(elastic):
             raise explain_infeasible(search, elastic)
         search.solve(n_max, "elastic", elastic.v, elastic.omega)
@@ -234,7 +245,9 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     if best is not None and best[0].metrics.derived_area_m2 <= AREA_TIE_M2:
         n_few = max(1, math.ceil(options.fewer_steps_fraction * n_max))
         if n_few < n_max and _feasible(search.elastic(n_few)):
-            search.solve(n_few, "arc", _fit(search.guess_v, n_few, fill_v), _fit(search.guess_w, n_few, 0.0))
+            search.solve(
+                n_few, "arc", _fit(search.guess_v, n_few, fill_v), _fit(search.guess_w, n_few, 0.0)
+            )
         best = search.best()
     if best is None:
         status = res.status if res is not None else "not_started"
@@ -260,54 +273,98 @@ def explain_infeasible(search: _Search, elastic: NLPResult) -> PlanInfeasible:
     blocking: list[Relaxation] = []
     sl = elastic.slacks
     if sl["head"] >= SLACK_FEASIBLE:
-        blocking.append(Relaxation(
-            "requirements.head_may_cross_centre_line", False, True, "",
-            f"the head must cross the centre line by {sl['head']:.3f} m",
-        ))
+        blocking.append(
+            Relaxation(
+                "requirements.head_may_cross_centre_line",
+                False,
+                True,
+                "",
+                f"the head must cross the centre line by {sl['head']:.3f} m",
+            )
+        )
     if sl["lateral"] >= SLACK_FEASIBLE:
         tol = req.terminal_lateral_tol_m
-        blocking.append(Relaxation(
-            "requirements.terminal_lateral_tol_m", tol, round(tol + sl["lateral"], 4), "m",
-            f"terminal lateral tolerance {tol} m: feasible from {tol + sl['lateral']:.3f} m",
-        ))
+        blocking.append(
+            Relaxation(
+                "requirements.terminal_lateral_tol_m",
+                tol,
+                round(tol + sl["lateral"], 4),
+                "m",
+                f"terminal lateral tolerance {tol} m: feasible from {tol + sl['lateral']:.3f} m",
+            )
+        )
     if sl["heading"] >= SLACK_FEASIBLE:
         tol = math.degrees(req.terminal_heading_tol_rad)
         need = tol + math.degrees(sl["heading"])
-        blocking.append(Relaxation(
-            "requirements.terminal_heading_tol_deg", tol, round(need, 3), "deg",
-            f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg",
-        ))
+        blocking.append(
+            Relaxation(
+                "requirements.terminal_heading_tol_deg",
+                tol,
+                round(need, 3),
+                "deg",
+                f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg",
+            )
+        )
     if sl["along"] >= SLACK_FEASIBLE:
-        s_end = float(elastic.poses[-1, 0]) + float(request.roadway.pose_to_road(request.start.as_tuple())[0])
+        s_end = float(elastic.poses[-1, 0]) + float(
+            request.roadway.pose_to_road(request.start.as_tuple())[0]
+        )
         if req.final_along_min_m is not None and s_end < req.final_along_min_m:
-            blocking.append(Relaxation(
-                "requirements.final_along_min_m", req.final_along_min_m, round(s_end, 3), "m",
-                f"final along-line minimum {req.final_along_min_m} m: feasible from {s_end:.3f} m",
-            ))
+            blocking.append(
+                Relaxation(
+                    "requirements.final_along_min_m",
+                    req.final_along_min_m,
+                    round(s_end, 3),
+                    "m",
+                    f"final along-line minimum {req.final_along_min_m} m: "
+                    f"feasible from {s_end:.3f} m",
+                )
+            )
         else:
-            blocking.append(Relaxation(
-                "requirements.final_along_max_m", req.final_along_max_m, round(s_end, 3), "m",
-                f"final along-line maximum {req.final_along_max_m} m: feasible from {s_end:.3f} m",
-            ))
+            blocking.append(
+                Relaxation(
+                    "requirements.final_along_max_m",
+                    req.final_along_max_m,
+                    round(s_end, 3),
+                    "m",
+                    f"final along-line maximum {req.final_along_max_m} m: "
+                    f"feasible from {s_end:.3f} m",
+                )
+            )
     # requirements that are switches or counts: does dropping them alone make it feasible?
     if req.constant_controls:
         free = replace(frame.bounds, constant_controls=False)
         if _feasible(search.elastic(n_max, free)):
-            blocking.append(Relaxation(
-                "requirements.constant_controls", True, False, "",
-                "feasible with per-step controls",
-            ))
+            blocking.append(
+                Relaxation(
+                    "requirements.constant_controls",
+                    True,
+                    False,
+                    "",
+                    "feasible with per-step controls",
+                )
+            )
     n_ok = _smallest_feasible_steps(search)
     if n_ok is not None:
-        blocking.append(Relaxation(
-            "limits.max_steps", n_max, n_ok, "steps",
-            f"step-count limit {n_max}: feasible from {n_ok} steps",
-        ))
+        blocking.append(
+            Relaxation(
+                "limits.max_steps",
+                n_max,
+                n_ok,
+                "steps",
+                f"step-count limit {n_max}: feasible from {n_ok} steps",
+            )
+        )
     elif n_max < MAX_STEPS_CAP:
-        blocking.append(Relaxation(
-            "limits.max_steps", n_max, None, "steps",
-            f"infeasible even with {MAX_STEPS_CAP} steps",
-        ))
+        blocking.append(
+            Relaxation(
+                "limits.max_steps",
+                n_max,
+                None,
+                "steps",
+                f"infeasible even with {MAX_STEPS_CAP} steps",
+            )
+        )
     message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
     return PlanInfeasible(message, tuple(blocking))
 
@@ -339,3 +396,18 @@ def warm_up(max_steps: int = 15) -> float:
     get_nlp(max_steps)
     get_nlp(max_steps, "elastic")
     return time.perf_counter() - t0
+
+
+PLANNER_NAMES = ("optimal", *BASELINES)
+"""Every planner a request may name: the optimiser and the baselines."""
+
+
+def plan_with(
+    request: PlanRequest, planner: str = "optimal", options: PlannerOptions | None = None
+) -> Plan:
+    """Plan with the named planner ("optimal" or a key of ``baselines.BASELINES``)."""
+    if planner == "optimal":
+        return plan(request, options)
+    if planner not in BASELINES:
+        raise InvalidParameter("planner", f"unknown planner {planner!r}; one of {PLANNER_NAMES}")
+    return BASELINES[planner](request)

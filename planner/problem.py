@@ -60,7 +60,9 @@ class Limits:
         in_range("limits.max_turn_deg_per_step", self.max_turn_rad_per_step, 1e-6, math.pi / 4)
         positive("limits.max_turn_change_deg_per_step", self.max_turn_change_rad_per_step)
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int):
-            raise InvalidParameter("limits.max_steps", f"must be an integer, got {self.max_steps!r}")
+            raise InvalidParameter(
+                "limits.max_steps", f"must be an integer, got {self.max_steps!r}"
+            )
         if not 1 <= self.max_steps <= MAX_STEPS_CAP:
             raise InvalidParameter(
                 "limits.max_steps", f"must be in [1, {MAX_STEPS_CAP}], got {self.max_steps}"
@@ -101,9 +103,7 @@ class Requirements:
                 f"got {self.final_along_max_m}",
             )
         in_range("requirements.terminal_lateral_tol_m", self.terminal_lateral_tol_m, 1e-4, 10.0)
-        in_range(
-            "requirements.terminal_heading_tol_deg", self.terminal_heading_tol_rad, 1e-5, 0.5
-        )
+        in_range("requirements.terminal_heading_tol_deg", self.terminal_heading_tol_rad, 1e-5, 0.5)
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The designed roadway: a straight centre line of any position and heading, and its corridor.
 
-The roadway frame has ``s`` along the line (from the line's point, in the line's direction) and ``d``
-the signed lateral offset, left of the direction positive. Headings in the roadway frame are
-relative to the line's heading and wrapped to (-pi, pi].
+The roadway frame has ``s`` along the line (from the line's point, in the line's direction)
+and ``d`` the signed lateral offset, left of the direction positive. Headings in the roadway
+frame are relative to the line's heading and wrapped to (-pi, pi].
 """
 
 from __future__ import annotations

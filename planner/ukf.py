@@ -184,7 +184,7 @@ def repaired(state: UKFState, params: UKFParams) -> UKFState:
     FilterDiverged
         If the mean or the covariance is not finite.
     """
-    x, P = state.x, state.P
+    x, P = np.asarray(state.x, dtype=float), np.asarray(state.P, dtype=float)
     if not np.all(np.isfinite(x)):
         raise FilterDiverged(f"non-finite state mean {x.tolist()}")
     if not np.all(np.isfinite(P)):

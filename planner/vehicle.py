@@ -124,7 +124,9 @@ def wheel_speeds(
     v_m_per_step: float, omega_rad_per_step: float, vehicle: Vehicle, slip: Slip, step_s: float
 ) -> WheelSpeeds:
     """Wheel speeds [rad/s] that drive one step of ``(v, omega)`` lasting ``step_s`` seconds."""
-    left, right = inverse_kinematics(v_m_per_step / step_s, omega_rad_per_step / step_s, vehicle, slip)
+    left, right = inverse_kinematics(
+        v_m_per_step / step_s, omega_rad_per_step / step_s, vehicle, slip
+    )
     return WheelSpeeds(float(left), float(right))
 
 

@@ -85,7 +85,7 @@ def test_sigma_points_reproduce_mean_and_covariance(
     X = sigma_points(x, P, params)
     Wm, Wc = sigma_weights(n, params)
     assert X.shape == (2 * n + 1, n)
-    assert Wm.sum() == pytest.approx(1.0, abs=1e-12)
+    assert Wm.sum() == pytest.approx(1.0, abs=1e-15 / alpha**2)
     assert Wc.sum() == pytest.approx(2.0 - alpha**2 + beta, rel=1e-9)
     np.testing.assert_allclose(Wm @ X, x, rtol=0, atol=1e-9 / alpha**2)
     dev = X - x

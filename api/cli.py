@@ -1,0 +1,160 @@
+"""The ``roadheader`` command line: plan (and, as they land, simulate, serve, compare).
+
+``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json] [--json]`` prints a
+table of steps and metrics, or with ``--json`` the plan exactly as ``POST /v1/plans`` answers.
+Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
+from planner.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, SolverFailed
+from planner.planning import PLANNER_NAMES, plan_with
+
+EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
+
+
+class CliError(Exception):
+    """A user error to print without a traceback, with its exit code."""
+
+    def __init__(self, message: str, code: int = EXIT_INVALID) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+def _parse_start(text: str) -> dict[str, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise CliError(f"--start: expected X_M,Y_M,HEADING_DEG, got {text!r}")
+    try:
+        x, y, h = (float(p) for p in parts)
+    except ValueError as exc:
+        raise CliError(f"--start: not numbers: {text!r}") from exc
+    return {"x_m": x, "y_m": y, "heading_deg": h}
+
+
+def _load_config(path: str | None) -> dict[str, Any]:
+    if path is None:
+        return {}
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CliError(f"--config: cannot read {path}: {exc.strerror}") from exc
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--config: {path} line {exc.lineno}: {exc.msg}") from exc
+    if not isinstance(data, dict):
+        raise CliError(f"--config: {path} must hold a JSON object (a POST /v1/plans body)")
+    return data
+
+
+def _validation_message(exc: ValidationError) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(body)"
+        lines.append(f"{loc}: {err['msg']}")
+    return "invalid request: " + "; ".join(lines)
+
+
+def build_request(start: str | None, config: str | None) -> PlanRequestModel:
+    """The plan request from ``--config`` with ``--start`` overriding its start."""
+    body = _load_config(config)
+    if start is not None:
+        body["start"] = _parse_start(start)
+    if "start" not in body:
+        raise CliError("--start is required (or a 'start' in --config)")
+    try:
+        return PlanRequestModel.model_validate(body)
+    except ValidationError as exc:
+        raise CliError(_validation_message(exc)) from exc
+
+
+def run_plan(body: PlanRequestModel, planner: str) -> PlanOut:
+    """Plan a validated body; planner errors become CliError with their exit code."""
+    try:
+        result = plan_with(body.to_planner(), planner)
+    except (InvalidParameter, InvalidGeometry) as exc:
+        raise CliError(f"invalid request: {exc}") from exc
+    except PlanInfeasible as exc:
+        raise CliError(f"infeasible: {exc.message}", EXIT_INFEASIBLE) from exc
+    except SolverFailed as exc:
+        raise CliError(f"solver failed: {exc.message}", EXIT_SOLVER) from exc
+    return plan_out(result, plan_id_for(body, planner))
+
+
+def format_plan(out: PlanOut) -> str:
+    """A readable table of the steps and the metrics."""
+    head = (
+        f"{'step':>4} {'section':<10} {'v [m]':>7} {'turn [deg]':>10} {'x [m]':>8} {'y [m]':>8} "
+        f"{'heading [deg]':>13} {'wL [rpm]':>9} {'wR [rpm]':>9}"
+    )
+    rows = [head, "-" * len(head)]
+    for s in out.steps:
+        rows.append(
+            f"{s.index:>4} {s.section:<10} {s.v_m_per_step:>7.3f} {s.turn_deg_per_step:>10.3f} "
+            f"{s.pose.x_m:>8.3f} {s.pose.y_m:>8.3f} {s.pose.heading_deg:>13.3f} "
+            f"{s.wheel_speeds.left_rpm:>9.4f} {s.wheel_speeds.right_rpm:>9.4f}"
+        )
+    m = out.metrics
+    rows += [
+        "",
+        f"planner                 {out.planner} ({out.solver.status}, "
+        f"{out.solver.solve_time_ms:.1f} ms, {len(out.solver.candidates)} candidate solves)",
+        f"transition steps        {m.transition_steps}",
+        f"swept area              {m.swept_area_m2:.3f} m^2",
+        f"derived area            {m.derived_area_m2:.3f} m^2 "
+        f"(left {m.overcut_left_m2:.3f}, right {m.overcut_right_m2:.3f})",
+        f"final lateral error     {m.final_lateral_error_m:.4f} m",
+        f"final heading error     {m.final_heading_error_deg:.3f} deg",
+        f"head crossed the line   {'yes' if m.head_crossed_centre_line else 'no'}",
+    ]
+    return "\n".join(rows)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    body = build_request(args.start, args.config)
+    out = run_plan(body, args.planner)
+    if args.json:
+        print(out.model_dump_json(indent=2))
+    else:
+        print(format_plan(out))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="roadheader", description="Path-correction planning for boom roadheaders."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser(
+        "plan",
+        help="plan a correction back onto the centre line",
+        description="Plan a correction. Negative numbers: write --start=-1.0,0,90.",
+    )
+    p.add_argument("--start", help="start pose X_M,Y_M,HEADING_DEG (mine frame)")
+    p.add_argument("--config", help="JSON file with a POST /v1/plans body")
+    p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
+    p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
+    p.set_defaults(func=_cmd_plan)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except CliError as exc:
+        print(f"roadheader: {exc}", file=sys.stderr)
+        return exc.code
+    return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
