@@ -1,7 +1,7 @@
 # Two entry points, both self-contained on a fresh machine with Python 3.11:
 #   make run   - create .venv, install, run the main job
 #   make test  - create .venv, install with test extras, lint, type-check, run the tests
-PYTHON ?= python3.11
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
