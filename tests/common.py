@@ -42,3 +42,38 @@ def request_in_road_frame(
     """A plan request whose start is given relative to the roadway: (s, d, heading offset)."""
     x, y, th = roadway.pose_to_mine([s_m, d_m, math.radians(heading_rel_deg)])
     return request(float(x), float(y), math.degrees(float(th)), roadway=roadway, **kwargs)  # type: ignore[arg-type]
+
+
+# --- standard start poses for planner comparisons (mine frame, default roadway x = 2) ----------
+
+OFF_LINE_STARTS: tuple[tuple[float, float, float], ...] = (
+    (0.8, 0.0, 95.0),  # the worked example: 1.2 m left, 5 deg away from the line
+    (0.6, 0.0, 93.0),  # 1.4 m left, 3 deg away
+    (3.3, 0.0, 86.0),  # 1.3 m right, 4 deg away
+    (3.2, 0.0, 85.0),  # the worked example mirrored about the line
+    (3.4, 0.0, 87.0),  # (0.6, 93) mirrored
+    (0.7, 0.0, 94.0),  # (3.3, 86) mirrored
+)
+"""Starts ``(x_m, y_m, heading_deg)`` whose start footprint already sticks out of the corridor
+(a front corner beyond |d| = 2.5 m), heading away from the line."""
+
+ON_LINE_STARTS: tuple[tuple[float, float, float], ...] = (
+    (1.7, 0.0, 91.0),  # 0.3 m left, 1 deg away
+    (2.3, 0.0, 89.0),  # 0.3 m right, 1 deg away
+    (2.5, 5.0, 92.0),  # 0.5 m right, 2 deg toward the line
+)
+"""Starts near the line whose footprint lies inside the corridor: no overcut is needed."""
+
+
+def request_with_slip(base: PlanRequest, left: float, right: float) -> PlanRequest:
+    """``base`` with the nominal slip replaced by ``Slip(left, right)``."""
+    from dataclasses import replace
+
+    return replace(base, slip=Slip(left, right))
+
+
+def request_with_vehicle(base: PlanRequest, **vehicle_fields: float) -> PlanRequest:
+    """``base`` with some fields of its vehicle replaced (e.g. ``max_wheel_speed_rpm``)."""
+    from dataclasses import replace
+
+    return replace(base, vehicle=replace(base.vehicle, **vehicle_fields))

@@ -1,0 +1,733 @@
+"""Planner benchmark: solver build time, plan latency, infeasible-request latency, an SLSQP peer,
+and the derived area of the optimised plan against the baselines.
+
+Run from the repository root::
+
+    .venv/bin/python bench/plan_bench.py [--starts 100] [--seed 0] [--peer-starts 10]
+
+Everything is measured in this one process, in this order: the solver builds first (a fresh
+process, nothing else imported but numpy and the planner's NLP module), then the plan latency over
+``--starts`` random start poses, the infeasible requests (cold, then warm), the SLSQP peer on the
+first ``--peer-starts`` of the random starts, and the baselines. The results are printed as plain
+text tables and a final summary table with each measured number next to its target.
+
+The SLSQP peer is an independent numpy implementation of the objective and the constraints of
+``planner/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v, omega): the
+poses are rolled out from the controls instead of being decision variables. It is solved with
+``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy differentiates the objective
+and the constraints by forward finite differences. Only the constants (softplus sharpness, start
+edge softness, smoothness weight, sub-steps, head margin) are imported from planner/nlp.py, so the
+two stay the same problem; the numpy objective at the CasADi solution is checked against the
+objective IPOPT reports.
+"""
+
+from __future__ import annotations
+
+import time
+
+_T_PROCESS = time.perf_counter()
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import os  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+N_STEPS = 15
+"""Step limit of every benchmarked request (the default Limits.max_steps)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# formatting helpers
+
+
+def table(headers: list[str], rows: list[list[object]], title: str | None = None) -> str:
+    """A plain-text table, columns aligned (numbers right, text left)."""
+    cells = [[str(h) for h in headers]] + [[_fmt(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    numeric = [
+        all(_is_num(r[i]) for r in rows) if rows else False for i in range(len(headers))
+    ]
+
+    def line(r: list[str]) -> str:
+        out = []
+        for i, c in enumerate(r):
+            out.append(c.rjust(widths[i]) if numeric[i] else c.ljust(widths[i]))
+        return "  ".join(out).rstrip()
+
+    sep = "  ".join("-" * w for w in widths)
+    text = [line(cells[0]), sep] + [line(r) for r in cells[1:]]
+    if title:
+        text.insert(0, title)
+    return "\n".join(text)
+
+
+def _is_num(c: object) -> bool:
+    return isinstance(c, int | float | np.floating | np.integer) and not isinstance(c, bool)
+
+
+def _fmt(c: object) -> str:
+    if isinstance(c, float | np.floating):
+        c = float(c)
+        if math.isnan(c):
+            return "n/a"
+        if math.isinf(c):
+            return "inf"
+        if abs(c) >= 100:
+            return f"{c:.0f}"
+        if abs(c) >= 10:
+            return f"{c:.1f}"
+        return f"{c:.2f}"
+    return str(c)
+
+
+def pct(values: list[float], q: float) -> float:
+    """Percentile with linear interpolation; nan for no values."""
+    return float(np.percentile(values, q)) if values else math.nan
+
+
+def median(values: list[float]) -> float:
+    """Median that tolerates inf entries (sorted middle, no interpolation across inf)."""
+    if not values:
+        return math.nan
+    s = sorted(values)
+    k = len(s)
+    if k % 2:
+        return float(s[k // 2])
+    a, b = s[k // 2 - 1], s[k // 2]
+    return float(b) if math.isinf(b) else float((a + b) / 2.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# the SLSQP peer: the main NLP of planner/nlp.py in numpy, single shooting over (v, omega)
+
+
+class NumpyCorrectionNLP:
+    """The ``main`` NLP of planner/nlp.py for ``steps`` steps, in numpy, single shooting.
+
+    Decision vector x = (v_0..v_{n-1}, omega_0..omega_{n-1}) in the NLP frame (shifted, mirrored
+    roadway frame: the start is at s = 0, d = d0, heading th0 relative to the line). The poses
+    are the exact arc rollout of the controls, so the multiple-shooting equality constraints of
+    the CasADi NLP hold by construction and objective and inequalities are the same functions.
+    """
+
+    def __init__(self, steps: int, params: np.ndarray, bounds: object) -> None:
+        from planner import nlp as cnlp
+
+        self.n = steps
+        self.m = cnlp.NLP_SUBSTEPS
+        p = dict(zip(cnlp.PARAM_NAMES, (float(x) for x in params), strict=True))
+        self.d0, self.th0 = p["d0"], p["th0"]
+        self.front, self.rear, self.half_w = p["front"], p["rear"], p["half_width"]
+        self.gauge, self.radius = p["gauge"], p["radius"]
+        self.slip_l, self.slip_r = p["slip_left"], p["slip_right"]
+        self.hw = p["corridor_half_width"]
+        self.b = bounds
+        self.beta = cnlp.SOFTPLUS_SHARPNESS
+        self.edge = cnlp.START_EDGE_SOFTNESS_M
+        self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
+        self.head_margin = cnlp.HEAD_MARGIN_M
+        self.frac = np.arange(1, self.m + 1) / self.m  # (m,)
+        self.n_evals = 0
+
+    # --- kinematics ---------------------------------------------------------------------------
+    def _roll(self, v: np.ndarray, om: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Step-start and step-end poses, and the sub-poses j/m of every step."""
+        th_start = self.th0 + np.concatenate([[0.0], np.cumsum(om)[:-1]])
+        chord = v * np.sinc(om / 2.0 / np.pi)
+        mid = th_start + om / 2.0
+        S = np.cumsum(chord * np.cos(mid))
+        D = self.d0 + np.cumsum(chord * np.sin(mid))
+        TH = th_start + om
+        s_start = np.concatenate([[0.0], S[:-1]])
+        d_start = np.concatenate([[self.d0], D[:-1]])
+        vf = v[:, None] * self.frac[None, :]  # (n, m)
+        wf = om[:, None] * self.frac[None, :]
+        cf = vf * np.sinc(wf / 2.0 / np.pi)
+        mf = th_start[:, None] + wf / 2.0
+        fs = s_start[:, None] + cf * np.cos(mf)
+        fd = d_start[:, None] + cf * np.sin(mf)
+        fth = th_start[:, None] + wf
+        return S, D, TH, fs, fd, fth
+
+    def _softplus(self, x: np.ndarray) -> np.ndarray:
+        bx = self.beta * x
+        return (np.maximum(bx, 0.0) + np.log1p(np.exp(-np.abs(bx)))) / self.beta
+
+    def _sigmoid(self, x: np.ndarray) -> np.ndarray:
+        return 0.5 * (1.0 + np.tanh(x / (2.0 * self.edge)))
+
+    # --- objective ----------------------------------------------------------------------------
+    def objective(self, x: np.ndarray) -> float:
+        self.n_evals += 1
+        n, m = self.n, self.m
+        v, om = x[:n], x[n:]
+        S, D, TH, _fs, fd, fth = self._roll(v, om)
+        hw, sp = self.hw, self._softplus
+        # front corners at every sub-pose, weighted by the sub-step length
+        sth, cth = np.sin(fth), np.cos(fth)
+        area = 0.0
+        for side in (1.0, -1.0):
+            cd = fd + self.front * sth + side * self.half_w * cth
+            area += float(np.sum((v[:, None] / m) * (sp(cd - hw) + sp(-cd - hw))))
+        # rear corners at step ends, outside the (smooth) start footprint
+        c0, s0 = math.cos(self.th0), math.sin(self.th0)
+        cT, sT = np.cos(TH), np.sin(TH)
+        for side in (1.0, -1.0):
+            cs = S - self.rear * cT - side * self.half_w * sT
+            cd = D - self.rear * sT + side * self.half_w * cT
+            u = c0 * cs + s0 * (cd - self.d0)
+            w = -s0 * cs + c0 * (cd - self.d0)
+            sg = self._sigmoid
+            inside0 = sg(self.front - u) * sg(u + self.rear) * sg(self.half_w - w)
+            inside0 = inside0 * sg(self.half_w + w)
+            area += float(np.sum(v * (sp(cd - hw) + sp(-cd - hw)) * (1.0 - inside0)))
+        om_prev = np.concatenate([om[:1], om[:-1]])
+        v_prev = np.concatenate([v[:1], v[:-1]])
+        smooth = self.w_smooth * (
+            np.sum(((om - om_prev) / math.radians(3.0)) ** 2) + np.sum(((v - v_prev) / 0.8) ** 2)
+        ) / max(n, 1)
+        return area + float(smooth)
+
+    # --- constraints (scipy convention: ineq(x) >= 0, eq(x) == 0) ------------------------------
+    def ineq(self, x: np.ndarray) -> np.ndarray:
+        n, b = self.n, self.b
+        v, om = x[:n], x[n:]
+        S, D, TH, _fs, fd, fth = self._roll(v, om)
+        wl = (2.0 * v - om * self.gauge) / (2.0 * self.radius * (1.0 - self.slip_l))
+        wr = (2.0 * v + om * self.gauge) / (2.0 * self.radius * (1.0 - self.slip_r))
+        rows = [b.wheel_max - wl, b.wheel_max + wl, b.wheel_max - wr, b.wheel_max + wr]
+        if n > 1:
+            dw = np.diff(om)
+            rows += [b.turn_change_max - dw, b.turn_change_max + dw]
+        rows.append(
+            np.array(
+                [
+                    b.lateral_tol - D[-1],
+                    b.lateral_tol + D[-1],
+                    b.heading_tol - TH[-1],
+                    b.heading_tol + TH[-1],
+                ]
+            )
+        )
+        if not b.head_may_cross:
+            rows.append((fd + self.front * np.sin(fth)).ravel() - self.head_margin)
+        if math.isfinite(b.along_min):
+            rows.append(np.array([S[-1] - b.along_min]))
+        if math.isfinite(b.along_max):
+            rows.append(np.array([b.along_max - S[-1]]))
+        return np.concatenate(rows)
+
+    def eq(self, x: np.ndarray) -> np.ndarray:
+        n = self.n
+        v, om = x[:n], x[n:]
+        return np.concatenate([v[1:] - v[0], om[1:] - om[0]])
+
+    def scipy_bounds(self) -> list[tuple[float, float]]:
+        b = self.b
+        return [(b.v_min, b.v_max)] * self.n + [(-b.turn_max, b.turn_max)] * self.n
+
+    def max_violation(self, x: np.ndarray) -> float:
+        """Largest violation of any bound or constraint [native units]."""
+        lo = np.array([lb for lb, _ in self.scipy_bounds()])
+        hi = np.array([ub for _, ub in self.scipy_bounds()])
+        viol = [np.max(np.maximum(lo - x, 0.0)), np.max(np.maximum(x - hi, 0.0))]
+        viol.append(float(np.max(np.maximum(-self.ineq(x), 0.0))))
+        if self.b.constant_controls and self.n > 1:
+            viol.append(float(np.max(np.abs(self.eq(x)))))
+        return float(max(viol))
+
+    def solve(self, guess_v: np.ndarray, guess_omega: np.ndarray) -> dict[str, object]:
+        from scipy.optimize import minimize
+
+        lo = np.array([lb for lb, _ in self.scipy_bounds()])
+        hi = np.array([ub for _, ub in self.scipy_bounds()])
+        x0 = np.clip(np.concatenate([guess_v, guess_omega]), lo, hi)
+        cons = [{"type": "ineq", "fun": self.ineq}]
+        if self.b.constant_controls and self.n > 1:
+            cons.append({"type": "eq", "fun": self.eq})
+        self.n_evals = 0
+        t0 = time.perf_counter()
+        res = minimize(
+            self.objective,
+            x0,
+            method="SLSQP",
+            bounds=self.scipy_bounds(),
+            constraints=cons,
+            options={"maxiter": 300, "ftol": 1e-8},
+        )
+        elapsed = time.perf_counter() - t0
+        return {
+            "x": res.x,
+            "success": bool(res.success),
+            "message": str(res.message),
+            "nit": int(res.nit),
+            "time_s": elapsed,
+            "objective": self.objective(res.x),
+            "violation": self.max_violation(res.x),
+            "evals": self.n_evals,
+        }
+
+
+# ------------------------------------------------------------------------------------------------
+# the benchmark
+
+
+def _fit(values: np.ndarray, n: int, fill: float) -> np.ndarray:
+    out = np.full(n, fill)
+    k = min(n, values.size)
+    out[:k] = values[:k]
+    return out
+
+
+def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The initial guess planning.plan() gives the first n-step solve: the arc heuristic's
+    controls, truncated or padded to n (full steps, no turn), mirrored into the NLP frame."""
+    from planner.baselines import arc_policy, controls
+
+    gv, gw = controls(request, arc_policy(request))
+    sign = -1.0 if frame.mirror else 1.0
+    return _fit(gv, n, request.limits.max_step_m), _fit(sign * gw, n, 0.0)
+
+
+def main() -> int:  # noqa: C901, PLR0915 - a linear script
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ap.add_argument(
+        "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
+    )
+    ap.add_argument(
+        "--infeasible", type=int, default=20, help="infeasible requests (default 20)"
+    )
+    args = ap.parse_args()
+    load_start = os.getloadavg()
+
+    # ---- 1. solver build, before anything else -------------------------------------------------
+    t0 = time.perf_counter()
+    from planner import nlp as cnlp
+
+    t_import = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cnlp.get_nlp(N_STEPS)
+    t_build_main = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cnlp.get_nlp(N_STEPS, "elastic")
+    t_build_elastic = time.perf_counter() - t0
+
+    # the rest of the planner (shapely etc.) only now
+    t0 = time.perf_counter()
+    import shapely
+
+    from planner import assemble, geometry, planning
+    from planner.baselines import BASELINES
+    from planner.errors import PlanInfeasible, SolverFailed
+    from planner.problem import Requirements
+    from tests.common import ROADWAY, request_in_road_frame
+
+    t_import_rest = time.perf_counter() - t0
+
+    print("Planner benchmark (bench/plan_bench.py)")
+    print(
+        f"machine: nproc={os.cpu_count()}  python {platform.python_version()}  "
+        f"casadi {cnlp.ca.__version__}  numpy {np.__version__}  shapely {shapely.__version__}  "
+        f"load avg at start {load_start[0]:.2f}"
+    )
+    print(
+        f"args: --starts {args.starts} --seed {args.seed} --peer-starts {args.peer_starts} "
+        f"--infeasible {args.infeasible}; N = {N_STEPS}"
+    )
+    print()
+    print(
+        table(
+            ["what", "wall [s]"],
+            [
+                ["import planner.nlp (casadi)", t_import],
+                [f"get_nlp({N_STEPS}) first call (build main)", t_build_main],
+                [f'get_nlp({N_STEPS}, "elastic") first call (build elastic)', t_build_elastic],
+                ["import shapely + rest of planner", t_import_rest],
+            ],
+            title="1. Solver build (fresh process, timed before anything else)",
+        )
+    )
+    print()
+
+    # ---- 2. plan latency over random starts ----------------------------------------------------
+    rng = np.random.default_rng(args.seed)
+    starts = [
+        (float(rng.uniform(-5.0, 5.0)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-12, 12)))
+        for _ in range(args.starts)
+    ]
+    requests = [request_in_road_frame(s, d, h, roadway=ROADWAY) for s, d, h in starts]
+
+    # Time spent inside the exact scoring that plan() does for every verified candidate
+    # (planner.assemble.make_plan -> score): wrapped here for the breakdown only.
+    score_clock = {"t": 0.0, "calls": 0}
+    _score = assemble.score
+
+    def timed_score(*a: object, **k: object) -> object:
+        t = time.perf_counter()
+        try:
+            return _score(*a, **k)
+        finally:
+            score_clock["t"] += time.perf_counter() - t
+            score_clock["calls"] += 1
+
+    assemble.score = timed_score  # type: ignore[assignment]
+
+    # first plan after the build (IPOPT's first call, numpy/shapely first use), then warm the
+    # "fewer steps" solvers plan() also uses when the best plan cuts nothing (see notes)
+    t0 = time.perf_counter()
+    try:
+        planning.plan(request_in_road_frame(0.0, 1.2, 5.0))
+    except (PlanInfeasible, SolverFailed):
+        pass
+    t_first_plan = time.perf_counter() - t0
+    n_few = max(1, math.ceil(planning.PlannerOptions().fewer_steps_fraction * N_STEPS))
+    t0 = time.perf_counter()
+    cnlp.get_nlp(n_few)
+    cnlp.get_nlp(n_few, "elastic")
+    t_build_few = time.perf_counter() - t0
+
+    lat_ms: list[float] = []
+    lat_ex_ms: list[float] = []  # plan() minus its internal exact scoring
+    nlp_ms: list[float] = []  # sum of the NLP solves inside plan()
+    inplan_score_ms: list[float] = []
+    score_ms: list[float] = []  # standalone geometry.score on the returned plan's controls
+    n_cands: list[int] = []
+    outcomes = {"ok": 0, "PlanInfeasible": 0, "SolverFailed": 0, "other error": 0}
+    plans: list[object | None] = []
+    fail_notes: list[str] = []
+    for (s, d, h), req in zip(starts, requests, strict=True):
+        score_clock["t"] = 0.0
+        t0 = time.perf_counter()
+        try:
+            p = planning.plan(req)
+        except PlanInfeasible as e:
+            outcomes["PlanInfeasible"] += 1
+            plans.append(None)
+            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: PlanInfeasible: {e.message}")
+            continue
+        except SolverFailed as e:
+            outcomes["SolverFailed"] += 1
+            plans.append(None)
+            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: SolverFailed ({e.status})")
+            continue
+        except Exception as e:  # noqa: BLE001 - counted and reported
+            outcomes["other error"] += 1
+            plans.append(None)
+            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: {type(e).__name__}: {e}")
+            continue
+        dt = (time.perf_counter() - t0) * 1e3
+        outcomes["ok"] += 1
+        plans.append(p)
+        lat_ms.append(dt)
+        inplan_score_ms.append(score_clock["t"] * 1e3)
+        lat_ex_ms.append(dt - score_clock["t"] * 1e3)
+        nlp_ms.append(sum(c.solve_time_ms for c in p.solver.candidates))
+        n_cands.append(len(p.solver.candidates))
+        t0 = time.perf_counter()
+        _score(p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway)
+        score_ms.append((time.perf_counter() - t0) * 1e3)
+    assemble.score = _score  # type: ignore[assignment]
+
+    def lat_row(name: str, xs: list[float]) -> list[object]:
+        return [name, pct(xs, 50), pct(xs, 95), max(xs) if xs else math.nan]
+
+    print(
+        table(
+            ["per request (ok plans)", "p50 [ms]", "p95 [ms]", "max [ms]"],
+            [
+                lat_row("plan() total (its exact scoring included)", lat_ms),
+                lat_row("plan() minus its internal exact scoring", lat_ex_ms),
+                lat_row("  of which NLP solves (sum of candidates)", nlp_ms),
+                lat_row("  exact scoring inside plan() (all candidates)", inplan_score_ms),
+                lat_row("geometry.score on the returned plan's controls", score_ms),
+            ],
+            title=(
+                f"2. Plan latency, cached solvers: {args.starts} random starts, |d| <= 1 m, "
+                f"|heading| <= 12 deg, s in [-5, 5] m (seed {args.seed})"
+            ),
+        )
+    )
+    cand_hist = {k: n_cands.count(k) for k in sorted(set(n_cands))}
+    print(
+        "outcomes: "
+        + ", ".join(f"{k} {v}" for k, v in outcomes.items())
+        + f"; NLP candidates per ok plan: {cand_hist}"
+    )
+    print(
+        f"first plan() after the build: {t_first_plan * 1e3:.0f} ms; building the "
+        f"{n_few}-step main+elastic solvers plan() uses on zero-overcut plans: "
+        f"{t_build_few * 1e3:.0f} ms (done before the loop)"
+    )
+    for note in fail_notes:
+        print("  failed start: " + note)
+    print()
+
+    # ---- 3. infeasible requests ---------------------------------------------------------------
+    # head may not cross: the head must stay on its side, so |heading towards the line| <=
+    # asin(d / a) and d can at best decay like exp(-s / a) (a = 5 m): from |d| >= 0.6 m, heading
+    # away from the line, 15 steps of <= 0.8 m cannot reach the 0.01 m tolerance.
+    no_cross = Requirements(head_may_cross_centre_line=False)
+    inf_starts = []
+    for _ in range(args.infeasible):
+        side = float(rng.choice([-1.0, 1.0]))
+        inf_starts.append(
+            (float(rng.uniform(-5, 5)), side * float(rng.uniform(0.6, 1.0)),
+             side * float(rng.uniform(0.0, 12.0)))
+        )
+    inf_requests = [
+        request_in_road_frame(s, d, h, requirements=no_cross) for s, d, h in inf_starts
+    ]
+
+    # per-solve log of what plan() does on an infeasible request (wrapped for the breakdown)
+    solve_log: list[tuple[int, str, str, float]] = []
+    _solve = cnlp.CorrectionNLP.solve
+
+    def logged_solve(self: object, *a: object, **k: object) -> object:
+        res = _solve(self, *a, **k)
+        solve_log.append((self.steps, self.variant, res.status, res.solve_time_ms))
+        return res
+
+    cnlp.CorrectionNLP.solve = logged_solve  # type: ignore[method-assign]
+    before = set(cnlp.cached_solvers())
+
+    def run_infeasible() -> tuple[list[float], dict[str, int], list[list[tuple]]]:
+        times, kinds, logs = [], {"PlanInfeasible": 0, "SolverFailed": 0, "plan": 0, "other": 0}, []
+        for req in inf_requests:
+            solve_log.clear()
+            t0 = time.perf_counter()
+            try:
+                planning.plan(req)
+                kinds["plan"] += 1
+            except PlanInfeasible:
+                kinds["PlanInfeasible"] += 1
+            except SolverFailed:
+                kinds["SolverFailed"] += 1
+            except Exception:  # noqa: BLE001
+                kinds["other"] += 1
+            times.append((time.perf_counter() - t0) * 1e3)
+            logs.append(list(solve_log))
+        return times, kinds, logs
+
+    cold, cold_kinds, cold_logs = run_infeasible()
+    built = sorted(set(cnlp.cached_solvers()) - before)
+    warm, warm_kinds, warm_logs = run_infeasible()
+    cnlp.CorrectionNLP.solve = _solve  # type: ignore[method-assign]
+
+    def breakdown(logs: list[list[tuple]]) -> tuple[float, float, float, float]:
+        main15 = [t for lg in logs for (n, var, _st, t) in lg if n == N_STEPS and var == "main"]
+        el = [sum(t for (_n, var, _st, t) in lg if var == "elastic") for lg in logs]
+        cnt = [len(lg) for lg in logs]
+        return pct(main15, 50), max(main15) if main15 else math.nan, pct(el, 50), pct(cnt, 50)
+
+    cb, wb = breakdown(cold_logs), breakdown(warm_logs)
+    print(
+        table(
+            ["pass", "p50 [ms]", "p95 [ms]", "max [ms]", "PlanInfeasible", "other outcome",
+             "main-15 solve p50/max [ms]", "elastic solves p50 [ms]", "NLP solves p50"],
+            [
+                ["cold (first time each)", pct(cold, 50), pct(cold, 95), max(cold),
+                 f"{cold_kinds['PlanInfeasible']}/{len(cold)}",
+                 _kinds(cold_kinds), f"{cb[0]:.0f}/{cb[1]:.0f}", cb[2], cb[3]],
+                ["warm (second time)", pct(warm, 50), pct(warm, 95), max(warm),
+                 f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
+                 _kinds(warm_kinds), f"{wb[0]:.0f}/{wb[1]:.0f}", wb[2], wb[3]],
+            ],
+            title=(
+                f"3. Infeasible requests: {len(inf_requests)} starts, head_may_cross_centre_line"
+                "=False, 0.6 <= |d| <= 1 m, heading 0..12 deg away from the line"
+            ),
+        )
+    )
+    built_times = ", ".join(
+        f"{n}/{v} {cnlp.get_nlp(n, v).build_time_s * 1e3:.0f} ms" for n, v in built
+    )
+    print(f"solvers built during the cold pass (steps/variant build time): {built_times or 'none'}")
+    statuses: dict[str, int] = {}
+    for lg in warm_logs:
+        for n, var, st, _t in lg:
+            if n == N_STEPS and var == "main":
+                statuses[st] = statuses.get(st, 0) + 1
+    print(f"status of the first (main, {N_STEPS}-step) solve on these requests: {statuses}")
+    print()
+
+    # ---- 4. SLSQP peer --------------------------------------------------------------------------
+    peer_rows = []
+    ratios: list[float] = []
+    better_or_equal = 0
+    peer_ok = 0
+    check_err = 0.0
+    nlp15 = cnlp.get_nlp(N_STEPS)
+    peer_idx = [i for i, p in enumerate(plans) if p is not None][: args.peer_starts]
+    for i in peer_idx:
+        req = requests[i]
+        frame = planning.nlp_frame(req)
+        gv, gw = arc_guess(req, frame, N_STEPS)
+        cas_times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res = nlp15.solve(frame.params, frame.bounds, gv, gw)
+            cas_times.append(time.perf_counter() - t0)
+        t_cas = float(np.median(cas_times))
+        peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
+        x_cas = np.concatenate([res.v, res.omega])
+        f_cas = peer.objective(x_cas)  # CasADi's controls, scored by the numpy objective
+        check_err = max(check_err, abs(f_cas - res.objective))
+        viol_cas = peer.max_violation(x_cas)
+        out = peer.solve(gv, gw)
+        f_peer = float(out["objective"])
+        tol = 1e-6 * max(1.0, abs(f_peer))
+        feasible_peer = out["violation"] <= 1e-6
+        ok_obj = f_cas <= f_peer + tol or not feasible_peer
+        better_or_equal += bool(ok_obj and res.success)
+        peer_ok += bool(out["success"])
+        ratio = out["time_s"] / t_cas
+        ratios.append(ratio)
+        s, d, h = starts[i]
+        peer_rows.append(
+            [f"{d:+.2f} m {h:+.1f} deg", t_cas * 1e3, out["time_s"] * 1e3, ratio, f_cas, f_peer,
+             f_peer - f_cas, f"{out['violation']:.1e}", f"{viol_cas:.1e}",
+             "yes" if out["success"] else f"no ({out['message'][:28]})", out["nit"], out["evals"]]
+        )
+    print(
+        table(
+            ["start (d, heading)", "CasADi [ms]", "SLSQP [ms]", "ratio", "f CasADi", "f SLSQP",
+             "f diff", "SLSQP viol", "CasADi viol", "SLSQP converged", "nit", "f evals"],
+            peer_rows,
+            title=(
+                f"4. SLSQP peer (numpy, single shooting, finite differences) vs the cached "
+                f"CasADi NLP get_nlp({N_STEPS}).solve, same params/bounds/guess"
+            ),
+        )
+    )
+    print(
+        f"numpy objective at the CasADi solution vs IPOPT's reported objective: max |diff| = "
+        f"{check_err:.1e} (the peer poses the same problem)"
+    )
+    print(
+        "f = surrogate area + smoothness (lower is better); 'viol' = largest bound/constraint "
+        "violation of the returned point; CasADi time = median of 3 solves"
+    )
+    print()
+
+    # ---- 5. derived area vs baselines --------------------------------------------------------
+    base_rows = []
+    base_ratio: dict[str, float] = {}
+    for name, fn in BASELINES.items():
+        rs: list[float] = []
+        n_considered = n_opt_better = n_opt_worse = n_zero_opt = 0
+        steps_over = 0
+        areas_b, areas_o = [], []
+        for req, p in zip(requests, plans, strict=True):
+            if p is None:
+                continue
+            bp = fn(req)
+            a_b, a_o = bp.metrics.derived_area_m2, p.metrics.derived_area_m2
+            if bp.metrics.transition_steps > N_STEPS:
+                steps_over += 1
+            if a_b <= 0.01:
+                continue
+            n_considered += 1
+            areas_b.append(a_b)
+            areas_o.append(a_o)
+            if a_o <= 1e-9:
+                n_zero_opt += 1
+                rs.append(math.inf)
+            else:
+                rs.append(a_b / a_o)
+            n_opt_better += a_o < a_b - 1e-9
+            n_opt_worse += a_o > a_b + 1e-9
+        base_ratio[name] = median(rs)
+        base_rows.append(
+            [name, n_considered, median(areas_b), median(areas_o), median(rs), n_zero_opt,
+             n_opt_better, n_opt_worse, steps_over]
+        )
+    n_plans = sum(p is not None for p in plans)
+    print(
+        table(
+            ["baseline", "starts used", "median base [m^2]", "median optimal [m^2]",
+             "median ratio base/opt", "opt = 0", "opt smaller", "opt larger",
+             f"base > {N_STEPS} steps"],
+            base_rows,
+            title=(
+                f"5. Derived area, optimised plan vs baselines ({n_plans} starts with a plan; "
+                "used: baseline derived area > 0.01 m^2)"
+            ),
+        )
+    )
+    print(
+        "ratio = baseline / optimal derived area (inf where the optimum cuts nothing); the "
+        "baselines ignore the step limit (up to 4 N steps)"
+    )
+    print()
+
+    # ---- summary -----------------------------------------------------------------------------
+    def verdict(ok: bool) -> str:
+        return "PASS" if ok else "MISS"
+
+    ratio_med = median(ratios)
+    n_peer = len(peer_idx)
+    inf_max = max(warm) if warm else math.nan
+    rows = [
+        ["build main get_nlp(15) [s]", f"{t_build_main:.2f}", "<= 1", verdict(t_build_main <= 1)],
+        ["build elastic get_nlp(15) [s]", f"{t_build_elastic:.2f}", "<= 1",
+         verdict(t_build_elastic <= 1)],
+        ["plan p50, excl. exact scoring [ms]", f"{pct(lat_ex_ms, 50):.1f}", "<= 15",
+         verdict(pct(lat_ex_ms, 50) <= 15)],
+        ["plan p95, excl. exact scoring [ms]", f"{pct(lat_ex_ms, 95):.1f}", "<= 40",
+         verdict(pct(lat_ex_ms, 95) <= 40)],
+        ["plan p95, exact scoring incl. (plan() total) [ms]", f"{pct(lat_ms, 95):.1f}", "<= 70",
+         verdict(pct(lat_ms, 95) <= 70)],
+        ["plan p50, plan() total [ms] (info)", f"{pct(lat_ms, 50):.1f}", "-", "-"],
+        ["exact scoring alone p50 / p95 [ms] (info)",
+         f"{pct(score_ms, 50):.1f} / {pct(score_ms, 95):.1f}", "-", "-"],
+        ["random starts without a plan", f"{args.starts - outcomes['ok']}/{args.starts}",
+         "reported", f"{outcomes['PlanInfeasible']} infeasible, {outcomes['SolverFailed']} failed"],
+        ["infeasible answered, warm max [ms]", f"{inf_max:.0f}", "<= 150",
+         verdict(inf_max <= 150 and warm_kinds["PlanInfeasible"] == len(warm))],
+        ["infeasible answered, warm p50 / p95 [ms]",
+         f"{pct(warm, 50):.0f} / {pct(warm, 95):.0f}", "<= 150",
+         verdict(pct(warm, 95) <= 150)],
+        ["infeasible answered, cold p50 / p95 / max [ms]",
+         f"{pct(cold, 50):.0f} / {pct(cold, 95):.0f} / {max(cold):.0f}", "<= 150",
+         verdict(max(cold) <= 150)],
+        ["PlanInfeasible raised (cold, warm)",
+         f"{cold_kinds['PlanInfeasible']}/{len(cold)}, {warm_kinds['PlanInfeasible']}/{len(warm)}",
+         "all", verdict(cold_kinds["PlanInfeasible"] == len(cold)
+                        and warm_kinds["PlanInfeasible"] == len(warm))],
+        ["SLSQP / CasADi wall time, median (min) [x]",
+         f"{ratio_med:.1f} ({min(ratios) if ratios else math.nan:.1f})", ">= 30",
+         verdict(ratio_med >= 30)],
+        ["CasADi objective equal or better", f"{better_or_equal}/{n_peer}", f"{n_peer}/{n_peer}",
+         verdict(better_or_equal == n_peer)],
+        ["SLSQP converged", f"{peer_ok}/{n_peer}", "(info)", "-"],
+        ["arc / optimal derived area, median", f"{base_ratio.get('arc', math.nan):.2f}", ">= 2",
+         verdict(base_ratio.get("arc", 0.0) >= 2)],
+        ["pure_pursuit / optimal derived area, median",
+         f"{base_ratio.get('pure_pursuit', math.nan):.2f}", "(info)", "-"],
+    ]
+    print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
+    load_end = os.getloadavg()
+    print(
+        f"total bench wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
+        f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
+    )
+    return 0
+
+
+def _kinds(k: dict[str, int]) -> str:
+    rest = {n: c for n, c in k.items() if n != "PlanInfeasible" and c}
+    return ", ".join(f"{n} {c}" for n, c in rest.items()) or "-"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""Tracking control: the backstepping sliding-mode law on the pose error (the paper's section 4).
+
+Per-step units throughout: ``v`` [m/step], ``omega`` [rad/step], gains per step. The error is
+taken in the vehicle frame between the current pose and the reference pose at the start of the
+step; the reference then moves by its own ``(v_r, omega_r)`` over the step, so a gain ``k < 1``
+removes the fraction ``k`` of an error per step without overshoot (docs/tracking.md).
+
+    xe = cos(th)(xr - x) + sin(th)(yr - y),  ye = -sin(th)(xr - x) + cos(th)(yr - y)
+    te = wrap(thr - th),  s1 = xe,  s2 = te + arctan(vr ye)
+    omega = (omega_r + dA/dvr vr' + dA/dye vr sin(te) + eps2 s2/(|s2|+delta2) + k2 s2)
+            / (1 + dA/dye xe)
+    v     = omega ye + vr cos(te) + eps1 s1/(|s1|+delta1) + k1 s1
+
+The commands are clamped to the plan's limits (step length, turn, wheel speed) and turned into
+wheel speeds with the *estimated* slip, which compensates the slip bias.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from planner._checks import in_range
+from planner.roadway import wrap_angle
+from planner.vehicle import FloatArray, Slip, Vehicle, inverse_kinematics
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the sliding-mode law, per step (defaults tuned by ``roadheader tune``)."""
+
+    k1: float = 0.6
+    """Proportional gain on the along-track error s1 = xe [1/step], 0 <= k1 < 1."""
+    k2: float = 0.6
+    """Proportional gain on s2 = te + arctan(vr ye) [1/step], 0 <= k2 < 1."""
+    eps1: float = 0.01
+    """Reaching-law amplitude on s1 [m/step]."""
+    eps2: float = 0.002
+    """Reaching-law amplitude on s2 [rad/step]."""
+    delta1: float = 0.05
+    """Boundary layer of the saturated sign on s1 [m]."""
+    delta2: float = 0.01
+    """Boundary layer of the saturated sign on s2 [rad]."""
+
+    def __post_init__(self) -> None:
+        in_range("controller.k1", self.k1, 0.0, 1.0, hi_open=True)
+        in_range("controller.k2", self.k2, 0.0, 1.0, hi_open=True)
+        in_range("controller.eps1", self.eps1, 0.0, 1.0)
+        in_range("controller.eps2", self.eps2, 0.0, 0.1)
+        in_range("controller.delta1", self.delta1, 1e-6, 10.0)
+        in_range("controller.delta2", self.delta2, 1e-6, 1.0)
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """What a tracking command may ask of the machine."""
+
+    max_step_m: float  # [m/step]
+    max_turn_rad_per_step: float  # [rad/step]
+    max_wheel_rad_per_step: float  # [rad/step]
+
+
+@dataclass(frozen=True)
+class Command:
+    """One step's command: body motion and the wheel speeds that should produce it."""
+
+    v_m_per_step: float
+    omega_rad_per_step: float
+    wheel_left_rad_per_step: float
+    wheel_right_rad_per_step: float
+    saturated: bool
+    """True when a limit cut the command of the control law."""
+
+
+def pose_error(pose: ArrayLike, reference: ArrayLike) -> FloatArray:
+    """Reference pose seen from the vehicle: ``(xe [m], ye [m], te [rad])``.
+
+    >>> pose_error([0.0, 0.0, 0.0], [1.0, 2.0, 0.5]).tolist()
+    [1.0, 2.0, 0.5]
+    """
+    p = np.asarray(pose, dtype=float)
+    r = np.asarray(reference, dtype=float)
+    dx, dy = r[0] - p[0], r[1] - p[1]
+    c, s = math.cos(p[2]), math.sin(p[2])
+    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(r[2] - p[2]))])
+
+
+def sliding_mode(
+    error: ArrayLike, v_r: float, omega_r: float, vr_dot: float, gains: ControllerGains
+) -> tuple[float, float]:
+    """The unclamped control law: ``(v [m/step], omega [rad/step])`` (omega first, as derived)."""
+    xe, ye, te = (float(e) for e in np.asarray(error, dtype=float))
+    g = gains
+    q = 1.0 + (v_r * ye) ** 2
+    da_dye, da_dvr = v_r / q, ye / q
+    s1, s2 = xe, te + math.atan(v_r * ye)
+    omega = (
+        omega_r
+        + da_dvr * vr_dot
+        + da_dye * v_r * math.sin(te)
+        + g.eps2 * s2 / (abs(s2) + g.delta2)
+        + g.k2 * s2
+    ) / (1.0 + da_dye * xe)
+    v = omega * ye + v_r * math.cos(te) + g.eps1 * s1 / (abs(s1) + g.delta1) + g.k1 * s1
+    return v, omega
+
+
+def clamp(v: float, omega: float, limits: CommandLimits, vehicle: Vehicle, slip: Slip) -> Command:
+    """Clamp a command to the limits and convert it to wheel speeds with ``slip``.
+
+    Forward only (0 <= v <= max step), |omega| <= max turn; when a wheel would exceed its limit
+    both v and omega are scaled down together, keeping the curvature.
+    """
+    v_c = min(max(v, 0.0), limits.max_step_m)
+    w_c = min(max(omega, -limits.max_turn_rad_per_step), limits.max_turn_rad_per_step)
+    wl, wr = (float(w) for w in inverse_kinematics(v_c, w_c, vehicle, slip))
+    peak = max(abs(wl), abs(wr))
+    if peak > limits.max_wheel_rad_per_step:
+        scale = limits.max_wheel_rad_per_step / peak
+        v_c, w_c, wl, wr = v_c * scale, w_c * scale, wl * scale, wr * scale
+    saturated = not (
+        math.isclose(v_c, v, abs_tol=1e-12) and math.isclose(w_c, omega, abs_tol=1e-12)
+    )
+    return Command(v_c, w_c, wl, wr, saturated)
+
+
+def track(
+    pose: ArrayLike,
+    reference: ArrayLike,
+    v_r: float,
+    omega_r: float,
+    vr_dot: float,
+    gains: ControllerGains,
+    limits: CommandLimits,
+    vehicle: Vehicle,
+    slip: Slip,
+) -> Command:
+    """The command for one step from the (estimated) pose and the step's reference."""
+    v, omega = sliding_mode(pose_error(pose, reference), v_r, omega_r, vr_dot, gains)
+    return clamp(v, omega, limits, vehicle, slip)
