@@ -23,22 +23,22 @@ objective IPOPT reports.
 
 from __future__ import annotations
 
+import argparse
+import contextlib
+import math
+import os
+import platform
+import sys
 import time
+from pathlib import Path
+
+import numpy as np
 
 _T_PROCESS = time.perf_counter()
-
-import argparse  # noqa: E402
-import math  # noqa: E402
-import os  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
 
 N_STEPS = 15
 """Step limit of every benchmarked request (the default Limits.max_steps)."""
@@ -52,9 +52,7 @@ def table(headers: list[str], rows: list[list[object]], title: str | None = None
     """A plain-text table, columns aligned (numbers right, text left)."""
     cells = [[str(h) for h in headers]] + [[_fmt(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
-    numeric = [
-        all(_is_num(r[i]) for r in rows) if rows else False for i in range(len(headers))
-    ]
+    numeric = [all(_is_num(r[i]) for r in rows) if rows else False for i in range(len(headers))]
 
     def line(r: list[str]) -> str:
         out = []
@@ -191,9 +189,14 @@ class NumpyCorrectionNLP:
             area += float(np.sum(v * (sp(cd - hw) + sp(-cd - hw)) * (1.0 - inside0)))
         om_prev = np.concatenate([om[:1], om[:-1]])
         v_prev = np.concatenate([v[:1], v[:-1]])
-        smooth = self.w_smooth * (
-            np.sum(((om - om_prev) / math.radians(3.0)) ** 2) + np.sum(((v - v_prev) / 0.8) ** 2)
-        ) / max(n, 1)
+        smooth = (
+            self.w_smooth
+            * (
+                np.sum(((om - om_prev) / math.radians(3.0)) ** 2)
+                + np.sum(((v - v_prev) / 0.8) ** 2)
+            )
+            / max(n, 1)
+        )
         return area + float(smooth)
 
     # --- constraints (scipy convention: ineq(x) >= 0, eq(x) == 0) ------------------------------
@@ -232,7 +235,11 @@ class NumpyCorrectionNLP:
 
     def scipy_bounds(self) -> list[tuple[float, float]]:
         b = self.b
-        return [(b.v_min, b.v_max)] * self.n + [(-b.turn_max, b.turn_max)] * self.n
+        # the last transition turn leaves room to straighten out within the turn-change limit
+        # (docs/model.md, "The planning problem"): |omega_{n-1}| <= turn_change_max - heading_tol
+        last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
+        turns = [(-b.turn_max, b.turn_max)] * (self.n - 1) + [(-last, last)]
+        return [(b.v_min, b.v_max)] * self.n + turns
 
     def max_violation(self, x: np.ndarray) -> float:
         """Largest violation of any bound or constraint [native units]."""
@@ -276,6 +283,37 @@ class NumpyCorrectionNLP:
         }
 
 
+def casadi_check(
+    nlp: object, params: np.ndarray, bounds: object, v: np.ndarray, om: np.ndarray
+) -> tuple[float, float]:
+    """Cross-check of the peer against the compiled CasADi NLP (its private oracle and bounds):
+    (largest violation of the CasADi NLP's bounds and constraints at the rolled-out controls,
+    largest difference between the peer's and the CasADi NLP's bounds on v and omega)."""
+    n = v.size
+    s, d, th = 0.0, float(params[0]), float(params[1])
+    S, D, T = np.zeros(n), np.zeros(n), np.zeros(n)
+    for k in range(n):
+        chord = v[k] * float(np.sinc(om[k] / 2.0 / np.pi))
+        mid = th + om[k] / 2.0
+        s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + om[k]
+        S[k], D[k], T[k] = s, d, th
+    x = np.concatenate([v, om, S, D, T])
+    lbx, ubx, lbg, ubg = nlp._bounds(bounds)
+    x = np.concatenate([x, np.zeros(lbx.size - x.size)])
+    _f, g = nlp._solver.oracle()(x, params)
+    g = np.asarray(g).ravel()
+    viol = max(
+        float(np.max(lbx - x)),
+        float(np.max(x - ubx)),
+        float(np.max(lbg - g)),
+        float(np.max(g - ubg)),
+        0.0,
+    )
+    peer_b = np.array(NumpyCorrectionNLP(n, params, bounds).scipy_bounds())
+    bdiff = float(np.max(np.abs(np.r_[peer_b[:, 0] - lbx[: 2 * n], peer_b[:, 1] - ubx[: 2 * n]])))
+    return viol, bdiff
+
+
 # ------------------------------------------------------------------------------------------------
 # the benchmark
 
@@ -297,16 +335,14 @@ def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.nd
     return _fit(gv, n, request.limits.max_step_m), _fit(sign * gw, n, 0.0)
 
 
-def main() -> int:  # noqa: C901, PLR0915 - a linear script
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
     ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     ap.add_argument(
         "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
     )
-    ap.add_argument(
-        "--infeasible", type=int, default=20, help="infeasible requests (default 20)"
-    )
+    ap.add_argument("--infeasible", type=int, default=20, help="infeasible requests (default 20)")
     args = ap.parse_args()
     load_start = os.getloadavg()
 
@@ -326,7 +362,7 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     t0 = time.perf_counter()
     import shapely
 
-    from planner import assemble, geometry, planning
+    from planner import assemble, planning
     from planner.baselines import BASELINES
     from planner.errors import PlanInfeasible, SolverFailed
     from planner.problem import Requirements
@@ -385,10 +421,8 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     # first plan after the build (IPOPT's first call, numpy/shapely first use), then warm the
     # "fewer steps" solvers plan() also uses when the best plan cuts nothing (see notes)
     t0 = time.perf_counter()
-    try:
+    with contextlib.suppress(PlanInfeasible, SolverFailed):
         planning.plan(request_in_road_frame(0.0, 1.2, 5.0))
-    except (PlanInfeasible, SolverFailed):
-        pass
     t_first_plan = time.perf_counter() - t0
     n_few = max(1, math.ceil(planning.PlannerOptions().fewer_steps_fraction * N_STEPS))
     t0 = time.perf_counter()
@@ -402,6 +436,8 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     inplan_score_ms: list[float] = []
     score_ms: list[float] = []  # standalone geometry.score on the returned plan's controls
     n_cands: list[int] = []
+    first_ms: list[float] = []  # the first candidate alone: main NLP, N steps, arc guess
+    few_taken = few_won = 0
     outcomes = {"ok": 0, "PlanInfeasible": 0, "SolverFailed": 0, "other error": 0}
     plans: list[object | None] = []
     fail_notes: list[str] = []
@@ -420,7 +456,7 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
             plans.append(None)
             fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: SolverFailed ({e.status})")
             continue
-        except Exception as e:  # noqa: BLE001 - counted and reported
+        except Exception as e:
             outcomes["other error"] += 1
             plans.append(None)
             fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: {type(e).__name__}: {e}")
@@ -432,6 +468,10 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
         inplan_score_ms.append(score_clock["t"] * 1e3)
         lat_ex_ms.append(dt - score_clock["t"] * 1e3)
         nlp_ms.append(sum(c.solve_time_ms for c in p.solver.candidates))
+        first_ms.append(p.solver.candidates[0].solve_time_ms)
+        if len(p.solver.candidates) > 1:
+            few_taken += 1
+            few_won += p.metrics.transition_steps < N_STEPS
         n_cands.append(len(p.solver.candidates))
         t0 = time.perf_counter()
         _score(p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway)
@@ -448,6 +488,7 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
                 lat_row("plan() total (its exact scoring included)", lat_ms),
                 lat_row("plan() minus its internal exact scoring", lat_ex_ms),
                 lat_row("  of which NLP solves (sum of candidates)", nlp_ms),
+                lat_row("    first candidate alone (main, N = 15)", first_ms),
                 lat_row("  exact scoring inside plan() (all candidates)", inplan_score_ms),
                 lat_row("geometry.score on the returned plan's controls", score_ms),
             ],
@@ -462,6 +503,10 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
         "outcomes: "
         + ", ".join(f"{k} {v}" for k, v in outcomes.items())
         + f"; NLP candidates per ok plan: {cand_hist}"
+    )
+    print(
+        f"fewer-steps path ({n_few} steps: elastic check + main solve) taken on {few_taken} of "
+        f"{outcomes['ok']} plans; a plan with fewer than {N_STEPS} steps chosen on {few_won}"
     )
     print(
         f"first plan() after the build: {t_first_plan * 1e3:.0f} ms; building the "
@@ -481,12 +526,13 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     for _ in range(args.infeasible):
         side = float(rng.choice([-1.0, 1.0]))
         inf_starts.append(
-            (float(rng.uniform(-5, 5)), side * float(rng.uniform(0.6, 1.0)),
-             side * float(rng.uniform(0.0, 12.0)))
+            (
+                float(rng.uniform(-5, 5)),
+                side * float(rng.uniform(0.6, 1.0)),
+                side * float(rng.uniform(0.0, 12.0)),
+            )
         )
-    inf_requests = [
-        request_in_road_frame(s, d, h, requirements=no_cross) for s, d, h in inf_starts
-    ]
+    inf_requests = [request_in_road_frame(s, d, h, requirements=no_cross) for s, d, h in inf_starts]
 
     # per-solve log of what plan() does on an infeasible request (wrapped for the breakdown)
     solve_log: list[tuple[int, str, str, float]] = []
@@ -512,7 +558,7 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
                 kinds["PlanInfeasible"] += 1
             except SolverFailed:
                 kinds["SolverFailed"] += 1
-            except Exception:  # noqa: BLE001
+            except Exception:
                 kinds["other"] += 1
             times.append((time.perf_counter() - t0) * 1e3)
             logs.append(list(solve_log))
@@ -532,15 +578,40 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     cb, wb = breakdown(cold_logs), breakdown(warm_logs)
     print(
         table(
-            ["pass", "p50 [ms]", "p95 [ms]", "max [ms]", "PlanInfeasible", "other outcome",
-             "main-15 solve p50/max [ms]", "elastic solves p50 [ms]", "NLP solves p50"],
             [
-                ["cold (first time each)", pct(cold, 50), pct(cold, 95), max(cold),
-                 f"{cold_kinds['PlanInfeasible']}/{len(cold)}",
-                 _kinds(cold_kinds), f"{cb[0]:.0f}/{cb[1]:.0f}", cb[2], cb[3]],
-                ["warm (second time)", pct(warm, 50), pct(warm, 95), max(warm),
-                 f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
-                 _kinds(warm_kinds), f"{wb[0]:.0f}/{wb[1]:.0f}", wb[2], wb[3]],
+                "pass",
+                "p50 [ms]",
+                "p95 [ms]",
+                "max [ms]",
+                "PlanInfeasible",
+                "other outcome",
+                "main-15 solve p50/max [ms]",
+                "elastic solves p50 [ms]",
+                "NLP solves p50",
+            ],
+            [
+                [
+                    "cold (first time each)",
+                    pct(cold, 50),
+                    pct(cold, 95),
+                    max(cold),
+                    f"{cold_kinds['PlanInfeasible']}/{len(cold)}",
+                    _kinds(cold_kinds),
+                    f"{cb[0]:.0f}/{cb[1]:.0f}",
+                    cb[2],
+                    cb[3],
+                ],
+                [
+                    "warm (second time)",
+                    pct(warm, 50),
+                    pct(warm, 95),
+                    max(warm),
+                    f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
+                    _kinds(warm_kinds),
+                    f"{wb[0]:.0f}/{wb[1]:.0f}",
+                    wb[2],
+                    wb[3],
+                ],
             ],
             title=(
                 f"3. Infeasible requests: {len(inf_requests)} starts, head_may_cross_centre_line"
@@ -558,6 +629,9 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
             if n == N_STEPS and var == "main":
                 statuses[st] = statuses.get(st, 0) + 1
     print(f"status of the first (main, {N_STEPS}-step) solve on these requests: {statuses}")
+    if warm_logs:
+        seq = ", ".join(f"{var} {n} {t:.0f} ms" for n, var, _st, t in warm_logs[0])
+        print(f"warm NLP solves of the first request, in order: {seq}")
     print()
 
     # ---- 4. SLSQP peer --------------------------------------------------------------------------
@@ -566,6 +640,8 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     better_or_equal = 0
     peer_ok = 0
     check_err = 0.0
+    max_bdiff = 0.0
+    max_viol_in_cas = 0.0
     nlp15 = cnlp.get_nlp(N_STEPS)
     peer_idx = [i for i, p in enumerate(plans) if p is not None][: args.peer_starts]
     for i in peer_idx:
@@ -577,14 +653,24 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
             t0 = time.perf_counter()
             res = nlp15.solve(frame.params, frame.bounds, gv, gw)
             cas_times.append(time.perf_counter() - t0)
-        t_cas = float(np.median(cas_times))
+        t_cas = min(cas_times)
         peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
         x_cas = np.concatenate([res.v, res.omega])
         f_cas = peer.objective(x_cas)  # CasADi's controls, scored by the numpy objective
         check_err = max(check_err, abs(f_cas - res.objective))
         viol_cas = peer.max_violation(x_cas)
         out = peer.solve(gv, gw)
+        again = peer.solve(gv, gw)  # best of 2: the machine is shared, noise only adds time
+        out["time_s"] = min(out["time_s"], again["time_s"])
         f_peer = float(out["objective"])
+        try:  # the peer's point against the compiled CasADi NLP itself
+            viol_in_cas, bdiff = casadi_check(
+                nlp15, frame.params, frame.bounds, out["x"][:N_STEPS], out["x"][N_STEPS:]
+            )
+        except Exception:
+            viol_in_cas, bdiff = math.nan, math.nan
+        max_bdiff = max(max_bdiff, bdiff) if not math.isnan(bdiff) else max_bdiff
+        max_viol_in_cas = max(max_viol_in_cas, viol_in_cas)
         tol = 1e-6 * max(1.0, abs(f_peer))
         feasible_peer = out["violation"] <= 1e-6
         ok_obj = f_cas <= f_peer + tol or not feasible_peer
@@ -594,14 +680,37 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
         ratios.append(ratio)
         s, d, h = starts[i]
         peer_rows.append(
-            [f"{d:+.2f} m {h:+.1f} deg", t_cas * 1e3, out["time_s"] * 1e3, ratio, f_cas, f_peer,
-             f_peer - f_cas, f"{out['violation']:.1e}", f"{viol_cas:.1e}",
-             "yes" if out["success"] else f"no ({out['message'][:28]})", out["nit"], out["evals"]]
+            [
+                f"{d:+.2f} m {h:+.1f} deg",
+                t_cas * 1e3,
+                out["time_s"] * 1e3,
+                ratio,
+                f"{f_cas:.6g}",
+                f"{f_peer:.6g}",
+                f"{f_peer - f_cas:+.1e}",
+                f"{out['violation']:.1e}",
+                f"{viol_cas:.1e}",
+                "yes" if out["success"] else f"no ({out['message'][:28]})",
+                out["nit"],
+                out["evals"],
+            ]
         )
     print(
         table(
-            ["start (d, heading)", "CasADi [ms]", "SLSQP [ms]", "ratio", "f CasADi", "f SLSQP",
-             "f diff", "SLSQP viol", "CasADi viol", "SLSQP converged", "nit", "f evals"],
+            [
+                "start (d, heading)",
+                "CasADi [ms]",
+                "SLSQP [ms]",
+                "ratio",
+                "f CasADi",
+                "f SLSQP",
+                "f SLSQP-CasADi",
+                "SLSQP viol",
+                "CasADi viol",
+                "SLSQP converged",
+                "nit",
+                "f evals",
+            ],
             peer_rows,
             title=(
                 f"4. SLSQP peer (numpy, single shooting, finite differences) vs the cached "
@@ -611,17 +720,20 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     )
     print(
         f"numpy objective at the CasADi solution vs IPOPT's reported objective: max |diff| = "
-        f"{check_err:.1e} (the peer poses the same problem)"
+        f"{check_err:.1e}; SLSQP points checked in the compiled CasADi NLP: largest violation "
+        f"{max_viol_in_cas:.1e}; v/omega bounds differ by at most {max_bdiff:.1e} "
+        "(the peer poses the same problem)"
     )
     print(
         "f = surrogate area + smoothness (lower is better); 'viol' = largest bound/constraint "
-        "violation of the returned point; CasADi time = median of 3 solves"
+        "violation of the returned point; wall time: CasADi best of 3 solves, SLSQP best of 2"
     )
     print()
 
     # ---- 5. derived area vs baselines --------------------------------------------------------
     base_rows = []
     base_ratio: dict[str, float] = {}
+    base_sum_ratio: dict[str, float] = {}
     for name, fn in BASELINES.items():
         rs: list[float] = []
         n_considered = n_opt_better = n_opt_worse = n_zero_opt = 0
@@ -647,16 +759,37 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
             n_opt_better += a_o < a_b - 1e-9
             n_opt_worse += a_o > a_b + 1e-9
         base_ratio[name] = median(rs)
+        sum_ratio = sum(areas_b) / sum(areas_o) if sum(areas_o) > 0 else math.inf
+        base_sum_ratio[name] = sum_ratio
         base_rows.append(
-            [name, n_considered, median(areas_b), median(areas_o), median(rs), n_zero_opt,
-             n_opt_better, n_opt_worse, steps_over]
+            [
+                name,
+                n_considered,
+                median(areas_b),
+                median(areas_o),
+                median(rs),
+                sum_ratio,
+                n_zero_opt,
+                n_opt_better,
+                n_opt_worse,
+                steps_over,
+            ]
         )
     n_plans = sum(p is not None for p in plans)
     print(
         table(
-            ["baseline", "starts used", "median base [m^2]", "median optimal [m^2]",
-             "median ratio base/opt", "opt = 0", "opt smaller", "opt larger",
-             f"base > {N_STEPS} steps"],
+            [
+                "baseline",
+                "starts used",
+                "median base [m^2]",
+                "median optimal [m^2]",
+                "median ratio base/opt",
+                "sum base / sum opt",
+                "opt = 0",
+                "opt smaller",
+                "opt larger",
+                f"base > {N_STEPS} steps",
+            ],
             base_rows,
             title=(
                 f"5. Derived area, optimised plan vs baselines ({n_plans} starts with a plan; "
@@ -679,41 +812,108 @@ def main() -> int:  # noqa: C901, PLR0915 - a linear script
     inf_max = max(warm) if warm else math.nan
     rows = [
         ["build main get_nlp(15) [s]", f"{t_build_main:.2f}", "<= 1", verdict(t_build_main <= 1)],
-        ["build elastic get_nlp(15) [s]", f"{t_build_elastic:.2f}", "<= 1",
-         verdict(t_build_elastic <= 1)],
-        ["plan p50, excl. exact scoring [ms]", f"{pct(lat_ex_ms, 50):.1f}", "<= 15",
-         verdict(pct(lat_ex_ms, 50) <= 15)],
-        ["plan p95, excl. exact scoring [ms]", f"{pct(lat_ex_ms, 95):.1f}", "<= 40",
-         verdict(pct(lat_ex_ms, 95) <= 40)],
-        ["plan p95, exact scoring incl. (plan() total) [ms]", f"{pct(lat_ms, 95):.1f}", "<= 70",
-         verdict(pct(lat_ms, 95) <= 70)],
+        [
+            "build elastic get_nlp(15) [s]",
+            f"{t_build_elastic:.2f}",
+            "<= 1",
+            verdict(t_build_elastic <= 1),
+        ],
+        [
+            "plan p50, excl. exact scoring [ms]",
+            f"{pct(lat_ex_ms, 50):.1f}",
+            "<= 15",
+            verdict(pct(lat_ex_ms, 50) <= 15),
+        ],
+        [
+            "plan p95, excl. exact scoring [ms]",
+            f"{pct(lat_ex_ms, 95):.1f}",
+            "<= 40",
+            verdict(pct(lat_ex_ms, 95) <= 40),
+        ],
+        [
+            "plan p95, exact scoring incl. (plan() total) [ms]",
+            f"{pct(lat_ms, 95):.1f}",
+            "<= 70",
+            verdict(pct(lat_ms, 95) <= 70),
+        ],
         ["plan p50, plan() total [ms] (info)", f"{pct(lat_ms, 50):.1f}", "-", "-"],
-        ["exact scoring alone p50 / p95 [ms] (info)",
-         f"{pct(score_ms, 50):.1f} / {pct(score_ms, 95):.1f}", "-", "-"],
-        ["random starts without a plan", f"{args.starts - outcomes['ok']}/{args.starts}",
-         "reported", f"{outcomes['PlanInfeasible']} infeasible, {outcomes['SolverFailed']} failed"],
-        ["infeasible answered, warm max [ms]", f"{inf_max:.0f}", "<= 150",
-         verdict(inf_max <= 150 and warm_kinds["PlanInfeasible"] == len(warm))],
-        ["infeasible answered, warm p50 / p95 [ms]",
-         f"{pct(warm, 50):.0f} / {pct(warm, 95):.0f}", "<= 150",
-         verdict(pct(warm, 95) <= 150)],
-        ["infeasible answered, cold p50 / p95 / max [ms]",
-         f"{pct(cold, 50):.0f} / {pct(cold, 95):.0f} / {max(cold):.0f}", "<= 150",
-         verdict(max(cold) <= 150)],
-        ["PlanInfeasible raised (cold, warm)",
-         f"{cold_kinds['PlanInfeasible']}/{len(cold)}, {warm_kinds['PlanInfeasible']}/{len(warm)}",
-         "all", verdict(cold_kinds["PlanInfeasible"] == len(cold)
-                        and warm_kinds["PlanInfeasible"] == len(warm))],
-        ["SLSQP / CasADi wall time, median (min) [x]",
-         f"{ratio_med:.1f} ({min(ratios) if ratios else math.nan:.1f})", ">= 30",
-         verdict(ratio_med >= 30)],
-        ["CasADi objective equal or better", f"{better_or_equal}/{n_peer}", f"{n_peer}/{n_peer}",
-         verdict(better_or_equal == n_peer)],
+        [
+            "one N = 15 NLP solve p50 / p95 [ms] (info)",
+            f"{pct(first_ms, 50):.1f} / {pct(first_ms, 95):.1f}",
+            "-",
+            "-",
+        ],
+        [
+            "exact scoring alone p50 / p95 [ms] (info)",
+            f"{pct(score_ms, 50):.1f} / {pct(score_ms, 95):.1f}",
+            "-",
+            "-",
+        ],
+        [
+            "random starts without a plan",
+            f"{args.starts - outcomes['ok']}/{args.starts}",
+            "reported",
+            f"{outcomes['PlanInfeasible']} infeasible, {outcomes['SolverFailed']} failed",
+        ],
+        [
+            "infeasible answered, warm max [ms]",
+            f"{inf_max:.0f}",
+            "<= 150",
+            verdict(inf_max <= 150 and warm_kinds["PlanInfeasible"] == len(warm)),
+        ],
+        [
+            "infeasible answered, warm p50 / p95 [ms]",
+            f"{pct(warm, 50):.0f} / {pct(warm, 95):.0f}",
+            "<= 150",
+            verdict(pct(warm, 95) <= 150),
+        ],
+        [
+            "infeasible answered, cold p50 / p95 / max [ms]",
+            f"{pct(cold, 50):.0f} / {pct(cold, 95):.0f} / {max(cold):.0f}",
+            "<= 150",
+            verdict(max(cold) <= 150),
+        ],
+        [
+            "PlanInfeasible raised (cold, warm)",
+            f"{cold_kinds['PlanInfeasible']}/{len(cold)}, "
+            f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
+            "all",
+            verdict(
+                cold_kinds["PlanInfeasible"] == len(cold)
+                and warm_kinds["PlanInfeasible"] == len(warm)
+            ),
+        ],
+        [
+            "SLSQP / CasADi wall time, median (min) [x]",
+            f"{ratio_med:.1f} ({min(ratios) if ratios else math.nan:.1f})",
+            ">= 30",
+            verdict(ratio_med >= 30),
+        ],
+        [
+            "CasADi objective equal or better",
+            f"{better_or_equal}/{n_peer}",
+            f"{n_peer}/{n_peer}",
+            verdict(better_or_equal == n_peer),
+        ],
         ["SLSQP converged", f"{peer_ok}/{n_peer}", "(info)", "-"],
-        ["arc / optimal derived area, median", f"{base_ratio.get('arc', math.nan):.2f}", ">= 2",
-         verdict(base_ratio.get("arc", 0.0) >= 2)],
-        ["pure_pursuit / optimal derived area, median",
-         f"{base_ratio.get('pure_pursuit', math.nan):.2f}", "(info)", "-"],
+        [
+            "arc / optimal derived area, median",
+            f"{base_ratio.get('arc', math.nan):.2f}",
+            ">= 2",
+            verdict(base_ratio.get("arc", 0.0) >= 2),
+        ],
+        [
+            "arc / optimal derived area, sum over those starts (info)",
+            f"{base_sum_ratio.get('arc', math.nan):.2f}",
+            "-",
+            "-",
+        ],
+        [
+            "pure_pursuit / optimal derived area, median",
+            f"{base_ratio.get('pure_pursuit', math.nan):.2f}",
+            "(info)",
+            "-",
+        ],
     ]
     print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
     load_end = os.getloadavg()

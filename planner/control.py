@@ -6,7 +6,7 @@ step; the reference then moves by its own ``(v_r, omega_r)`` over the step, so a
 removes the fraction ``k`` of an error per step without overshoot (docs/tracking.md).
 
     xe = cos(th)(xr - x) + sin(th)(yr - y),  ye = -sin(th)(xr - x) + cos(th)(yr - y)
-    te = wrap(thr - th),  s1 = xe,  s2 = te + arctan(vr ye)
+    te = wrap(thr - th),  s1 = xe,  s2 = te + alpha,  alpha = arctan(c vr ye)  (c = 1: the paper)
     omega = (omega_r + dA/dvr vr' + dA/dye vr sin(te) + eps2 s2/(|s2|+delta2) + k2 s2)
             / (1 + dA/dye xe)
     v     = omega ye + vr cos(te) + eps1 s1/(|s1|+delta1) + k1 s1
@@ -44,6 +44,8 @@ class ControllerGains:
     """Boundary layer of the saturated sign on s1 [m]."""
     delta2: float = 0.01
     """Boundary layer of the saturated sign on s2 [rad]."""
+    k_lateral: float = 1.0
+    """Lateral gain c in alpha = arctan(c vr ye) [1/m]; 1 is the paper's law."""
 
     def __post_init__(self) -> None:
         in_range("controller.k1", self.k1, 0.0, 1.0, hi_open=True)
@@ -52,6 +54,7 @@ class ControllerGains:
         in_range("controller.eps2", self.eps2, 0.0, 0.1)
         in_range("controller.delta1", self.delta1, 1e-6, 10.0)
         in_range("controller.delta2", self.delta2, 1e-6, 1.0)
+        in_range("controller.k_lateral", self.k_lateral, 0.0, 100.0)
 
 
 @dataclass(frozen=True)
@@ -94,9 +97,10 @@ def sliding_mode(
     """The unclamped control law: ``(v [m/step], omega [rad/step])`` (omega first, as derived)."""
     xe, ye, te = (float(e) for e in np.asarray(error, dtype=float))
     g = gains
-    q = 1.0 + (v_r * ye) ** 2
-    da_dye, da_dvr = v_r / q, ye / q
-    s1, s2 = xe, te + math.atan(v_r * ye)
+    c = g.k_lateral
+    q = 1.0 + (c * v_r * ye) ** 2
+    da_dye, da_dvr = c * v_r / q, c * ye / q  # alpha = arctan(c vr ye)
+    s1, s2 = xe, te + math.atan(c * v_r * ye)
     omega = (
         omega_r
         + da_dvr * vr_dot

@@ -11,19 +11,39 @@ hull: under rotation that hull covers ground the body never touches.
 
 from __future__ import annotations
 
+from typing import TypeAlias
+
 import numpy as np
 import shapely
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from planner.errors import InvalidParameter
 from planner.plan import AreaMetrics
 from planner.roadway import Roadway
 from planner.vehicle import CORNERS, FloatArray, Vehicle, body_points, subposes
 
-Region = shapely.Polygon | shapely.MultiPolygon
+Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
+"""What ``swept_region`` returns (mine frame)."""
 
-DEFAULT_SAMPLES_PER_STEP = 4
-"""Sub-poses per step.  TODO measured below."""
+# Sub-poses per step, measured: swept and derived area of 15 steps of 0.8 m from the worked
+# example (0.8, 0, 95 deg), against 200 sub-poses per step (error falls as 1/m^2; footprints alone,
+# without the quads, are first order: -1.80 % at m = 2, -0.19 % at m = 20):
+#   m   swept, left/right turns  derived, +3 deg/step  -3 deg/step  S (-3 x7, 0, +3 x7)
+#   1   -0.143 %                  -0.140 %             -0.290 %     -0.728 %  (swept -0.127 %)
+#   2   -0.035 %                  -0.035 %             -0.071 %     -0.184 %  (swept -0.032 %)
+#   3   -0.016 %                  -0.016 %             -0.031 %     -0.082 %
+#   4   -0.009 %                  -0.009 %             -0.018 %     -0.046 %
+#   8   -0.002 %                  -0.002 %             -0.005 %     -0.011 %
+# m = 2 is the smallest count whose swept area is within 0.1 %. A derived area much smaller than
+# the swept one has a larger relative error (the absolute error is the same, ~0.01-0.03 m^2).
+# Time of `score`, 20 steps of 0.8 m (2-core container, min / median of 50): m = 2: +3 deg/step
+# 3.5 / 4.5 ms, S-curve 3.4 / 7.6 ms, straight 2.8 / 3.0 ms; m = 4: 6.4 / 6.6 ms (+3 deg/step).
+DEFAULT_SAMPLES_PER_STEP = 2
+"""Sub-poses per step of the swept-region union (measured above)."""
+
+_INSIDE_TOL_M = 1e-9
+"""Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out
+of its footprint by at most this much, so the region loses at most this times its perimeter."""
 
 _BAND_MARGIN_M = 1.0
 """How far the corridor and the half-plane bands reach beyond the region's extent [m]."""
@@ -40,7 +60,7 @@ def _corner_array(poses: FloatArray, vehicle: Vehicle) -> FloatArray:
     return np.stack([points[name] for name in CORNERS], axis=-2)
 
 
-def footprints(poses: ArrayLike, vehicle: Vehicle) -> np.ndarray:
+def footprints(poses: ArrayLike, vehicle: Vehicle) -> NDArray[np.object_]:
     """The body rectangle at every pose.
 
     Parameters
@@ -65,7 +85,8 @@ def footprints(poses: ArrayLike, vehicle: Vehicle) -> np.ndarray:
     p = np.asarray(poses, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InvalidParameter("poses", f"must have shape (K, 3), got {p.shape}")
-    return shapely.polygons(_closed_rings(_corner_array(p, vehicle)))
+    rings: NDArray[np.object_] = shapely.polygons(_closed_rings(_corner_array(p, vehicle)))
+    return rings
 
 
 def _controls(v: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -78,6 +99,20 @@ def _controls(v: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if not (np.all(np.isfinite(v_arr)) and np.all(np.isfinite(w_arr))):
         raise InvalidParameter("controls", "v and omega must be finite")
     return v_arr, w_arr
+
+
+def _inside(points: FloatArray, poses: FloatArray, vehicle: Vehicle) -> NDArray[np.bool_]:
+    """Whether ``points[..., :]`` (..., 2) lie in the footprint at ``poses`` (..., 3), closed."""
+    rel = points - poses[..., :2]
+    cos, sin = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    along = rel[..., 0] * cos + rel[..., 1] * sin
+    lateral = rel[..., 1] * cos - rel[..., 0] * sin
+    tol = _INSIDE_TOL_M
+    return (
+        (along <= vehicle.reference_from_front_m + tol)
+        & (along >= -vehicle.rear_from_reference_m - tol)
+        & (np.abs(lateral) <= vehicle.width_m / 2.0 + tol)
+    )
 
 
 def swept_region(
@@ -99,12 +134,12 @@ def swept_region(
         Heading change of each step [rad/step], left turn positive.
     vehicle : Vehicle
     samples_per_step : int
-        Sub-poses per step (at equal fractions of the arc, the step's end included).
+        Sub-poses per step, at equal fractions of each arc (the step's end included).
 
     Returns
     -------
     shapely.Polygon or shapely.MultiPolygon
-        The swept region (mine frame, metres).
+        The swept region (mine frame) [m].
 
     Examples
     --------
@@ -115,27 +150,41 @@ def swept_region(
     33.6
     """
     v_arr, w_arr = _controls(v, omega)
-    if isinstance(samples_per_step, bool) or not isinstance(samples_per_step, int | np.integer):
-        raise InvalidParameter("samples_per_step", f"must be an integer, got {samples_per_step!r}")
+    if (
+        isinstance(samples_per_step, bool)
+        or not isinstance(samples_per_step, int | np.integer)
+        or samples_per_step < 1
+    ):
+        raise InvalidParameter(
+            "samples_per_step", f"must be an integer >= 1, got {samples_per_step!r}"
+        )
     start = np.asarray(start_pose, dtype=float)
-    if start.shape != (3,):
-        raise InvalidParameter("start_pose", f"must have shape (3,), got {start.shape}")
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise InvalidParameter("start_pose", f"must be 3 finite numbers, got {start!r}")
     if v_arr.size == 0:
-        return footprints(start[None, :], vehicle)[0]  # type: ignore[no-any-return]
+        region: Region = footprints(start[None, :], vehicle)[0]
+        return region
 
     poses = subposes(start, v_arr, w_arr, int(samples_per_step))  # (K, 3)
     points = body_points(poses, vehicle)
     corners = np.stack([points[name] for name in CORNERS], axis=0)  # (4, K, 2)
     ref = np.broadcast_to(points["reference"], corners.shape)  # (4, K, 2)
-    # ring c_j -> c_{j+1} -> P_{j+1} -> P_j, shape (4, K-1, 4, 2)
-    quad_rings = np.stack([corners[:, :-1], corners[:, 1:], ref[:, 1:], ref[:, :-1]], axis=-2)
-    quads = shapely.polygons(_closed_rings(quad_rings.reshape(-1, 4, 2)))
-    # A quad is a bow-tie where the corner's segment to P crosses its next position (the
-    # instantaneous centre of rotation lies beside that segment); keep both lobes, drop collapses.
-    bad = ~shapely.is_valid(quads)
+    c0, c1, p0, p1 = corners[:, :-1], corners[:, 1:], ref[:, :-1], ref[:, 1:]  # (4, K-1, 2)
+    # A quad whose four vertices lie in one of its two footprints lies in it (both are convex), so
+    # it adds nothing: dropping those halves the union's cost and leaves the region unchanged.
+    redundant = (_inside(c1, poses[:-1], vehicle) & _inside(p1, poses[:-1], vehicle)) | (
+        _inside(c0, poses[1:], vehicle) & _inside(p0, poses[1:], vehicle)
+    )
+    quads = shapely.polygons(_closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
+    # A bow-tie (the corner's segment to P crosses its next position, or the corner crosses P's
+    # path) keeps both lobes; a collapsed quad has no area and is dropped.
+    bad = ~redundant & ~shapely.is_valid(quads)
     quads[bad] = shapely.make_valid(quads[bad], method="structure", keep_collapsed=False)
-    parts = np.concatenate([shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2))), quads])
-    return shapely.union_all(parts)  # type: ignore[no-any-return]
+    # One strip per corner first: its quads share edges exactly, which GEOS unions fast.
+    strips = [shapely.union_all(quads[i][~redundant[i]]) for i in range(len(CORNERS))]
+    body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
+    swept: Region = shapely.union_all(np.concatenate([body, strips]))
+    return swept
 
 
 def _band(roadway: Roadway, s_lo: float, s_hi: float, d_lo: float, d_hi: float) -> shapely.Polygon:

@@ -1,0 +1,296 @@
+"""Closed-loop simulation: a plan tracked by the controller and filter against a simulated machine.
+
+The run: plan from the request's start; the true machine starts ``start_offset`` away from it (the
+paper's figure 6 has the controller remove an initial error); every step the plant's UWB pose goes
+to the tracker, whose command drives the plant by the slipping tracks. Metrics follow the tracking
+issue's definitions (docs/tracking.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from planner.control import ControllerGains
+from planner.geometry import score
+from planner.plan import Plan
+from planner.plant import CLEAN, NoiseModel, Plant
+from planner.problem import Limits, PlanRequest, Pose, Requirements
+from planner.roadway import wrap_angle
+from planner.tracking import (
+    FilterConfig,
+    ReplanPolicy,
+    StepPolicy,
+    TrackerConfig,
+    TrackerOutput,
+    reference_error,
+    start,
+    step,
+)
+from planner.vehicle import FloatArray, Slip, forward_kinematics
+
+RESIDUAL_WINDOW = 5
+"""Residuals are means over the last this-many steps of a run."""
+
+
+@dataclass(frozen=True)
+class ConvergenceBand:
+    """The band in which the 5-step moving mean of |true tracking errors| must stay."""
+
+    lateral_m: float = 0.05
+    heading_rad: float = math.radians(0.5)
+
+
+CLEAN_BAND = ConvergenceBand()
+NOISY_BAND = ConvergenceBand(0.15, math.radians(4.0))
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """One closed-loop run."""
+
+    request: PlanRequest
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    replan: ReplanPolicy = field(default_factory=ReplanPolicy)
+    step_policy: StepPolicy = field(default_factory=StepPolicy)
+    steps: int = 30
+    """Length of the run [steps]."""
+    start_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """True start minus planned start: (lateral [m] left of the start heading, along [m],
+    heading [rad])."""
+    band: ConvergenceBand = CLEAN_BAND
+    oracle: bool = False
+    """Control from the true pose and the true mean slip (the floor any estimator can reach)."""
+    slip_known: bool = False
+    """Tell the tracker the true mean slip (the reference run of the slip-bias scenario)."""
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SimulationStep:
+    """One simulated step."""
+
+    k: int
+    true_pose: FloatArray
+    measured_pose: FloatArray
+    estimate: FloatArray
+    reference: FloatArray
+    true_error: FloatArray
+    """True pose against the reference: (along [m], lateral [m], heading [rad])."""
+    output: TrackerOutput
+    true_slip: Slip
+    v_true_m: float
+    omega_true_rad: float
+
+
+@dataclass(frozen=True)
+class SimulationMetrics:
+    """The run's scores (true quantities, which only a simulation knows)."""
+
+    converged_step: int | None
+    residual_lateral_m: float
+    residual_along_m: float
+    residual_heading_deg: float
+    mean_step_m: float
+    rms_lateral_m: float
+    wheel_speed_total_variation_rpm: float
+    wheel_speed_max_change_rpm: float
+    replans: int
+    derived_area_m2: float
+    filter_repairs: int
+    slip_error: float
+    """|estimated - true mean slip| at the end, worst track (0 without a filter)."""
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    config: SimulationConfig
+    plan: Plan
+    steps: tuple[SimulationStep, ...]
+    metrics: SimulationMetrics
+
+
+def converged_step(errors: FloatArray, band: ConvergenceBand, window: int = 5) -> int | None:
+    """First step (1-based) from which the moving mean of |lateral| and |heading| stays in band.
+
+    ``errors`` has shape (n, 3) = (along, lateral, heading) per step.
+
+    >>> e = np.zeros((10, 3)); e[:3, 1] = 1.0
+    >>> converged_step(e, ConvergenceBand(0.05, 0.01), window=2)
+    4
+    """
+    n = errors.shape[0]
+    if n < window:
+        return None
+    kernel = np.ones(window) / window
+    lat = np.convolve(np.abs(errors[:, 1]), kernel, mode="valid")
+    head = np.convolve(np.abs(errors[:, 2]), kernel, mode="valid")
+    inside = (lat <= band.lateral_m) & (head <= band.heading_rad)  # window ending at i+window-1
+    if not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    first = 0 if outside.size == 0 else int(outside[-1]) + 1
+    return first + window  # the step that completes the first window inside the band
+
+
+def simulate(config: SimulationConfig) -> SimulationResult:
+    """Run one closed loop."""
+    req = config.request
+    tracker_cfg = TrackerConfig(
+        request=req,
+        gains=config.gains,
+        filter=replace(config.filter, kind="none") if config.oracle else config.filter,
+        replan=config.replan,
+        step_policy=config.step_policy,
+        horizon_steps=config.steps,
+    )
+    state, first_plan = start(tracker_cfg)
+    s0 = np.array(req.start.as_tuple())
+    lat, along, dth = config.start_offset
+    c, s = math.cos(s0[2]), math.sin(s0[2])
+    true0 = s0 + np.array([along * c - lat * s, along * s + lat * c, dth])
+    plant = Plant(true0, req.vehicle, config.noise, config.seed)
+    if config.oracle or config.slip_known:
+        tracker_cfg = replace(tracker_cfg, known_slip=plant.mean_slip)
+    records: list[SimulationStep] = []
+    current_plan = first_plan
+    for k in range(config.steps):
+        true_pose = plant.pose.copy()
+        z = true_pose.copy() if config.oracle else plant.measure()
+        refs_before = state.reference_poses
+        state, out = step(tracker_cfg, state, z)
+        if out.plan is not None:
+            current_plan = out.plan
+            refs_before = state.reference_poses
+        reference = refs_before[min(out.reference_index, len(refs_before) - 1)]
+        cmd = out.command
+        plant.step(cmd.wheel_left_rad_per_step, cmd.wheel_right_rad_per_step)
+        v_t, w_t = forward_kinematics(
+            cmd.wheel_left_rad_per_step, cmd.wheel_right_rad_per_step, req.vehicle, plant.last_slip
+        )
+        records.append(
+            SimulationStep(
+                k=k + 1,
+                true_pose=true_pose,
+                measured_pose=z,
+                estimate=out.estimate,
+                reference=reference,
+                true_error=reference_error(true_pose, reference),
+                output=out,
+                true_slip=plant.last_slip,
+                v_true_m=float(v_t),
+                omega_true_rad=float(w_t),
+            )
+        )
+        if state.status != "executing":
+            break
+    del current_plan
+    return SimulationResult(
+        config, first_plan, tuple(records), _metrics(config, plant, records, state.repairs)
+    )
+
+
+def _metrics(
+    config: SimulationConfig, plant: Plant, records: list[SimulationStep], repairs: int
+) -> SimulationMetrics:
+    req = config.request
+    errors = np.array([r.true_error for r in records])
+    tail = records[-RESIDUAL_WINDOW:]
+    road = req.roadway
+    final_poses = np.array([r.true_pose for r in tail])
+    road_tail = road.pose_to_road(final_poses)
+    wheels = np.array(
+        [
+            (r.output.command.wheel_left_rad_per_step, r.output.command.wheel_right_rad_per_step)
+            for r in records
+        ]
+    )
+    to_rpm = 60.0 / (2.0 * math.pi) / req.limits.step_duration_s
+    dw = np.abs(np.diff(wheels, axis=0)) * to_rpm if len(records) > 1 else np.zeros((0, 2))
+    v_true = np.array([r.v_true_m for r in records])
+    w_true = np.array([r.omega_true_rad for r in records])
+    _, areas = score(records[0].true_pose, v_true, w_true, req.vehicle, road)
+    slip_err = 0.0
+    last = records[-1].output.slip
+    if config.filter.kind != "none" and not (config.oracle or config.slip_known):
+        mean = plant.mean_slip
+        slip_err = max(abs(last.left - mean.left), abs(last.right - mean.right))
+    return SimulationMetrics(
+        converged_step=converged_step(errors, config.band),
+        residual_lateral_m=float(np.mean(np.abs(road_tail[:, 1]))),
+        residual_along_m=float(np.mean(np.abs(errors[-RESIDUAL_WINDOW:, 0]))),
+        residual_heading_deg=float(np.degrees(np.mean(np.abs(wrap_angle(road_tail[:, 2]))))),
+        mean_step_m=float(np.mean(v_true)),
+        rms_lateral_m=float(np.sqrt(np.mean(errors[:, 1] ** 2))),
+        wheel_speed_total_variation_rpm=float(dw.sum()),
+        wheel_speed_max_change_rpm=float(dw.max()) if dw.size else 0.0,
+        replans=sum(r.output.replanned for r in records),
+        derived_area_m2=areas.derived_area_m2,
+        filter_repairs=repairs,
+        slip_error=slip_err,
+    )
+
+
+# --- the paper's scenarios ---------------------------------------------------------------------
+
+WORKED_EXAMPLE = Pose(0.8, 0.0, math.radians(95.0))
+PAPER_START_OFFSET = (0.2, 0.0, math.radians(2.0))
+"""The paper's figure 6: the machine really starts 0.2 m and 2 deg away from the plan's start."""
+
+
+def scenario(name: str, seed: int = 0, **overrides: object) -> SimulationConfig:
+    """A named scenario (``SCENARIOS``) as a SimulationConfig; overrides replace fields."""
+    if name not in SCENARIOS:
+        from planner.errors import InvalidParameter
+
+        raise InvalidParameter("scenario", f"unknown scenario {name!r}; one of {sorted(SCENARIOS)}")
+    cfg = replace(SCENARIOS[name], seed=seed)
+    return replace(cfg, **overrides) if overrides else cfg  # type: ignore[arg-type]
+
+
+_TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
+_TRAJ2 = PlanRequest(
+    start=WORKED_EXAMPLE,
+    limits=Limits(max_steps=40),
+    requirements=Requirements(head_may_cross_centre_line=False),
+)
+
+SCENARIOS: dict[str, SimulationConfig] = {
+    "traj1-clean": SimulationConfig(
+        _TRAJ1, filter=FilterConfig(kind="none"), noise=CLEAN, start_offset=PAPER_START_OFFSET
+    ),
+    "traj2-clean": SimulationConfig(
+        _TRAJ2,
+        filter=FilterConfig(kind="none"),
+        noise=CLEAN,
+        start_offset=PAPER_START_OFFSET,
+        steps=45,
+    ),
+    "traj1-noisy-raw": SimulationConfig(
+        _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND
+    ),
+    "traj1-noisy-svdukf": SimulationConfig(
+        _TRAJ1, filter=FilterConfig(kind="svd-ukf"), noise=NoiseModel(), band=NOISY_BAND
+    ),
+    "traj1-noisy-oracle": SimulationConfig(
+        _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND, oracle=True
+    ),
+    "slip-bias": SimulationConfig(
+        _TRAJ1,
+        filter=FilterConfig(kind="svd-ukf", slip_per_step_random=False),
+        noise=NoiseModel(slip_mode="bias"),
+        band=NOISY_BAND,
+    ),
+    "slip-bias-known": SimulationConfig(
+        _TRAJ1,
+        filter=FilterConfig(kind="svd-ukf", slip_per_step_random=False),
+        noise=NoiseModel(slip_mode="bias"),
+        band=NOISY_BAND,
+        slip_known=True,
+    ),
+}
+"""The paper's four scenarios, the oracle floor, and the slip-bias pair (docs/tracking.md)."""
