@@ -16,9 +16,10 @@ The SLSQP peer is an independent numpy implementation of the objective and the c
 poses are rolled out from the controls instead of being decision variables. It is solved with
 ``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy differentiates the objective
 and the constraints by forward finite differences. Only the constants (softplus sharpness, start
-edge softness, smoothness weight, sub-steps, head margin) are imported from planner/nlp.py, so the
-two stay the same problem; the numpy objective at the CasADi solution is checked against the
-objective IPOPT reports.
+edge softness, smoothness and step-length weights, sub-steps, head margin) are imported from
+planner/nlp.py. That the two are the same problem is checked on every peer start: the numpy
+objective at the CasADi solution against the objective IPOPT reports, the SLSQP point against the
+compiled CasADi NLP's own constraints and bounds (a warning is printed when they differ).
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ if str(ROOT) not in sys.path:
 
 N_STEPS = 15
 """Step limit of every benchmarked request (the default Limits.max_steps)."""
+PEER_ROUNDS = 3
+"""Interleaved (CasADi solve, SLSQP solve) rounds per peer start; the best time of each counts."""
 
 
 # ------------------------------------------------------------------------------------------------
@@ -131,6 +134,8 @@ class NumpyCorrectionNLP:
         self.beta = cnlp.SOFTPLUS_SHARPNESS
         self.edge = cnlp.START_EDGE_SOFTNESS_M
         self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
+        # reward of the mean step length, if this version of planner/nlp.py has one
+        self.w_progress = float(getattr(cnlp, "PROGRESS_WEIGHT", 0.0))
         self.head_margin = cnlp.HEAD_MARGIN_M
         self.frac = np.arange(1, self.m + 1) / self.m  # (m,)
         self.n_evals = 0
@@ -197,7 +202,8 @@ class NumpyCorrectionNLP:
             )
             / max(n, 1)
         )
-        return area + float(smooth)
+        progress = -self.w_progress * float(np.sum(v)) / (0.8 * max(n, 1))
+        return area + float(smooth) + progress
 
     # --- constraints (scipy convention: ineq(x) >= 0, eq(x) == 0) ------------------------------
     def ineq(self, x: np.ndarray) -> np.ndarray:
@@ -210,6 +216,11 @@ class NumpyCorrectionNLP:
         if n > 1:
             dw = np.diff(om)
             rows += [b.turn_change_max - dw, b.turn_change_max + dw]
+        if getattr(b, "follow_on", False):
+            # the first follow-on step turns by -TH_n: its change from the last turn is
+            # omega_{n-1} + TH_n, within the turn-change limit
+            fo = om[-1] + TH[-1]
+            rows += [np.array([b.turn_change_max - fo, b.turn_change_max + fo])]
         rows.append(
             np.array(
                 [
@@ -235,10 +246,12 @@ class NumpyCorrectionNLP:
 
     def scipy_bounds(self) -> list[tuple[float, float]]:
         b = self.b
-        # the last transition turn leaves room to straighten out within the turn-change limit
-        # (docs/model.md, "The planning problem"): |omega_{n-1}| <= turn_change_max - heading_tol
-        last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
-        turns = [(-b.turn_max, b.turn_max)] * (self.n - 1) + [(-last, last)]
+        turns = [(-b.turn_max, b.turn_max)] * self.n
+        if not hasattr(b, "follow_on"):
+            # older planner/nlp.py: the last transition turn leaves room to straighten out
+            # within the turn-change limit, |omega_{n-1}| <= turn_change_max - heading_tol
+            last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
+            turns[-1] = (-last, last)
         return [(b.v_min, b.v_max)] * self.n + turns
 
     def max_violation(self, x: np.ndarray) -> float:
@@ -261,7 +274,7 @@ class NumpyCorrectionNLP:
         if self.b.constant_controls and self.n > 1:
             cons.append({"type": "eq", "fun": self.eq})
         self.n_evals = 0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = minimize(
             self.objective,
             x0,
@@ -270,13 +283,14 @@ class NumpyCorrectionNLP:
             constraints=cons,
             options={"maxiter": 300, "ftol": 1e-8},
         )
-        elapsed = time.perf_counter() - t0
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
         return {
             "x": res.x,
             "success": bool(res.success),
             "message": str(res.message),
             "nit": int(res.nit),
             "time_s": elapsed,
+            "cpu_s": cpu,
             "objective": self.objective(res.x),
             "violation": self.max_violation(res.x),
             "evals": self.n_evals,
@@ -335,6 +349,26 @@ def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.nd
     return _fit(gv, n, request.limits.max_step_m), _fit(sign * gw, n, 0.0)
 
 
+def code_state() -> str:
+    """git HEAD and the planner files that differ from it (the code that was measured)."""
+    import subprocess
+
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "planner"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        ).stdout.split("\n")
+    except OSError:
+        return "unknown (no git)"
+    changed = [ln[3:] for ln in dirty if ln.strip()]
+    return f"git {head or '?'}" + (f" + uncommitted {', '.join(changed)}" if changed else "")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
@@ -376,6 +410,7 @@ def main() -> int:
         f"casadi {cnlp.ca.__version__}  numpy {np.__version__}  shapely {shapely.__version__}  "
         f"load avg at start {load_start[0]:.2f}"
     )
+    print(f"code: {code_state()}")
     print(
         f"args: --starts {args.starts} --seed {args.seed} --peer-starts {args.peer_starts} "
         f"--infeasible {args.infeasible}; N = {N_STEPS}"
@@ -436,6 +471,7 @@ def main() -> int:
     inplan_score_ms: list[float] = []
     score_ms: list[float] = []  # standalone geometry.score on the returned plan's controls
     n_cands: list[int] = []
+    cpu_ms: list[float] = []  # CPU time of this process during plan() (load-insensitive)
     first_ms: list[float] = []  # the first candidate alone: main NLP, N steps, arc guess
     few_taken = few_won = 0
     outcomes = {"ok": 0, "PlanInfeasible": 0, "SolverFailed": 0, "other error": 0}
@@ -443,7 +479,7 @@ def main() -> int:
     fail_notes: list[str] = []
     for (s, d, h), req in zip(starts, requests, strict=True):
         score_clock["t"] = 0.0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             p = planning.plan(req)
         except PlanInfeasible as e:
@@ -462,6 +498,7 @@ def main() -> int:
             fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: {type(e).__name__}: {e}")
             continue
         dt = (time.perf_counter() - t0) * 1e3
+        cpu_ms.append((time.process_time() - c0) * 1e3)
         outcomes["ok"] += 1
         plans.append(p)
         lat_ms.append(dt)
@@ -486,6 +523,7 @@ def main() -> int:
             ["per request (ok plans)", "p50 [ms]", "p95 [ms]", "max [ms]"],
             [
                 lat_row("plan() total (its exact scoring included)", lat_ms),
+                lat_row("plan() total, CPU time of this process", cpu_ms),
                 lat_row("plan() minus its internal exact scoring", lat_ex_ms),
                 lat_row("  of which NLP solves (sum of candidates)", nlp_ms),
                 lat_row("    first candidate alone (main, N = 15)", first_ms),
@@ -637,6 +675,7 @@ def main() -> int:
     # ---- 4. SLSQP peer --------------------------------------------------------------------------
     peer_rows = []
     ratios: list[float] = []
+    cpu_ratios: list[float] = []
     better_or_equal = 0
     peer_ok = 0
     check_err = 0.0
@@ -648,20 +687,23 @@ def main() -> int:
         req = requests[i]
         frame = planning.nlp_frame(req)
         gv, gw = arc_guess(req, frame, N_STEPS)
-        cas_times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
+        peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
+        # interleaved rounds, best of each: the machine is shared and noise only adds time
+        cas_times, cas_cpu, runs = [], [], []
+        for _ in range(PEER_ROUNDS):
+            t0, c0 = time.perf_counter(), time.process_time()
             res = nlp15.solve(frame.params, frame.bounds, gv, gw)
             cas_times.append(time.perf_counter() - t0)
+            cas_cpu.append(time.process_time() - c0)
+            runs.append(peer.solve(gv, gw))
         t_cas = min(cas_times)
-        peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
+        out = runs[0]
+        out["time_s"] = min(float(r["time_s"]) for r in runs)
+        out["cpu_s"] = min(float(r["cpu_s"]) for r in runs)
         x_cas = np.concatenate([res.v, res.omega])
         f_cas = peer.objective(x_cas)  # CasADi's controls, scored by the numpy objective
         check_err = max(check_err, abs(f_cas - res.objective))
         viol_cas = peer.max_violation(x_cas)
-        out = peer.solve(gv, gw)
-        again = peer.solve(gv, gw)  # best of 2: the machine is shared, noise only adds time
-        out["time_s"] = min(out["time_s"], again["time_s"])
         f_peer = float(out["objective"])
         try:  # the peer's point against the compiled CasADi NLP itself
             viol_in_cas, bdiff = casadi_check(
@@ -678,6 +720,8 @@ def main() -> int:
         peer_ok += bool(out["success"])
         ratio = out["time_s"] / t_cas
         ratios.append(ratio)
+        cpu_ratio = out["cpu_s"] / max(min(cas_cpu), 1e-6)
+        cpu_ratios.append(cpu_ratio)
         s, d, h = starts[i]
         peer_rows.append(
             [
@@ -685,6 +729,7 @@ def main() -> int:
                 t_cas * 1e3,
                 out["time_s"] * 1e3,
                 ratio,
+                cpu_ratio,
                 f"{f_cas:.6g}",
                 f"{f_peer:.6g}",
                 f"{f_peer - f_cas:+.1e}",
@@ -702,6 +747,7 @@ def main() -> int:
                 "CasADi [ms]",
                 "SLSQP [ms]",
                 "ratio",
+                "CPU ratio",
                 "f CasADi",
                 "f SLSQP",
                 "f SLSQP-CasADi",
@@ -721,12 +767,14 @@ def main() -> int:
     print(
         f"numpy objective at the CasADi solution vs IPOPT's reported objective: max |diff| = "
         f"{check_err:.1e}; SLSQP points checked in the compiled CasADi NLP: largest violation "
-        f"{max_viol_in_cas:.1e}; v/omega bounds differ by at most {max_bdiff:.1e} "
-        "(the peer poses the same problem)"
+        f"{max_viol_in_cas:.1e}; v/omega bounds differ by at most {max_bdiff:.1e}"
     )
     print(
-        "f = surrogate area + smoothness (lower is better); 'viol' = largest bound/constraint "
-        "violation of the returned point; wall time: CasADi best of 3 solves, SLSQP best of 2"
+        "f = surrogate area + smoothness (+ step-length reward if nlp.py has one; lower is "
+        "better); 'viol' = largest bound/constraint violation of the returned point; wall "
+        "time: best of "
+        f"{PEER_ROUNDS} interleaved rounds each; "
+        "CPU ratio: the same with process CPU time"
     )
     print()
 
@@ -774,6 +822,12 @@ def main() -> int:
                 n_opt_worse,
                 steps_over,
             ]
+        )
+    peer_same = check_err <= 1e-6 and max_bdiff <= 1e-12 and max_viol_in_cas <= 1e-6
+    if not peer_same:
+        print(
+            "WARNING: the numpy peer no longer poses the same NLP as planner/nlp.py "
+            "(objective, bounds or constraints differ): update NumpyCorrectionNLP"
         )
     n_plans = sum(p is not None for p in plans)
     print(
@@ -893,7 +947,13 @@ def main() -> int:
             "CasADi objective equal or better",
             f"{better_or_equal}/{n_peer}",
             f"{n_peer}/{n_peer}",
-            verdict(better_or_equal == n_peer),
+            verdict(better_or_equal == n_peer) if peer_same else "INVALID: peer != NLP",
+        ],
+        [
+            "SLSQP / CasADi CPU time, median (info)",
+            f"{median(cpu_ratios):.1f}",
+            "-",
+            "-",
         ],
         ["SLSQP converged", f"{peer_ok}/{n_peer}", "(info)", "-"],
         [

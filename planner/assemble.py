@@ -7,7 +7,15 @@ import numpy as np
 from planner.geometry import DEFAULT_SAMPLES_PER_STEP, score
 from planner.plan import Plan, PlanMetrics, PlanStep, SolverInfo
 from planner.problem import PlanRequest, Pose
-from planner.vehicle import FloatArray, body_points, rollout, subposes, wheel_speeds
+from planner.vehicle import (
+    FloatArray,
+    body_points,
+    longest_step_m,
+    max_wheel_speed_rad_per_step,
+    rollout,
+    subposes,
+    wheel_speeds,
+)
 
 
 def transition_errors(request: PlanRequest, poses: FloatArray) -> tuple[float, float]:
@@ -33,18 +41,17 @@ def _start_offset(request: PlanRequest) -> float:
 
 
 def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Controls of the follow-on steps: full steps along the line, the residual heading removed
-    in the first step (it is within the terminal tolerance, far inside the turn limit)."""
-    k = request.follow_on_steps
-    v = np.full(k, request.limits.max_step_m)
+    """Controls of the follow-on steps: the longest steps the step and wheel-speed limits allow,
+    along the line, with the residual heading removed in the first step (it is within the
+    terminal tolerance, far inside the turn limit)."""
+    k, lim = request.follow_on_steps, request.limits
     omega = np.zeros(k)
     if k:
         _, _, th = request.roadway.pose_to_road(end_pose)
-        omega[0] = float(
-            np.clip(
-                -th, -request.limits.max_turn_rad_per_step, request.limits.max_turn_rad_per_step
-            )
-        )
+        omega[0] = float(np.clip(-th, -lim.max_turn_rad_per_step, lim.max_turn_rad_per_step))
+    w_max = max_wheel_speed_rad_per_step(request.vehicle, lim.step_duration_s)
+    cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
+    v = np.clip(cap, lim.min_step_m, lim.max_step_m)
     return v, omega
 
 

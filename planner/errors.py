@@ -51,6 +51,9 @@ class Relaxation:
     feasible_from: float | bool | None
     unit: str  #: unit of ``current`` and ``feasible_from`` ("m", "deg", "steps", "")
     message: str
+    alone: bool = True
+    """True when relaxing this requirement alone (to ``feasible_from``) makes the plan feasible;
+    False when no single one suffices and all the ``alone=False`` entries are needed together."""
 
 
 class PlanInfeasible(PlannerError):

@@ -37,6 +37,7 @@ NLP_SUBSTEPS = 5
 SOFTPLUS_SHARPNESS = 20.0  # [1/m] softplus(beta*x)/beta ~ max(x, 0) with 5 cm rounding
 START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicator
 SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-change penalty
+PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step (per 0.8 m): long steps when area ties
 HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
 SOLVE_WALL_TIME_S = 0.5  # [s] hard cap of one IPOPT solve
 SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "along": 0.1}
@@ -54,7 +55,12 @@ PARAM_NAMES = (
     "slip_left",  # [-] nominal slip of the (mirrored) left track
     "slip_right",  # [-] nominal slip of the (mirrored) right track
     "corridor_half_width",  # [m]
+    "weight_lateral",  # [1] elastic: weight of the terminal lateral slack
+    "weight_heading",  # [1] elastic: weight of the terminal heading slack
+    "weight_head",  # [1] elastic: weight of the head-crossing slack
+    "weight_along",  # [1] elastic: weight of the final along-line slack
 )
+SLACK_NAMES = ("lateral", "heading", "head", "along")
 
 
 def ca_sinc(u: ca.SX) -> ca.SX:
@@ -93,6 +99,8 @@ class NLPBounds:
     lateral_tol: float  # [m]
     heading_tol: float  # [rad]
     head_may_cross: bool
+    follow_on: bool
+    """Whether follow-on steps come after the transition (bounds the last turn change)."""
     along_min: float  # [m] relative to the start's s; -inf when unbounded
     along_max: float  # [m] relative to the start's s; +inf when unbounded
     constant_controls: bool
@@ -132,7 +140,8 @@ class CorrectionNLP:
 
         # --- parameters ---------------------------------------------------------------------
         p = ca.SX.sym("p", len(PARAM_NAMES))
-        d0, th0, front, rear, half_w, gauge, radius, slip_l, slip_r, hw = ca.vertsplit(p)
+        d0, th0, front, rear, half_w, gauge, radius, slip_l, slip_r, hw = ca.vertsplit(p[:10])
+        slack_weights = ca.vertsplit(p[10:14])
 
         # --- decision variables -------------------------------------------------------------
         v = ca.SX.sym("v", n)  # [m/step]
@@ -197,6 +206,9 @@ class CorrectionNLP:
         add("wheels", [wheel_l, wheel_r])
 
         # --- smoothness and constant controls ----------------------------------------------
+        # the first follow-on step turns by -TH_n (removing the residual heading), so the change
+        # from the last transition turn is om_n + TH_n
+        add("follow_on_turn", [om[-1] + TH[-1]])
         if n > 1:
             add("turn_change", [om[1:] - om[:-1]])
             add("constant", [v[1:] - v[0], om[1:] - om[0]])
@@ -221,6 +233,7 @@ class CorrectionNLP:
             * (ca.sumsqr((om - om_prev) / math.radians(3.0)) + ca.sumsqr((v - v_prev) / 0.8))
             / max(n, 1)
         )
+        progress = -PROGRESS_WEIGHT * ca.sum1(v) / (0.8 * max(n, 1))
         if variant == "elastic":
             scales = [
                 SLACK_SCALE["lateral"],
@@ -228,10 +241,10 @@ class CorrectionNLP:
                 SLACK_SCALE["head"],
                 SLACK_SCALE["along"],
             ]
-            relax = sum(slack[i] / scales[i] for i in range(4))
-            f = relax + 1e-4 * (area + smooth)
+            relax = sum(slack_weights[i] * slack[i] / scales[i] for i in range(4))
+            f = relax + 1e-4 * (area + smooth + progress)
         else:
-            f = area + smooth
+            f = area + smooth + progress
 
         g_all = ca.vertcat(*g)
         self._n_g = g_all.numel()
@@ -266,10 +279,6 @@ class CorrectionNLP:
             ]
         )
         ubx = np.concatenate([np.full(n, b.v_max), np.full(n, b.turn_max), np.full(3 * n, inf)])
-        # the last turn must leave room to straighten out within the turn-change limit, since
-        # the follow-on steps drive straight (after removing the residual heading error)
-        last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
-        lbx[2 * n - 1], ubx[2 * n - 1] = -last, last
         if self.variant == "elastic":
             lbx = np.concatenate([lbx, np.zeros(4)])  # 0 <= slack
             ubx = np.concatenate([ubx, np.full(4, inf)])
@@ -288,6 +297,8 @@ class CorrectionNLP:
         put("dynamics", 0.0, 0.0)
         put("wheels", -b.wheel_max, b.wheel_max)
         put("turn_change", -b.turn_change_max, b.turn_change_max)
+        change = b.turn_change_max if b.follow_on else inf
+        put("follow_on_turn", -change, change)
         put("constant", 0.0 if b.constant_controls else -inf, 0.0 if b.constant_controls else inf)
         put("head", -inf if b.head_may_cross else HEAD_MARGIN_M, inf)
         if self.variant == "elastic":
@@ -343,8 +354,7 @@ class CorrectionNLP:
         status = str(stats.get("return_status", "unknown"))
         slacks: dict[str, float] = {}
         if self.variant == "elastic":
-            names = ("lateral", "heading", "head", "along")
-            slacks = {k: float(val) for k, val in zip(names, xs[5 * n :], strict=True)}
+            slacks = {k: float(val) for k, val in zip(SLACK_NAMES, xs[5 * n :], strict=True)}
         return NLPResult(
             status=status,
             success=bool(stats.get("success", False)),

@@ -19,7 +19,7 @@ import numpy as np
 from planner.assemble import follow_on_controls, head_clearance_m, make_plan, transition_errors
 from planner.baselines import BASELINES, arc_policy, controls
 from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverFailed
-from planner.nlp import PARAM_NAMES, NLPBounds, NLPResult, get_nlp
+from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
 from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
@@ -36,6 +36,8 @@ class PlannerOptions:
 
     time_budget_s: float = 2.0
     """Wall-time budget of one plan request, all candidate solves included [s]."""
+    diagnosis_budget_s: float = 0.3
+    """Wall-time budget of the step-count search that explains an infeasible request [s]."""
     fewer_steps_fraction: float = 2.0 / 3.0
     """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of
     the step limit: on a tie the plan with fewer steps wins."""
@@ -77,6 +79,10 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
         "slip_left": slip_l,
         "slip_right": slip_r,
         "corridor_half_width": road.half_width_m,
+        "weight_lateral": 1.0,
+        "weight_heading": 1.0,
+        "weight_head": 1.0,
+        "weight_along": 1.0,
     }
     bounds = NLPBounds(
         v_min=lim.min_step_m,
@@ -87,6 +93,7 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
         lateral_tol=req.terminal_lateral_tol_m,
         heading_tol=req.terminal_heading_tol_rad,
         head_may_cross=req.head_may_cross_centre_line,
+        follow_on=request.follow_on_steps > 0,
         along_min=-math.inf if req.final_along_min_m is None else req.final_along_min_m - s0,
         along_max=math.inf if req.final_along_max_m is None else req.final_along_max_m - s0,
         constant_controls=req.constant_controls,
@@ -171,7 +178,10 @@ class _Search:
         res = get_nlp(n).solve(self.frame.params, self.frame.bounds, gv, gw)
         if res.status == "Maximum_WallTime_Exceeded":
             self.budget_hit = True
-        v, w = res.v, self.sign * res.omega
+        # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
+        b = self.frame.bounds
+        v = np.clip(res.v, b.v_min, b.v_max)
+        w = self.sign * np.clip(res.omega, -b.turn_max, b.turn_max)
         ok = res.success and not violations(self.request, v, w)
         area: float | None = None
         if ok:
@@ -183,10 +193,16 @@ class _Search:
         )
         return res
 
-    def elastic(self, n: int, bounds: NLPBounds | None = None) -> NLPResult:
+    def elastic(
+        self, n: int, bounds: NLPBounds | None = None, weights: dict[str, float] | None = None
+    ) -> NLPResult:
+        """Solve the elastic NLP; ``weights`` replace slack weights (default 1 each)."""
         b = bounds or self.frame.bounds
+        params = self.frame.params.copy()
+        for name, w in (weights or {}).items():
+            params[PARAM_NAMES.index(f"weight_{name}")] = w
         res = get_nlp(n, "elastic").solve(
-            self.frame.params, b, _fit(self.guess_v, n, b.v_max), _fit(self.guess_w, n, 0.0)
+            params, b, _fit(self.guess_v, n, b.v_max), _fit(self.guess_w, n, 0.0)
         )
         self.candidates.append(
             Candidate(n, "elastic", res.status, False, None, res.iterations, res.solve_time_ms)
@@ -229,9 +245,18 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     search = _Search(request, options)
     n_max = request.limits.max_steps
     fill_v = request.limits.max_step_m
-    res = search.solve(
-        n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
+    m = search.guess_v.size  # steps the arc heuristic needed
+    # The heuristic's own controls, when they meet every requirement, prove feasibility; then
+    # the main NLP starts from them. Otherwise the elastic NLP answers first (fast either way;
+    # IPOPT's own infeasibility detection on the main NLP takes 100+ ms and explains nothing).
+    arc_valid = 0 < m <= n_max and not violations(
+        request, search.guess_v, search.sign * search.guess_w
     )
+    res: NLPResult | None = None
+    if arc_valid:
+        res = search.solve(
+            n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
+        )
     if not search.results and not search.budget_hit:
         elastic = search.elastic(n_max)
         if not elastic.success:
@@ -240,14 +265,18 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
             )
         if not _feasible(elastic):
             raise explain_infeasible(search, elastic)
-        search.solve(n_max, "elastic", elastic.v, elastic.omega)
+        res = search.solve(n_max, "elastic", elastic.v, elastic.omega)
     best = search.best()
-    if best is not None and best[0].metrics.derived_area_m2 <= AREA_TIE_M2:
-        n_few = max(1, math.ceil(options.fewer_steps_fraction * n_max))
-        if n_few < n_max and _feasible(search.elastic(n_few)):
-            search.solve(
-                n_few, "arc", _fit(search.guess_v, n_few, fill_v), _fit(search.guess_w, n_few, 0.0)
-            )
+    # On a tie (nothing cut) fewer steps win: try the heuristic's own step count from its
+    # (valid) controls.
+    few = math.ceil(options.fewer_steps_fraction * n_max)
+    if (
+        best is not None
+        and best[0].metrics.derived_area_m2 <= AREA_TIE_M2
+        and arc_valid
+        and m <= few
+    ):
+        search.solve(m, "arc", search.guess_v, search.guess_w)
         best = search.best()
     if best is None:
         status = res.status if res is not None else "not_started"
@@ -266,71 +295,31 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     return replace(chosen, solver=info)
 
 
-def explain_infeasible(search: _Search, elastic: NLPResult) -> PlanInfeasible:
-    """Name the requirements that block a plan, with the smallest relaxation found."""
+def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
+    """Name the requirements that block a plan, with the smallest relaxation found.
+
+    Each tolerance or bound that needs slack in the joint elastic solve is tried alone (the
+    other slacks weighted 10^4 times higher): when that suffices its own smallest relaxation is
+    reported with ``alone=True``; otherwise the joint relaxation's value, ``alone=False``.
+    """
     request, frame = search.request, search.frame
     req, n_max = request.requirements, request.limits.max_steps
-    blocking: list[Relaxation] = []
-    sl = elastic.slacks
-    if sl["head"] >= SLACK_FEASIBLE:
-        blocking.append(
-            Relaxation(
-                "requirements.head_may_cross_centre_line",
-                False,
-                True,
-                "",
-                f"the head must cross the centre line by {sl['head']:.3f} m",
-            )
+    alone_ok: list[Relaxation] = []
+    joint_only: list[Relaxation] = []
+    for name in SLACK_NAMES:
+        if joint.slacks[name] < SLACK_FEASIBLE:
+            continue
+        weights = {k: 1.0 if k == name else 1e4 for k in SLACK_NAMES}
+        alone = search.elastic(n_max, weights=weights)
+        works = alone.success and all(
+            alone.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name
         )
-    if sl["lateral"] >= SLACK_FEASIBLE:
-        tol = req.terminal_lateral_tol_m
-        blocking.append(
-            Relaxation(
-                "requirements.terminal_lateral_tol_m",
-                tol,
-                round(tol + sl["lateral"], 4),
-                "m",
-                f"terminal lateral tolerance {tol} m: feasible from {tol + sl['lateral']:.3f} m",
-            )
-        )
-    if sl["heading"] >= SLACK_FEASIBLE:
-        tol = math.degrees(req.terminal_heading_tol_rad)
-        need = tol + math.degrees(sl["heading"])
-        blocking.append(
-            Relaxation(
-                "requirements.terminal_heading_tol_deg",
-                tol,
-                round(need, 3),
-                "deg",
-                f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg",
-            )
-        )
-    if sl["along"] >= SLACK_FEASIBLE:
-        s_end = float(elastic.poses[-1, 0]) + float(
-            request.roadway.pose_to_road(request.start.as_tuple())[0]
-        )
-        if req.final_along_min_m is not None and s_end < req.final_along_min_m:
-            blocking.append(
-                Relaxation(
-                    "requirements.final_along_min_m",
-                    req.final_along_min_m,
-                    round(s_end, 3),
-                    "m",
-                    f"final along-line minimum {req.final_along_min_m} m: "
-                    f"feasible from {s_end:.3f} m",
-                )
-            )
+        if works:
+            alone_ok.append(_relaxation(request, name, alone, True))
         else:
-            blocking.append(
-                Relaxation(
-                    "requirements.final_along_max_m",
-                    req.final_along_max_m,
-                    round(s_end, 3),
-                    "m",
-                    f"final along-line maximum {req.final_along_max_m} m: "
-                    f"feasible from {s_end:.3f} m",
-                )
-            )
+            joint_only.append(_relaxation(request, name, joint, False))
+    # a slack that works only jointly is not needed once one that works alone is relaxed
+    blocking: list[Relaxation] = alone_ok or joint_only
     # requirements that are switches or counts: does dropping them alone make it feasible?
     if req.constant_controls:
         free = replace(frame.bounds, constant_controls=False)
@@ -342,20 +331,23 @@ def explain_infeasible(search: _Search, elastic: NLPResult) -> PlanInfeasible:
                     False,
                     "",
                     "feasible with per-step controls",
+                    True,
                 )
             )
-    n_ok = _smallest_feasible_steps(search)
+    n_ok, exact = _smallest_feasible_steps(search)
     if n_ok is not None:
+        at = f"from {n_ok} steps" if exact else f"with at most {n_ok} steps (search cut short)"
         blocking.append(
             Relaxation(
                 "limits.max_steps",
                 n_max,
                 n_ok,
                 "steps",
-                f"step-count limit {n_max}: feasible from {n_ok} steps",
+                f"step-count limit {n_max}: feasible {at}",
+                True,
             )
         )
-    elif n_max < MAX_STEPS_CAP:
+    elif exact and n_max < MAX_STEPS_CAP:
         blocking.append(
             Relaxation(
                 "limits.max_steps",
@@ -363,31 +355,93 @@ def explain_infeasible(search: _Search, elastic: NLPResult) -> PlanInfeasible:
                 None,
                 "steps",
                 f"infeasible even with {MAX_STEPS_CAP} steps",
+                True,
             )
         )
     message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
     return PlanInfeasible(message, tuple(blocking))
 
 
-def _smallest_feasible_steps(search: _Search) -> int | None:
-    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack."""
+def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) -> Relaxation:
+    """The Relaxation of one slackened requirement, from the elastic solve ``res``."""
+    req = request.requirements
+    slack = res.slacks[name]
+    how = "" if alone else " (together with the others listed)"
+    if name == "head":
+        return Relaxation(
+            "requirements.head_may_cross_centre_line",
+            False,
+            True,
+            "",
+            f"the head must cross the centre line by {slack:.3f} m{how}",
+            alone,
+        )
+    if name == "lateral":
+        tol = req.terminal_lateral_tol_m
+        need = tol + slack
+        return Relaxation(
+            "requirements.terminal_lateral_tol_m",
+            tol,
+            round(need + 5e-5, 4),
+            "m",
+            f"terminal lateral tolerance {tol} m: feasible from {need:.4f} m{how}",
+            alone,
+        )
+    if name == "heading":
+        tol = math.degrees(req.terminal_heading_tol_rad)
+        need = tol + math.degrees(slack)
+        return Relaxation(
+            "requirements.terminal_heading_tol_deg",
+            tol,
+            round(need + 5e-4, 3),
+            "deg",
+            f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg{how}",
+            alone,
+        )
+    s_end = float(res.poses[-1, 0]) + float(
+        request.roadway.to_road(request.start.as_tuple()[:2])[0]
+    )
+    field, bound = (
+        ("final_along_min_m", req.final_along_min_m)
+        if req.final_along_min_m is not None and s_end < req.final_along_min_m
+        else ("final_along_max_m", req.final_along_max_m)
+    )
+    return Relaxation(
+        f"requirements.{field}",
+        bound,
+        round(s_end, 3),
+        "m",
+        f"{field} {bound} m: feasible from {s_end:.3f} m{how}",
+        alone,
+    )
+
+
+def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
+    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack.
+
+    Returns ``(n, exact)``; ``exact`` is False when the diagnosis budget stopped the bisection,
+    and ``n`` is then the smallest count proven feasible (an upper bound).
+    """
+    deadline = time.perf_counter() + search.options.diagnosis_budget_s
     lo = search.request.limits.max_steps  # infeasible
     hi = MAX_STEPS_CAP
     if lo >= hi:
-        return None
+        return None, True
     probe = min(hi, 2 * lo)
     while not _feasible(search.elastic(probe)):
-        if probe == hi or search.time_left() <= 0:
-            return None
+        if probe == hi or time.perf_counter() > deadline:
+            return None, probe == hi
         lo, probe = probe, min(hi, 2 * probe)
     hi = probe
-    while hi - lo > 1 and search.time_left() > 0:
+    while hi - lo > 1:
+        if time.perf_counter() > deadline:
+            return hi, False
         mid = (lo + hi) // 2
         if _feasible(search.elastic(mid)):
             hi = mid
         else:
             lo = mid
-    return hi
+    return hi, True
 
 
 def warm_up(max_steps: int = 15) -> float:

@@ -25,7 +25,9 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     -1.570796
     """
     a = np.asarray(angle, dtype=float)
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    # rounding can land just past pi on -pi: keep the range half-open, (-pi, pi]
+    return np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
 
 
 @dataclass(frozen=True)

@@ -137,18 +137,12 @@ def converged_step(errors: FloatArray, band: ConvergenceBand, window: int = 5) -
     return first + window  # the step that completes the first window inside the band
 
 
-def simulate(config: SimulationConfig) -> SimulationResult:
-    """Run one closed loop."""
+def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> SimulationResult:
+    """Run one closed loop; ``initial_plan`` (from ``initial_plan_for``) saves re-planning it
+    when many seeds share a request."""
     req = config.request
-    tracker_cfg = TrackerConfig(
-        request=req,
-        gains=config.gains,
-        filter=replace(config.filter, kind="none") if config.oracle else config.filter,
-        replan=config.replan,
-        step_policy=config.step_policy,
-        horizon_steps=config.steps,
-    )
-    state, first_plan = start(tracker_cfg)
+    tracker_cfg = tracker_config(config)
+    state, first_plan = start(tracker_cfg, initial_plan)
     s0 = np.array(req.start.as_tuple())
     lat, along, dth = config.start_offset
     c, s = math.cos(s0[2]), math.sin(s0[2])
@@ -192,6 +186,23 @@ def simulate(config: SimulationConfig) -> SimulationResult:
     return SimulationResult(
         config, first_plan, tuple(records), _metrics(config, plant, records, state.repairs)
     )
+
+
+def tracker_config(config: SimulationConfig) -> TrackerConfig:
+    """The tracker configuration a simulation runs with."""
+    return TrackerConfig(
+        request=config.request,
+        gains=config.gains,
+        filter=replace(config.filter, kind="none") if config.oracle else config.filter,
+        replan=config.replan,
+        step_policy=config.step_policy,
+        horizon_steps=config.steps,
+    )
+
+
+def initial_plan_for(config: SimulationConfig) -> Plan:
+    """The plan a simulation starts from (the same for every seed)."""
+    return start(tracker_config(config))[1]
 
 
 def _metrics(

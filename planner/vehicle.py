@@ -135,6 +135,22 @@ def max_wheel_speed_rad_per_step(vehicle: Vehicle, step_s: float) -> float:
     return vehicle.max_wheel_speed_rpm / RAD_S_TO_RPM * step_s
 
 
+def longest_step_m(
+    omega_rad_per_step: ArrayLike, vehicle: Vehicle, slip: Slip, wheel_max_rad_per_step: float
+) -> FloatArray:
+    """Longest step [m/step] with turn ``omega`` whose wheel speeds stay within the limit.
+
+    From ``|2v -+ omega B| <= 2 r (1 - i) w_max`` on each track:
+    ``v <= min(r(1-iL) w_max + omega B/2, r(1-iR) w_max - omega B/2)`` (may be negative when the
+    turn alone exceeds the limit).
+    """
+    w = np.asarray(omega_rad_per_step, dtype=float)
+    r, half_b = vehicle.wheel_radius_m, vehicle.track_gauge_m / 2.0
+    left = r * (1.0 - slip.left) * wheel_max_rad_per_step + w * half_b
+    right = r * (1.0 - slip.right) * wheel_max_rad_per_step - w * half_b
+    return np.minimum(left, right)
+
+
 def sinc(u: ArrayLike) -> FloatArray:
     """``sin(u)/u`` with the removable singularity at 0 (numpy's sinc is normalised by pi).
 
@@ -194,6 +210,8 @@ def subposes(start: ArrayLike, v: ArrayLike, omega: ArrayLike, per_step: int) ->
         raise InvalidParameter("per_step", f"must be >= 1, got {per_step}")
     v_arr = np.atleast_1d(np.asarray(v, dtype=float))
     w_arr = np.atleast_1d(np.asarray(omega, dtype=float))
+    if v_arr.size == 0:
+        return np.asarray(start, dtype=float).reshape(1, 3)
     step_starts = rollout(start, v_arr, w_arr)[:-1]  # (n, 3)
     frac = np.arange(1, per_step + 1) / per_step  # (m,)
     inner = arc_step(

@@ -23,7 +23,7 @@ from planner.baselines import BASELINES
 from planner.errors import PlanInfeasible, Relaxation
 from planner.plan import Plan
 from planner.planning import PlannerOptions, plan
-from planner.problem import Limits, PlanRequest, Requirements
+from planner.problem import MAX_STEPS_CAP, Limits, PlanRequest, Requirements
 from planner.roadway import Roadway
 from tests.common import (
     OFF_LINE_STARTS,
@@ -254,11 +254,42 @@ def test_oracle_arc_matches_numerical_integration() -> None:
         np.testing.assert_allclose([x1, y1, th1], sol.y[:, -1], rtol=0.0, atol=1e-9)
 
 
+def _broken(kind: str) -> Plan:
+    """A valid plan (the arc baseline from the worked example) with one thing broken."""
+    p = BASELINES["arc"](request())
+    req, lim, rq = p.request, p.request.limits, p.request.requirements
+    if kind == "pose":
+        steps = list(p.steps)
+        q = steps[3].pose
+        steps[3] = replace(steps[3], pose=replace(q, x_m=q.x_m + 1e-4))
+        return replace(p, steps=tuple(steps))
+    if kind == "metrics":
+        return replace(p, metrics=replace(p.metrics, final_lateral_error_m=0.0))
+    changes = {
+        "step": {"limits": replace(lim, max_step_m=0.7)},
+        "turn_change": {"limits": replace(lim, max_turn_change_rad_per_step=math.radians(0.5))},
+        "wheel": {"vehicle": replace(req.vehicle, max_wheel_speed_rpm=0.1)},
+        "head": {"requirements": replace(rq, head_may_cross_centre_line=False)},
+        "terminal": {"requirements": replace(rq, terminal_lateral_tol_m=1e-4)},
+        "along": {"requirements": replace(rq, final_along_max_m=1.0)},
+    }[kind]
+    return replace(p, request=replace(req, **changes))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    "kind", ["pose", "metrics", "step", "turn_change", "wheel", "head", "terminal", "along"]
+)
+def test_oracle_rejects_a_broken_plan(kind: str) -> None:
+    check_plan(BASELINES["arc"](request()), step_cap=60, requirements=False)  # the valid one
+    with pytest.raises(AssertionError):
+        check_plan(_broken(kind), step_cap=60)
+
+
 # --- the worked example ----------------------------------------------------------------------
 
 
 def test_worked_example_plans_within_the_step_limit_with_unavoidable_overcut() -> None:
-    p = plan(request(), OPTIONS)
+    p = plan(request())  # the default options: what a user gets
     resim = check_plan(p)
     assert p.planner == "optimal"
     assert 1 <= p.metrics.transition_steps <= 15
@@ -278,16 +309,20 @@ def test_worked_example_plans_within_the_step_limit_with_unavoidable_overcut() -
 
 @pytest.mark.parametrize("start", OFF_LINE_STARTS + ON_LINE_STARTS, ids=str)
 def test_optimal_cuts_no_more_than_any_baseline(start: tuple[float, float, float]) -> None:
+    """At an equal step budget: the baselines drive until they converge (up to 4N steps), so
+    the optimiser is given as many steps as the baseline took (at least the default N)."""
     req = request(*start)
-    best = plan(req, OPTIONS)
-    check_plan(best)
-    areas = {name: baseline(req).metrics.derived_area_m2 for name, baseline in BASELINES.items()}
-    for name, area in areas.items():
+    for name, baseline in BASELINES.items():
+        base = baseline(req)
+        steps = min(max(req.limits.max_steps, base.metrics.transition_steps), MAX_STEPS_CAP)
+        best = plan(replace(req, limits=replace(req.limits, max_steps=steps)), OPTIONS)
+        check_plan(best)
+        area = base.metrics.derived_area_m2
         assert best.metrics.derived_area_m2 <= area + 1e-6, (name, best.metrics, area)
-    if start in OFF_LINE_STARTS:  # overcut is unavoidable: the optimum must beat the heuristics
-        assert best.metrics.derived_area_m2 < min(areas.values()) - 1e-3, (best.metrics, areas)
-    else:
-        assert best.metrics.derived_area_m2 <= 1e-6
+        if start in OFF_LINE_STARTS:  # overcut is unavoidable: the optimum must beat heuristics
+            assert best.metrics.derived_area_m2 < area - 1e-3, (name, best.metrics, area)
+        else:
+            assert best.metrics.derived_area_m2 <= 1e-6
 
 
 # --- property tests ----------------------------------------------------------------------------
@@ -299,7 +334,7 @@ roadways = st.builds(
     heading_rad=st.floats(-math.pi, math.pi),
 )
 along_m = st.floats(-50.0, 50.0)
-lateral_m = st.floats(-1.0, 1.0).filter(lambda d: abs(d) > 0.02)  # 0.02: off the line
+lateral_m = st.floats(-1.0, -0.02) | st.floats(0.02, 1.0)  # off the line, within 1 m
 heading_deg = st.floats(-8.0, 8.0)
 PROPERTY = settings(
     max_examples=20,
@@ -416,18 +451,23 @@ def test_final_along_bound_too_close_to_the_start_is_named() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(INFEASIBLE))
-def test_each_named_relaxation_alone_makes_the_request_feasible(case: str) -> None:
-    """``Relaxation.feasible_from`` is documented as the value of that requirement alone from
-    which a plan exists: apply each one on its own and re-plan."""
+def test_each_named_relaxation_makes_the_request_feasible(case: str) -> None:
+    """A relaxation with ``alone=True`` makes a plan exist when applied on its own; the
+    ``alone=False`` ones (a joint relaxation) do when applied together."""
     req = INFEASIBLE[case]
     failures = []
-    for b in blocking_of(case):
-        if b.feasible_from is None:
-            continue
+    blocking = [b for b in blocking_of(case) if b.feasible_from is not None]
+    joint = [b for b in blocking if not b.alone]
+    trials = [[b] for b in blocking if b.alone] + ([joint] if joint else [])
+    for group in trials:
+        relaxed_req = req
+        for b in group:
+            relaxed_req = relaxed(relaxed_req, b)
         try:
-            check_plan(plan(relaxed(req, b), OPTIONS))
+            check_plan(plan(relaxed_req, OPTIONS))
         except PlanInfeasible as exc:
-            failures.append(f"{b.requirement} = {b.feasible_from} {b.unit}: {exc}")
+            names = ", ".join(f"{b.requirement} = {b.feasible_from} {b.unit}" for b in group)
+            failures.append(f"{names}: {exc}")
     assert not failures, failures
 
 
@@ -463,7 +503,8 @@ def test_asymmetric_slip_with_a_binding_wheel_limit_on_a_mirrored_start() -> Non
     for slip in ((0.1, 0.35), (0.35, 0.1)):
         p = plan(request_with_slip(base, *slip), OPTIONS)
         check_plan(p)
-        assert p.v.max() < 0.8 - 1e-3  # the limit did bind
+        left, right = wheel_rpm(p.request, p.v, p.omega)
+        assert max(np.abs(left).max(), np.abs(right).max()) >= 0.125 * (1 - 1e-4)  # it binds
 
 
 def test_follow_on_steps_respect_a_binding_wheel_limit() -> None:
