@@ -1,23 +1,60 @@
-"""The ``roadheader`` command line: plan (and, as they land, simulate, serve, compare).
+"""The ``roadheader`` command line: plan, simulate, tune (and, as they land, serve, compare).
 
 ``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json] [--json]`` prints a
 table of steps and metrics, or with ``--json`` the plan exactly as ``POST /v1/plans`` answers.
-Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver failure.
+
+``roadheader simulate --scenario NAME [--seeds N] [--first-seed S] [--steps K] [--plot F]
+[--json]`` runs a closed-loop scenario once per seed and prints the metrics over the seeds (mean,
+standard deviation, worst), or with ``--json`` the runs and the summary (``api.sim_wire``).
+
+``roadheader tune [--scenario NAME] [--seeds N] [--trials T] [--seed S]`` searches the
+controller gains by simulation (see ``TUNE_SCORE_HELP``).
+
+Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure.
+Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import ValidationError
+from tqdm import tqdm
 
 from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
-from planner.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, SolverFailed
+from api.sim_wire import simulation_json
+from planner.control import ControllerGains
+from planner.errors import (
+    FilterDiverged,
+    InvalidGeometry,
+    InvalidParameter,
+    PlanInfeasible,
+    PlannerError,
+    SolverFailed,
+)
 from planner.planning import PLANNER_NAMES, plan_with
+from planner.simulation import (
+    RUN_METRICS,
+    SCENARIOS,
+    WORST_IS_MAX,
+    SimulationConfig,
+    SimulationResult,
+    Summary,
+    initial_plan_for,
+    run_seeds,
+    scenario,
+    simulate,
+    summarise,
+)
 
 EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
 

@@ -7,6 +7,10 @@ scallops beside each corner's path (an error of first order in the sample spacin
 quadrilaterals fill them up to the circular segments under each corner's chord, a second-order
 error (docs/model.md, "Excavation area"). Consecutive footprints are never joined by their convex
 hull: under rotation that hull covers ground the body never touches.
+
+Two shortcuts leave that union unchanged: quads lying inside one of their two footprints are
+dropped, and a quad twisted into a bow-tie is replaced by a triangle that differs from it only
+inside a footprint (see ``_untwisted``).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
 # m = 2 is the smallest count whose swept area is within 0.1 %. A derived area much smaller than
 # the swept one has a larger relative error (the absolute error is the same, ~0.01-0.03 m^2).
 # Time of `score`, 20 steps of 0.8 m (2-core container, min / median of 50): m = 2: +3 deg/step
-# 3.5 / 4.5 ms, S-curve 3.4 / 7.6 ms, straight 2.8 / 3.0 ms; m = 4: 6.4 / 6.6 ms (+3 deg/step).
+# 3.6 / 3.8 ms, S-curve 3.4 / 3.6 ms, straight 2.8 / 3.0 ms; m = 4: 6.3 / 6.7 ms (+3 deg/step).
 DEFAULT_SAMPLES_PER_STEP = 2
 """Sub-poses per step of the swept-region union (measured above)."""
 
@@ -115,6 +119,34 @@ def _inside(points: FloatArray, poses: FloatArray, vehicle: Vehicle) -> NDArray[
     )
 
 
+def _untwisted(
+    c0: FloatArray,
+    c1: FloatArray,
+    p0: FloatArray,
+    p1: FloatArray,
+    p0_in_next: NDArray[np.bool_],
+    p1_in_prev: NDArray[np.bool_],
+) -> NDArray[np.object_]:
+    """Valid stand-ins for self-intersecting quads ``c0 c1 p1 p0`` (each (B, 2)), shape (B,).
+
+    A quad c_j c_{j+1} P_{j+1} P_j twists into a bow-tie where the corner's segment to P crosses
+    its next position (the instantaneous centre of rotation lies beside that segment) or the
+    corner crosses P's path. If P_j lies in footprint j+1 (``p0_in_next``), the triangle
+    c_j c_{j+1} P_j covers the bow-tie and differs from it only inside footprint j+1; mirrored
+    with P_{j+1} in footprint j. So the union with the footprints is unchanged. The lobes of
+    ``make_valid`` would touch their neighbours along nearly collinear edges, which GEOS 3.14
+    sometimes unions wrongly (it dropped whole lobes in our tests); the triangles do not.
+    """
+    apex = np.where(p0_in_next[:, None], p0, p1)
+    triangle = (p0_in_next | p1_in_prev)[:, None]
+    # a triangle is a ring with its apex repeated; P leaving both footprints keeps the quad
+    ring = np.stack([c0, c1, np.where(triangle, apex, p1), np.where(triangle, apex, p0)], axis=-2)
+    fixed: NDArray[np.object_] = shapely.polygons(_closed_rings(ring))
+    broken = ~shapely.is_valid(fixed)  # collapsed triangles, and the rare quads kept above
+    fixed[broken] = shapely.make_valid(fixed[broken], method="structure", keep_collapsed=False)
+    return fixed
+
+
 def swept_region(
     start_pose: ArrayLike,
     v: ArrayLike,
@@ -176,10 +208,18 @@ def swept_region(
         _inside(c0, poses[1:], vehicle) & _inside(p0, poses[1:], vehicle)
     )
     quads = shapely.polygons(_closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
-    # A bow-tie (the corner's segment to P crosses its next position, or the corner crosses P's
-    # path) keeps both lobes; a collapsed quad has no area and is dropped.
-    bad = ~redundant & ~shapely.is_valid(quads)
-    quads[bad] = shapely.make_valid(quads[bad], method="structure", keep_collapsed=False)
+    twisted = ~redundant & ~shapely.is_valid(quads)
+    if np.any(twisted):
+        p_in_next = np.broadcast_to(_inside(p0[0], poses[1:], vehicle), twisted.shape)
+        p_in_prev = np.broadcast_to(_inside(p1[0], poses[:-1], vehicle), twisted.shape)
+        quads[twisted] = _untwisted(
+            c0[twisted],
+            c1[twisted],
+            p0[twisted],
+            p1[twisted],
+            p_in_next[twisted],
+            p_in_prev[twisted],
+        )
     # One strip per corner first: its quads share edges exactly, which GEOS unions fast.
     strips = [shapely.union_all(quads[i][~redundant[i]]) for i in range(len(CORNERS))]
     body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)

@@ -9,6 +9,7 @@ issue's definitions (docs/tracking.md).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -305,3 +306,62 @@ SCENARIOS: dict[str, SimulationConfig] = {
     ),
 }
 """The paper's four scenarios, the oracle floor, and the slip-bias pair (docs/tracking.md)."""
+
+
+RUN_METRICS = (
+    "converged_step",
+    "residual_lateral_m",
+    "residual_along_m",
+    "residual_heading_deg",
+    "mean_step_m",
+    "rms_lateral_m",
+    "derived_area_m2",
+    "replans",
+)
+"""The per-run metrics of the contract (``POST /v1/simulations``, ``roadheader simulate``)."""
+
+WORST_IS_MAX = {name: True for name in RUN_METRICS} | {"mean_step_m": False}
+"""Whether the worst run of a metric is its largest (else its smallest) value."""
+
+
+def run_seeds(
+    config: SimulationConfig,
+    seeds: Sequence[int],
+    on_result: Callable[[SimulationResult], None] | None = None,
+) -> list[SimulationResult]:
+    """Run ``config`` once per seed (the initial plan is shared); ``on_result`` after each."""
+    first = initial_plan_for(config)
+    results = []
+    for seed in seeds:
+        result = simulate(replace(config, seed=seed), first)
+        results.append(result)
+        if on_result is not None:
+            on_result(result)
+    return results
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean, standard deviation and worst value of one metric over seeds."""
+
+    mean: float
+    std: float
+    worst: float
+    count: int
+    """Runs the statistic is over (for converged_step: the runs that converged)."""
+
+
+def summarise(metrics: Sequence[SimulationMetrics]) -> dict[str, Summary]:
+    """Summary of every run metric over seeds; ``converged_share`` is the converged fraction."""
+    out: dict[str, Summary] = {}
+    for name in (*RUN_METRICS, "wheel_speed_max_change_rpm", "filter_repairs", "slip_error"):
+        raw = [getattr(m, name) for m in metrics]
+        values = np.array([float(x) for x in raw if x is not None])
+        if values.size == 0:
+            out[name] = Summary(math.nan, math.nan, math.nan, 0)
+            continue
+        worst = values.max() if WORST_IS_MAX.get(name, True) else values.min()
+        out[name] = Summary(float(values.mean()), float(values.std()), float(worst), values.size)
+    share = float(np.mean([m.converged_step is not None for m in metrics])) if metrics else 0.0
+    out["converged_share"] = Summary(share, 0.0, share, len(metrics))
+    return out

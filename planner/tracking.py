@@ -66,7 +66,7 @@ class ReplanPolicy:
     enabled: bool = True
     lateral_threshold_m: float = 0.5
     """Replan when the lateral error against the reference exceeds this [m]."""
-    heading_threshold_rad: float = math.radians(6.0)
+    heading_threshold_rad: float = math.radians(10.0)
     """... or the heading error exceeds this [rad]."""
     along_threshold_m: float = 1.5
     """... or the along-track lag or lead exceeds this [m]."""

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from planner.errors import InvalidParameter
@@ -261,6 +261,9 @@ road_starts = st.tuples(st.floats(-5.0, 5.0), st.floats(-3.0, 3.0), st.floats(-0
 
 
 @settings(deadline=None, max_examples=60)
+@example(  # a bow-tie strip that GEOS 3.14.1 once unioned 0.0024 m^2 short in one frame only
+    plan=([0.125, 0.0], [0.125, 0.0]), road_start=(0.0, 1.0, 0.0), angle=1.0, shift=(0.0, 0.0)
+)
 @given(
     plan=plans,
     road_start=road_starts,

@@ -99,8 +99,7 @@ def test_pose_round_trip_keeps_the_heading_modulo_a_turn(
     poses = np.column_stack([xy, np.full(len(xy), heading)])
     road_poses = road.pose_to_road(poses)
     rel = road_poses[:, 2]
-    # >= rather than >: the one float above pi wraps to -pi (the xfail test below)
-    assert np.all((rel >= -math.pi) & (rel <= math.pi))
+    assert np.all((rel > -math.pi) & (rel <= math.pi))
     np.testing.assert_allclose(np.cos(rel), math.cos(heading - road.heading_rad), atol=1e-12)
     np.testing.assert_allclose(np.sin(rel), math.sin(heading - road.heading_rad), atol=1e-12)
     back = road.pose_to_mine(road_poses)
@@ -114,11 +113,10 @@ def test_wrap_angle_hand_values() -> None:
     np.testing.assert_allclose(wrap_angle(angles), expected, rtol=0, atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="wrap_angle maps the float just above pi to -pi, outside (-pi, pi]"
-)
 def test_wrap_angle_stays_in_its_half_open_range_next_to_pi() -> None:
-    assert wrap_angle(np.nextafter(math.pi, 4.0)) > -math.pi
+    # the float just above pi: np.mod rounds 2 pi - ulp up to 2 pi, which gave -pi
+    assert wrap_angle(np.nextafter(math.pi, 4.0)) == pytest.approx(math.pi, abs=1e-15)
+    assert wrap_angle(np.nextafter(-math.pi, -4.0)) == pytest.approx(math.pi, abs=1e-15)
 
 
 def test_corridor_and_left_side_in_the_mine_frame() -> None:

@@ -229,9 +229,6 @@ def test_rollout_chains_arc_steps() -> None:
         np.testing.assert_allclose(poses[k + 1], pose, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True, reason="subposes with n = 0 steps returns shape (0, 3), not the start (1, 3)"
-)
 def test_subposes_without_steps_is_the_start() -> None:
     np.testing.assert_array_equal(subposes([1.0, 2.0, 0.3], [], [], 4), [[1.0, 2.0, 0.3]])
 
