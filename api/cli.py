@@ -45,8 +45,8 @@ from planner.planning import PLANNER_NAMES, plan_with
 from planner.simulation import (
     RUN_METRICS,
     SCENARIOS,
-    WORST_IS_MAX,
     SimulationConfig,
+    SimulationMetrics,
     SimulationResult,
     Summary,
     initial_plan_for,
@@ -165,6 +165,253 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- simulate ----------------------------------------------------------------------------------
+
+MAX_SIM_STEPS = 500
+"""Longest run ``--steps`` accepts [steps]."""
+
+
+def _progress(total: int, desc: str, quiet: bool) -> tqdm:
+    """A progress bar on stderr; off with ``quiet`` or when stderr is not a terminal."""
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit="run",
+        file=sys.stderr,
+        disable=quiet or not sys.stderr.isatty(),
+        leave=False,
+    )
+
+
+@contextmanager
+def _planner_errors() -> Iterator[None]:
+    """Planner errors of a simulation as CliError with their exit code."""
+    try:
+        yield
+    except (InvalidParameter, InvalidGeometry) as exc:
+        raise CliError(f"invalid request: {exc}") from exc
+    except PlanInfeasible as exc:
+        raise CliError(f"infeasible initial plan: {exc.message}", EXIT_INFEASIBLE) from exc
+    except SolverFailed as exc:
+        raise CliError(f"solver failed: {exc.message}", EXIT_SOLVER) from exc
+    except FilterDiverged as exc:
+        raise CliError(f"filter diverged: {exc}", EXIT_SOLVER) from exc
+
+
+def scenario_config(name: str, steps: int | None = None) -> SimulationConfig:
+    """The named scenario (``--steps`` overriding its run length); unknown names are CliError."""
+    if name not in SCENARIOS:
+        raise CliError(f"unknown scenario {name!r}; one of: {', '.join(sorted(SCENARIOS))}")
+    if steps is not None and not 1 <= steps <= MAX_SIM_STEPS:
+        raise CliError(f"--steps: must be in [1, {MAX_SIM_STEPS}], got {steps}")
+    with _planner_errors():
+        return scenario(name) if steps is None else scenario(name, steps=steps)
+
+
+def _seed_range(first: int, count: int) -> list[int]:
+    if count < 1:
+        raise CliError(f"--seeds: must be at least 1, got {count}")
+    if first < 0:
+        raise CliError(f"--first-seed: must be >= 0, got {first}")
+    return list(range(first, first + count))
+
+
+def _stat(x: float, width: int = 11) -> str:
+    return f"{x:>{width}.4f}" if math.isfinite(x) else f"{'-':>{width}}"
+
+
+_TABLE_METRICS = (*RUN_METRICS, "wheel_speed_max_change_rpm", "filter_repairs", "slip_error")
+
+
+def format_summary(name: str, config: SimulationConfig, summary: dict[str, Summary]) -> str:
+    """The summary table of a multi-seed run (one row per metric)."""
+    share = summary["converged_share"]
+    head = f"{'metric':<28} {'mean':>11} {'std':>11} {'worst':>11} {'runs':>5}"
+    rows = [
+        f"scenario {name}: {share.count} seeds, up to {config.steps} steps of "
+        f"{config.request.limits.step_duration_s:g} s, filter {config.filter.kind}"
+        + (", oracle" if config.oracle else ""),
+        "",
+        head,
+        "-" * len(head),
+    ]
+    for metric in _TABLE_METRICS:
+        s = summary[metric]
+        rows.append(f"{metric:<28} {_stat(s.mean)} {_stat(s.std)} {_stat(s.worst)} {s.count:>5}")
+    converged = round(share.mean * share.count)
+    rows += [
+        "",
+        f"converged share              {share.mean:.3f} ({converged} of {share.count} runs)",
+        "worst = the largest value over the seeds (the smallest for mean_step_m);",
+        "converged_step is over the runs that converged (its 'runs' column).",
+    ]
+    return "\n".join(rows)
+
+
+def run_simulation(
+    name: str, seeds: Sequence[int], steps: int | None = None, quiet: bool = False
+) -> tuple[SimulationConfig, list[SimulationResult]]:
+    """Run scenario ``name`` once per seed, with a progress bar unless ``quiet``."""
+    config = scenario_config(name, steps)
+    with _progress(len(seeds), f"simulate {name}", quiet) as bar, _planner_errors():
+        results = run_seeds(config, seeds, on_result=lambda _: bar.update())
+    return config, results
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    seeds = _seed_range(args.first_seed, args.seeds)
+    config, results = run_simulation(args.scenario, seeds, args.steps, quiet=args.json)
+    if args.plot is not None:
+        from api.plots import plot_simulation  # matplotlib only when a plot is asked for
+
+        try:
+            path = plot_simulation(results[0], args.plot)
+        except (OSError, ValueError) as exc:
+            raise CliError(f"--plot: cannot write {args.plot}: {exc}") from exc
+        print(f"roadheader: plot of seed {seeds[0]} written to {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(simulation_json(args.scenario, results), indent=2, allow_nan=False))
+    else:
+        print(format_summary(args.scenario, config, summarise([r.metrics for r in results])))
+    return 0
+
+
+# --- tune --------------------------------------------------------------------------------------
+
+GAIN_BOUNDS: dict[str, tuple[float, float]] = {
+    "k1": (0.3, 0.98),  # [1/step]
+    "k2": (0.3, 0.98),  # [1/step]
+    "k_lateral": (0.25, 3.0),  # [1/m]
+    "eps1": (0.0, 0.05),  # [m/step]
+    "eps2": (0.0, 0.01),  # [rad/step]
+}
+"""The box the random search draws ControllerGains from (the boundary layers keep defaults)."""
+
+NOT_CONVERGED_PENALTY_M = 0.5
+"""Score added per unit share of runs that never converged [m] (0.5 m if none converged)."""
+
+TUNE_SCORE_HELP = (
+    "score [m] = mean residual_lateral_m + mean residual_along_m "
+    f"+ {NOT_CONVERGED_PENALTY_M:g} m x the share of runs that never converged "
+    "(a candidate whose filter diverges or whose plan fails scores inf); lower is better"
+)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One candidate of the gain search and its score over the seeds."""
+
+    index: int
+    """0 is the default gains; 1.. are random draws."""
+    gains: ControllerGains
+    lateral_m: float
+    """Mean residual_lateral_m over the seeds [m]."""
+    along_m: float
+    """Mean residual_along_m over the seeds [m]."""
+    converged_share: float
+    score: float
+    """See ``TUNE_SCORE_HELP`` [m]."""
+
+
+def gain_candidates(trials: int, seed: int) -> list[ControllerGains]:
+    """The default gains, then ``trials - 1`` uniform draws from ``GAIN_BOUNDS`` (seeded)."""
+    rng = np.random.default_rng(seed)
+    out = [ControllerGains()]
+    for _ in range(trials - 1):
+        draw = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in GAIN_BOUNDS.items()}
+        out.append(replace(ControllerGains(), **draw))
+    return out
+
+
+def score_runs(metrics: Sequence[SimulationMetrics]) -> tuple[float, float, float, float]:
+    """(mean residual lateral [m], mean residual along [m], converged share, score [m])."""
+    lat = float(np.mean([m.residual_lateral_m for m in metrics]))
+    along = float(np.mean([m.residual_along_m for m in metrics]))
+    share = float(np.mean([m.converged_step is not None for m in metrics]))
+    return lat, along, share, lat + along + NOT_CONVERGED_PENALTY_M * (1.0 - share)
+
+
+def tune(
+    config: SimulationConfig,
+    seeds: Sequence[int],
+    trials: int,
+    seed: int,
+    quiet: bool = False,
+) -> list[Trial]:
+    """Score every candidate of ``gain_candidates``; the list is in candidate order.
+
+    The initial plan does not depend on the gains, so it is planned once and shared by every
+    run of every trial; replans still happen inside the runs.
+    """
+    with _planner_errors():
+        first = initial_plan_for(config)
+    out = []
+    with _progress(trials * len(seeds), "tune", quiet) as bar:
+        for i, gains in enumerate(gain_candidates(trials, seed)):
+            metrics: list[SimulationMetrics] = []
+            failed = False
+            for s in seeds:
+                try:
+                    metrics.append(simulate(replace(config, gains=gains, seed=s), first).metrics)
+                except PlannerError:
+                    failed = True
+                bar.update()
+            if failed or not metrics:
+                out.append(Trial(i, gains, math.inf, math.inf, 0.0, math.inf))
+                continue
+            out.append(Trial(i, gains, *score_runs(metrics)))
+    return out
+
+
+def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: int) -> str:
+    """The top five candidates, the default for comparison, and the best gains."""
+    ranked = sorted(trials, key=lambda t: t.score)  # stable: the default wins a tie
+    head = (
+        f"{'rank':>4} {'trial':>5} {'k1':>6} {'k2':>6} {'k_lat':>6} {'eps1':>7} {'eps2':>7} "
+        f"{'lateral [m]':>11} {'along [m]':>10} {'converged':>9} {'score [m]':>10}"
+    )
+
+    def row(rank: str, t: Trial) -> str:
+        g = t.gains
+        return (
+            f"{rank:>4} {t.index:>5} {g.k1:>6.3f} {g.k2:>6.3f} {g.k_lateral:>6.3f} "
+            f"{g.eps1:>7.4f} {g.eps2:>7.4f} {t.lateral_m:>11.4f} {t.along_m:>10.4f} "
+            f"{t.converged_share:>9.2f} {t.score:>10.4f}"
+        )
+
+    default = trials[0]
+    best = ranked[0]
+    rows = [
+        f"random search over ControllerGains on {name}, seeds {seeds[0]}..{seeds[-1]}: "
+        f"{len(trials)} candidates, the default gains (trial 0) then {len(trials) - 1} uniform "
+        f"draws with --seed {seed} (the same --seed gives the same candidates and scores)",
+        TUNE_SCORE_HELP,
+        "",
+        head,
+        "-" * len(head),
+    ]
+    rows += [row(str(r + 1), t) for r, t in enumerate(ranked[:5])]
+    rows += [row("dflt", default), ""]
+    g = best.gains
+    rows += [
+        f"best score     {best.score:.6f} m (trial {best.index})",
+        f"default score  {default.score:.6f} m (trial 0)",
+        f"best gains     k1={g.k1:.4f} k2={g.k2:.4f} k_lateral={g.k_lateral:.4f} "
+        f"eps1={g.eps1:.5f} eps2={g.eps2:.5f} (delta1={g.delta1:g}, delta2={g.delta2:g})",
+    ]
+    return "\n".join(rows)
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    if args.trials < 1:
+        raise CliError(f"--trials: must be at least 1, got {args.trials}")
+    seeds = _seed_range(0, args.seeds)
+    config = scenario_config(args.scenario)
+    trials = tune(config, seeds, args.trials, args.seed)
+    print(format_trials(args.scenario, seeds, trials, args.seed))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="roadheader", description="Path-correction planning for boom roadheaders."
@@ -180,6 +427,54 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
     p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
     p.set_defaults(func=_cmd_plan)
+
+    names = ", ".join(sorted(SCENARIOS))
+    sim = sub.add_parser(
+        "simulate",
+        help="run a closed-loop scenario over many seeds",
+        description=(
+            "Track the scenario's plan against a simulated machine once per seed (the initial "
+            "plan is shared) and print mean, std and worst of every run metric. Scenarios: "
+            f"{names}."
+        ),
+    )
+    sim.add_argument("--scenario", required=True, metavar="NAME", help=f"one of: {names}")
+    sim.add_argument("--seeds", type=int, default=20, metavar="N", help="runs (default 20)")
+    sim.add_argument(
+        "--first-seed", type=int, default=0, metavar="S", help="seeds S..S+N-1 (default 0)"
+    )
+    sim.add_argument(
+        "--steps", type=int, metavar="K", help="run length [steps] (default: the scenario's)"
+    )
+    sim.add_argument(
+        "--plot", metavar="FILE", help="draw the first seed's run (.png, .svg, ... by extension)"
+    )
+    sim.add_argument("--json", action="store_true", help="print the runs and summary as JSON")
+    sim.set_defaults(func=_cmd_simulate)
+
+    tn = sub.add_parser(
+        "tune",
+        help="search the controller gains by simulation",
+        description=(
+            "Random search over ControllerGains (k1, k2 in [0.3, 0.98], k_lateral in [0.25, 3], "
+            "eps1 in [0, 0.05], eps2 in [0, 0.01]): the default gains are the first candidate, "
+            "the rest are drawn uniformly with --seed, so a run is reproducible. Every candidate "
+            f"runs the scenario on seeds 0..N-1 from one shared initial plan. {TUNE_SCORE_HELP}. "
+            "Prints the top 5 candidates and the default's score."
+        ),
+    )
+    tn.add_argument(
+        "--scenario",
+        default="traj1-noisy-svdukf",
+        metavar="NAME",
+        help=f"one of: {names} (default traj1-noisy-svdukf)",
+    )
+    tn.add_argument("--seeds", type=int, default=20, metavar="N", help="runs per candidate (20)")
+    tn.add_argument(
+        "--trials", type=int, default=30, metavar="T", help="candidates, default included (30)"
+    )
+    tn.add_argument("--seed", type=int, default=0, metavar="S", help="random-search seed (0)")
+    tn.set_defaults(func=_cmd_tune)
     return parser
 
 

@@ -22,11 +22,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt  # after use("Agg"): the backend must be chosen first
+import numpy as np
+from matplotlib.axes import Axes
 
-from planner.simulation import RESIDUAL_WINDOW, SimulationResult  # noqa: E402
-from planner.vehicle import FloatArray, arc_step  # noqa: E402
+from planner.simulation import RESIDUAL_WINDOW, SimulationResult
+from planner.vehicle import FloatArray, arc_step
 
 _RAD_PER_STEP_TO_RPM = 60.0 / (2.0 * math.pi)  # divided by the step duration [s] below
 
@@ -39,10 +40,10 @@ def _true_path(result: SimulationResult) -> FloatArray:
     return np.vstack([poses, end])
 
 
-def _panel_path(ax: plt.Axes, result: SimulationResult) -> None:
+def _panel_path(ax: Axes, result: SimulationResult) -> None:
     road = result.config.request.roadway
     true_path = _true_path(result)
-    planned = result.plan.poses
+    planned = result.plan.poses[: len(result.steps) + 1]  # the plan as far as the run went
     refs = np.array([s.reference for s in result.steps])
     measured = np.array([s.measured_pose for s in result.steps])
     s_all = road.to_road(np.vstack([true_path[:, :2], planned[:, :2], refs[:, :2]]))[:, 0]
@@ -58,42 +59,41 @@ def _panel_path(ax: plt.Axes, result: SimulationResult) -> None:
     centre = road.to_mine(np.array([[s_lo, 0.0], [s_hi, 0.0]]))
     ax.plot(centre[:, 0], centre[:, 1], "k-.", lw=1.0, label="centre line")
     ax.plot(planned[:, 0], planned[:, 1], "--", color="tab:blue", lw=1.5, label="initial plan (P)")
-    ax.plot(
-        refs[:, 0], refs[:, 1], "o", ms=3, mfc="none", color="tab:blue", label="step reference"
-    )
+    ax.plot(refs[:, 0], refs[:, 1], "o", ms=3, mfc="none", color="tab:blue", label="step reference")
     if not np.allclose(measured, np.array([s.true_pose for s in result.steps])):
         ax.plot(measured[:, 0], measured[:, 1], ".", ms=3, color="0.5", label="UWB measurement")
     ax.plot(true_path[:, 0], true_path[:, 1], "-", color="tab:red", lw=1.5, label="true path (P)")
     ax.plot(*true_path[0, :2], "s", color="tab:red", ms=5, label="true start")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (east) [m]")
     ax.set_ylabel("y (north) [m]")
-    ax.set_title("(a) planned and true path of P, mine frame [m]")
-    ax.legend(loc="best", fontsize=8, framealpha=0.9)
+    ax.set_title("(a) planned and true path of P\nmine frame, equal axes [m]")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.07), fontsize=8, ncol=2)
     ax.grid(True, lw=0.3)
 
 
-def _panel_wheels(ax: plt.Axes, result: SimulationResult) -> None:
+def _panel_wheels(ax: Axes, result: SimulationResult) -> None:
     req = result.config.request
     to_rpm = _RAD_PER_STEP_TO_RPM / req.limits.step_duration_s
     left = np.array([s.output.command.wheel_left_rad_per_step for s in result.steps]) * to_rpm
     right = np.array([s.output.command.wheel_right_rad_per_step for s in result.steps]) * to_rpm
     edges = np.arange(1, left.size + 2)  # step k's command is held from k to k + 1
-    ax.stairs(left, edges, color="tab:green", lw=1.5, label="left wheel")
-    ax.stairs(right, edges, color="tab:purple", lw=1.5, label="right wheel")
+    ax.stairs(left, edges, baseline=None, color="tab:green", lw=1.5, label="left wheel")
+    ax.stairs(right, edges, baseline=None, color="tab:purple", lw=1.5, label="right wheel")
     limit = req.vehicle.max_wheel_speed_rpm
     ax.axhline(limit, color="k", ls=":", lw=1.0, label=f"drive limit {limit:g} rpm")
     replans = [s.k for s in result.steps if s.output.replanned]
     for i, k in enumerate(replans):
         ax.axvline(k, color="tab:orange", lw=0.8, ls="--", label="replan" if i == 0 else None)
+    ax.set_ylim(bottom=0.0)
     ax.set_xlabel("step k")
     ax.set_ylabel("wheel speed [rpm]")
     ax.set_title("(b) commanded drive-wheel speeds [rpm]")
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.9)
+    ax.legend(loc="lower center", fontsize=8, framealpha=0.9, ncol=4)
     ax.grid(True, lw=0.3)
 
 
-def _panel_errors(ax: plt.Axes, result: SimulationResult) -> None:
+def _panel_errors(ax: Axes, result: SimulationResult) -> None:
     k = np.array([s.k for s in result.steps])
     err = np.array([s.true_error for s in result.steps])
     band = result.config.band
@@ -109,12 +109,12 @@ def _panel_errors(ax: plt.Axes, result: SimulationResult) -> None:
         ax.plot(k, err[:, 1], "-o", ms=2.5, color="tab:red", label="lateral error [m]")[0],
     ]
     ax.axhline(0.0, color="k", lw=0.5)
-    ax.set_xlabel("step k (error at the start of the step)")
+    ax.set_xlabel("step k (errors at the start of the step)")
     ax.set_ylabel("position error [m]")
     ax.grid(True, lw=0.3)
     tw = ax.twinx()
     head_deg = np.degrees(err[:, 2])
-    lines.append(tw.plot(k, head_deg, "-s", ms=2.5, color="tab:green", label="heading error")[0])
+    lines.append(tw.plot(k, head_deg, "-s", ms=2.5, color="tab:green", label="heading error [deg]")[0])
     band_deg = math.degrees(band.heading_rad)
     tw.axhline(band_deg, color="tab:green", ls=":", lw=1.0)
     band_line = tw.axhline(
@@ -130,7 +130,9 @@ def _panel_errors(ax: plt.Axes, result: SimulationResult) -> None:
     conv = result.metrics.converged_step
     if conv is not None:
         lines.append(ax.axvline(conv, color="k", ls="--", lw=1.0, label=f"converged, step {conv}"))
-    ax.legend(handles=[*lines, span], loc="upper right", fontsize=8, framealpha=0.9)
+    ax.legend(
+        handles=[*lines, span], loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4, fontsize=8
+    )
     ax.set_title(
         f"(c) true pose errors [m, deg]; band on the {RESIDUAL_WINDOW}-step mean of |error|"
         if conv is not None
@@ -143,8 +145,8 @@ def plot_simulation(result: SimulationResult, path: str | Path) -> Path:
     if not result.steps:
         raise ValueError("the run has no steps to plot")
     out = Path(path)
-    fig = plt.figure(figsize=(14.0, 8.5), layout="constrained")
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.9))
+    fig = plt.figure(figsize=(14.0, 9.0), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(0.6, 2.0))
     try:
         _panel_path(fig.add_subplot(grid[:, 0]), result)
         _panel_wheels(fig.add_subplot(grid[0, 1]), result)

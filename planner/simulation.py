@@ -152,16 +152,11 @@ def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> Simu
     if config.oracle or config.slip_known:
         tracker_cfg = replace(tracker_cfg, known_slip=plant.mean_slip)
     records: list[SimulationStep] = []
-    current_plan = first_plan
     for k in range(config.steps):
         true_pose = plant.pose.copy()
         z = true_pose.copy() if config.oracle else plant.measure()
-        refs_before = state.reference_poses
         state, out = step(tracker_cfg, state, z)
-        if out.plan is not None:
-            current_plan = out.plan
-            refs_before = state.reference_poses
-        reference = refs_before[min(out.reference_index, len(refs_before) - 1)]
+        reference = out.reference
         cmd = out.command
         plant.step(cmd.wheel_left_rad_per_step, cmd.wheel_right_rad_per_step)
         v_t, w_t = forward_kinematics(
@@ -183,7 +178,6 @@ def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> Simu
         )
         if state.status != "executing":
             break
-    del current_plan
     return SimulationResult(
         config, first_plan, tuple(records), _metrics(config, plant, records, state.repairs)
     )

@@ -177,6 +177,8 @@ class TrackerOutput:
     """Estimated pose against the reference, in the reference frame: (along, lateral, heading)."""
     command: Command
     reference_index: int
+    reference: FloatArray
+    """The reference pose the command tracked (x, y, theta)."""
     replanned: bool
     status: Status
     plan: Plan | None
@@ -282,23 +284,47 @@ def _needs_replan(config: TrackerConfig, state: TrackerState, err: FloatArray) -
     )
 
 
-def _step_cap(config: TrackerConfig, belief: UKFState | None, est: FloatArray) -> float:
-    """Step-length cap of the adaptive policy [m/step] (the plan's max step when off)."""
-    lim = config.request.limits
-    sp = config.step_policy
+def _lateral_sigma(config: TrackerConfig, belief: UKFState | None) -> float:
+    """1-sigma uncertainty of the estimate across the roadway [m] (0 without a filter)."""
+    if belief is None:
+        return 0.0
+    n = config.request.roadway.normal
+    return math.sqrt(max(float(n @ belief.P[:2, :2] @ n), 0.0))
+
+
+def _step_cap(config: TrackerConfig, need_m: float) -> float:
+    """Step-length cap [m/step]: the plan's max step, or the adaptive policy's.
+
+    ``need_m`` is the lateral error against the reference plus its 1-sigma uncertainty. The
+    slip's heading kick grows with the step, so the policy drives the full step while ``need``
+    is within the target and shortens it linearly to ``min_step_m`` at twice the target.
+    """
+    lim, sp = config.request.limits, config.step_policy
     if not sp.adaptive:
         return lim.max_step_m
-    road = config.request.roadway
-    off = abs(float(road.pose_to_road(est)[1]))
-    sigma = 0.0
-    if belief is not None:
-        n = road.normal
-        sigma = math.sqrt(max(float(n @ belief.P[:2, :2] @ n), 0.0))
-    # residual lateral error grows about linearly with the step (the slip's heading kick is
-    # proportional to it): scale the step by target / (offset + uncertainty), within bounds
-    need = off + sigma
-    scale = 1.0 if need <= sp.target_lateral_m else sp.target_lateral_m / need
-    return float(np.clip(lim.max_step_m * math.sqrt(scale), sp.min_step_m, lim.max_step_m))
+    excess = float(np.clip((need_m - sp.target_lateral_m) / sp.target_lateral_m, 0.0, 1.0))
+    low = min(sp.min_step_m, lim.max_step_m)
+    return lim.max_step_m - (lim.max_step_m - low) * excess
+
+
+def _path_reference(
+    state: TrackerState, refs: FloatArray, idx: int, est: FloatArray
+) -> tuple[int, FloatArray]:
+    """Reference for path following (adaptive steps): the plan point abreast of the estimate.
+
+    Advances the index past reference poses the machine has already passed, then interpolates
+    between the two poses around it (linear in position and heading; steps are short arcs).
+    """
+    last = len(state.plan_v)
+    while idx < last and reference_error(est, refs[idx + 1])[0] >= 0.0:
+        idx += 1
+    if idx >= last:
+        return idx, refs[-1]
+    a, b = refs[idx], refs[idx + 1]
+    length = float(np.hypot(*(b[:2] - a[:2])))
+    frac = float(np.clip(reference_error(est, a)[0] / length, 0.0, 1.0)) if length > 0 else 0.0
+    heading = a[2] + frac * float(wrap_angle(b[2] - a[2]))
+    return idx, np.array([*(a[:2] + frac * (b[:2] - a[:2])), heading])
 
 
 def step(
@@ -338,23 +364,35 @@ def step(
             out_state = replace(state, status="aborted", sequence=state.sequence + 1)
             stop = Command(0.0, 0.0, 0.0, 0.0, False)
             return out_state, TrackerOutput(
-                state.sequence + 1, est, slip, err, stop, idx, False, "aborted", None
+                state.sequence + 1, est, slip, err, stop, idx, refs[-1], False, "aborted", None
             )
     veh, lim = config.request.vehicle, config.request.limits
+    reference = refs[idx]
+    cap = _step_cap(config, abs(float(err[1])) + _lateral_sigma(config, belief))
+    if config.step_policy.adaptive:
+        # shorter steps than planned: follow the path, not the schedule
+        idx, reference = _path_reference(state, refs, idx, est)
+        if idx >= len(state.plan_v):
+            idx = len(state.plan_v) - 1
+            reference = refs[idx]
     v_r, w_r = state.plan_v[idx], state.plan_omega[idx]
     vr_dot = v_r - state.plan_v[idx - 1] if idx > 0 else 0.0
+    if config.step_policy.adaptive and v_r > cap:
+        w_r, v_r, vr_dot = w_r * cap / v_r, cap, 0.0  # same curvature, shorter step
+    err = reference_error(est, reference)
     limits = CommandLimits(
-        _step_cap(config, belief, est),
+        cap,
         lim.max_turn_rad_per_step,
         max_wheel_speed_rad_per_step(veh, lim.step_duration_s),
     )
-    command = track(est, refs[idx], v_r, w_r, vr_dot, config.gains, limits, veh, slip)
+    command = track(est, reference, v_r, w_r, vr_dot, config.gains, limits, veh, slip)
     status: Status = "executing"
     if idx + 1 >= len(state.plan_v) and state.sequence + 1 >= config.horizon_steps:
         status = "succeeded"
     new_state = replace(
         state,
-        index=idx + 1,
+        # path following re-finds its place each step; the schedule moves on by one step
+        index=idx if config.step_policy.adaptive else idx + 1,
         belief_x=None if belief is None else tuple(float(x) for x in belief.x),
         belief_cov=None if belief is None else tuple(tuple(float(x) for x in r) for r in belief.P),
         repairs=state.repairs if belief is None else belief.repairs,
@@ -363,7 +401,7 @@ def step(
         sequence=state.sequence + 1,
     )
     out = TrackerOutput(
-        new_state.sequence, est, slip, err, command, idx, replanned, status, new_plan
+        new_state.sequence, est, slip, err, command, idx, reference, replanned, status, new_plan
     )
     return new_state, out
 
