@@ -260,9 +260,16 @@ def run_simulation(
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     seeds = _seed_range(args.first_seed, args.seeds)
+    if args.plot is not None:
+        from api.plots import check_plot_path  # matplotlib only when a plot is asked for
+
+        try:
+            check_plot_path(args.plot)
+        except ValueError as exc:
+            raise CliError(f"--plot: {exc}") from exc
     config, results = run_simulation(args.scenario, seeds, args.steps, quiet=args.json)
     if args.plot is not None:
-        from api.plots import plot_simulation  # matplotlib only when a plot is asked for
+        from api.plots import plot_simulation
 
         try:
             path = plot_simulation(results[0], args.plot)

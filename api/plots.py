@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # after use("Agg"): the backend must be chosen first
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.backend_bases import FigureCanvasBase
 
 from planner.simulation import RESIDUAL_WINDOW, SimulationResult
 from planner.vehicle import FloatArray, arc_step
@@ -114,7 +115,9 @@ def _panel_errors(ax: Axes, result: SimulationResult) -> None:
     ax.grid(True, lw=0.3)
     tw = ax.twinx()
     head_deg = np.degrees(err[:, 2])
-    lines.append(tw.plot(k, head_deg, "-s", ms=2.5, color="tab:green", label="heading error [deg]")[0])
+    lines.append(
+        tw.plot(k, head_deg, "-s", ms=2.5, color="tab:green", label="heading error [deg]")[0]
+    )
     band_deg = math.degrees(band.heading_rad)
     tw.axhline(band_deg, color="tab:green", ls=":", lw=1.0)
     band_line = tw.axhline(
@@ -138,6 +141,19 @@ def _panel_errors(ax: Axes, result: SimulationResult) -> None:
         if conv is not None
         else "(c) true pose errors [m, deg]; not converged"
     )
+
+
+def check_plot_path(path: str | Path) -> Path:
+    """``path`` if a figure can be saved there (known format, existing directory), else
+    ValueError: lets a caller fail before a long simulation rather than after it."""
+    out = Path(path)
+    formats = FigureCanvasBase.get_supported_filetypes()
+    fmt = out.suffix.lstrip(".").lower()
+    if fmt not in formats:
+        raise ValueError(f"unknown figure format {out.suffix!r}; one of {sorted(formats)}")
+    if not out.parent.is_dir():
+        raise ValueError(f"no such directory: {out.parent}")
+    return out
 
 
 def plot_simulation(result: SimulationResult, path: str | Path) -> Path:

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from planner._checks import in_range
+from planner.errors import InvalidParameter
 from planner.roadway import wrap_angle
 from planner.vehicle import FloatArray, Slip, Vehicle, inverse_kinematics
 
@@ -55,6 +56,17 @@ class ControllerGains:
         in_range("controller.delta1", self.delta1, 1e-6, 10.0)
         in_range("controller.delta2", self.delta2, 1e-6, 1.0)
         in_range("controller.k_lateral", self.k_lateral, 0.0, 100.0)
+        # Near s = 0 one step removes (k + eps/delta) s: above 1 it overshoots, and the
+        # discrete loop oscillates (docs/tracking.md, "Gains").
+        for i, (k, eps, delta) in enumerate(
+            ((self.k1, self.eps1, self.delta1), (self.k2, self.eps2, self.delta2)), start=1
+        ):
+            if k + eps / delta >= 1.0:
+                raise InvalidParameter(
+                    f"controller.k{i}",
+                    f"k{i} + eps{i}/delta{i} = {k + eps / delta:.3f} must stay below 1 "
+                    "(one step would overshoot)",
+                )
 
 
 @dataclass(frozen=True)

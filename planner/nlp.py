@@ -39,6 +39,7 @@ START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicato
 SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-change penalty
 PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step (per 0.8 m): long steps when area ties
 HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
+TOL_MARGIN = 1e-6  # [m or rad] tolerances are tightened by this so re-simulation verifies them
 SOLVE_WALL_TIME_S = 0.5  # [s] hard cap of one IPOPT solve
 SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "along": 0.1}
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
@@ -284,8 +285,9 @@ class CorrectionNLP:
             ubx = np.concatenate([ubx, np.full(4, inf)])
         else:  # terminal tolerances: -tol <= D_n <= tol, -tol <= TH_n <= tol
             lbx[3 * n - 1], ubx[3 * n - 1] = -inf, inf
-            lbx[4 * n - 1], ubx[4 * n - 1] = -b.lateral_tol, b.lateral_tol
-            lbx[5 * n - 1], ubx[5 * n - 1] = -b.heading_tol, b.heading_tol
+            lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
+            lbx[4 * n - 1], ubx[4 * n - 1] = -lat, lat
+            lbx[5 * n - 1], ubx[5 * n - 1] = -head, head
         lbg = np.zeros(self._n_g)
         ubg = np.zeros(self._n_g)
 
@@ -310,7 +312,7 @@ class CorrectionNLP:
             )
             put("along", np.array([b.along_min, -inf]), np.array([inf, b.along_max]))
         else:
-            put("along", b.along_min, b.along_max)
+            put("along", b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN)
         return lbx, ubx, lbg, ubg
 
     def solve(

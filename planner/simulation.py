@@ -258,6 +258,14 @@ def scenario(name: str, seed: int = 0, **overrides: object) -> SimulationConfig:
     return replace(cfg, **overrides) if overrides else cfg  # type: ignore[arg-type]
 
 
+CLEAN_GAINS = ControllerGains(k1=0.7, k2=0.75, eps2=0.0, k_lateral=1.5)
+"""Gains for the noise-free scenarios: a stiffer lateral response (the paper, too, tuned its
+gains per scenario by trial and error; ``roadheader tune`` searches them)."""
+
+PAPER_FILTER = FilterConfig(kind="svd-ukf", slip_prior_sigma=0.01, slip_walk_std=0.0005)
+"""The SVD-UKF told the paper's noise model: slip drawn every step from U[0.1, 0.35], so its
+mean (0.225) is known well; the slip states only absorb a small drift."""
+
 _TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
 _TRAJ2 = PlanRequest(
     start=WORKED_EXAMPLE,
@@ -267,10 +275,15 @@ _TRAJ2 = PlanRequest(
 
 SCENARIOS: dict[str, SimulationConfig] = {
     "traj1-clean": SimulationConfig(
-        _TRAJ1, filter=FilterConfig(kind="none"), noise=CLEAN, start_offset=PAPER_START_OFFSET
+        _TRAJ1,
+        gains=CLEAN_GAINS,
+        filter=FilterConfig(kind="none"),
+        noise=CLEAN,
+        start_offset=PAPER_START_OFFSET,
     ),
     "traj2-clean": SimulationConfig(
         _TRAJ2,
+        gains=CLEAN_GAINS,
         filter=FilterConfig(kind="none"),
         noise=CLEAN,
         start_offset=PAPER_START_OFFSET,
@@ -280,7 +293,7 @@ SCENARIOS: dict[str, SimulationConfig] = {
         _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND
     ),
     "traj1-noisy-svdukf": SimulationConfig(
-        _TRAJ1, filter=FilterConfig(kind="svd-ukf"), noise=NoiseModel(), band=NOISY_BAND
+        _TRAJ1, filter=PAPER_FILTER, noise=NoiseModel(), band=NOISY_BAND
     ),
     "traj1-noisy-oracle": SimulationConfig(
         _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND, oracle=True

@@ -48,6 +48,11 @@ class FilterConfig:
     """Drift of the estimated mean slip per step [1/step]."""
     slip_per_step_random: bool = True
     """Whether the slip is redrawn every step (the paper) or only a fixed bias to estimate."""
+    slip_prior_sigma: float | None = None
+    """1-sigma uncertainty of the initial mean-slip estimate [1]; None: that of a slip drawn
+    from U[slip_low, slip_high] (an unknown bias). When the slip is known to be drawn afresh
+    every step around the nominal mean (the paper's Table 2), a small value keeps the estimate
+    from chasing that white noise."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("svd-ukf", "none"):
@@ -57,6 +62,8 @@ class FilterConfig:
         in_range("filter.slip_low", self.slip_low, 0.0, 0.95)
         in_range("filter.slip_high", self.slip_high, self.slip_low, 0.95)
         in_range("filter.slip_walk_std", self.slip_walk_std, 0.0, 0.5)
+        if self.slip_prior_sigma is not None:
+            in_range("filter.slip_prior_sigma", self.slip_prior_sigma, 1e-6, 0.5)
 
 
 @dataclass(frozen=True)
@@ -187,7 +194,7 @@ class TrackerOutput:
 
 def _plan_for(config: TrackerConfig, start: ArrayLike, covered: int) -> Plan:
     """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all."""
-    follow_on = min(max(covered - 1, 0), MAX_FOLLOW_ON_STEPS)
+    follow_on = min(max(covered - 1, 1), MAX_FOLLOW_ON_STEPS)  # never an empty plan
     return plan(config.planning_request(start, follow_on), PlannerOptions())
 
 
@@ -239,7 +246,11 @@ def _estimate(
     if fc.kind == "none":
         return z.copy(), config.known_slip or config.request.slip, None
     known = config.known_slip
-    prior_var = (fc.slip_high - fc.slip_low) ** 2 / 12.0
+    prior_var = (
+        (fc.slip_high - fc.slip_low) ** 2 / 12.0
+        if fc.slip_prior_sigma is None
+        else fc.slip_prior_sigma**2
+    )
     if state.belief_x is None or state.belief_cov is None or state.last_wheels is None:
         belief = em.initial_belief(
             z,

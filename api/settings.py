@@ -1,0 +1,58 @@
+"""Service settings: the one place the environment is read.
+
+Every field can be set by an environment variable with the prefix ``ROADHEADER_`` (for example
+``ROADHEADER_DATABASE_PATH=/data/roadheader.sqlite3``, ``ROADHEADER_API_KEY=...``,
+``ROADHEADER_WARM_STEPS=[15,20]``). Nothing here is read at import: ``load_settings()`` reads the
+environment when the app is built (``api.main``), and tests pass a ``Settings`` of their own to
+``create_app``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from planner.problem import MAX_STEPS_CAP
+
+LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
+
+
+class Settings(BaseSettings):
+    """Configuration of one service process."""
+
+    model_config = SettingsConfigDict(env_prefix="ROADHEADER_", extra="ignore", frozen=True)
+
+    database_path: Path = Path("./roadheader.sqlite3")
+    """SQLite file of the session ledger (created with its schema if missing)."""
+    api_key: SecretStr | None = None
+    """When set, every /v1/* request needs ``Authorization: Bearer KEY`` or ``X-API-Key: KEY``."""
+    max_body_bytes: Annotated[int, Field(ge=1, le=64 * 2**20)] = 2**20
+    """Largest request body accepted [bytes]; larger ones get 413."""
+    solver_workers: Annotated[int, Field(ge=1, le=64)] = 2
+    """Worker processes for solves and tracking steps (one per core is the sensible maximum)."""
+    solve_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 5.0
+    """Wall-time budget of one plan, compare variant, session start or measurement [s]; past it
+    the worker is killed and replaced, and the request gets 503 solver-timeout."""
+    simulate_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 30.0
+    """Wall-time budget of one closed-loop simulation [s]."""
+    queue_limit: Annotated[int, Field(ge=0, le=10_000)] = 16
+    """Most solver jobs admitted at once, running and waiting together; more get 503
+    overloaded (0 turns solver work away entirely, for draining a node)."""
+    queue_wait_s: Annotated[float, Field(gt=0.0, le=600.0)] = 10.0
+    """Longest an admitted job waits for a free worker before it gets 503 overloaded [s]."""
+    retry_after_s: Annotated[int, Field(ge=1, le=3600)] = 2
+    """Value of the Retry-After header on 503 answers [s]."""
+    warm_steps: tuple[Annotated[int, Field(ge=1, le=MAX_STEPS_CAP)], ...] = (15,)
+    """Step limits whose solvers every worker builds before it takes work (other step limits
+    are built on first use, about 0.2-1 s each, then cached in that worker)."""
+    worker_start_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 120.0
+    """How long a new worker may take to start and warm up before it is replaced [s]."""
+    log_level: LogLevel = "INFO"
+
+
+def load_settings() -> Settings:
+    """Settings from the environment (``ROADHEADER_*``) and the defaults above."""
+    return Settings()
