@@ -49,6 +49,14 @@ _INSIDE_TOL_M = 1e-9
 """Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out
 of its footprint by at most this much, so the region loses at most this times its perimeter."""
 
+_TINY_MOVE_M = 1e-6
+"""A body point moving by more than 0 and less than this in a sub-step makes the path degenerate:
+its footprints and quads nearly coincide, which GEOS 3.14's floating-point overlay can union
+wrongly (measured: wrong areas at sub-steps of 1e-15 m, none at 1e-12 m and above) [m]."""
+
+_SNAP_GRID_M = 2.0**-30
+"""Snap-rounding grid of the union of a degenerate path, ~0.93 nm (a power of two: exact) [m]."""
+
 _BAND_MARGIN_M = 1.0
 """How far the corridor and the half-plane bands reach beyond the region's extent [m]."""
 
@@ -220,10 +228,17 @@ def swept_region(
             p_in_next[twisted],
             p_in_prev[twisted],
         )
-    # One strip per corner first: its quads share edges exactly, which GEOS unions fast.
-    strips = [shapely.union_all(quads[i][~redundant[i]]) for i in range(len(CORNERS))]
+    # Snap-rounding is robust where the floating-point overlay is not, at twice the cost: keep it
+    # for degenerate paths (a body point creeping by far less than the geometry's size).
+    moved = np.linalg.norm(np.diff(np.concatenate([corners, ref[:1]]), axis=1), axis=-1)
+    grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
     body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
-    swept: Region = shapely.union_all(np.concatenate([body, strips]))
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        # one strip per corner first: its quads share edges exactly, which GEOS unions fast
+        strips = [
+            shapely.union_all(quads[i][~redundant[i]], grid_size=grid) for i in range(len(CORNERS))
+        ]
+        swept: Region = shapely.union_all(np.concatenate([body, strips]), grid_size=grid)
     return swept
 
 
