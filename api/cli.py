@@ -8,7 +8,7 @@ table of steps and metrics, or with ``--json`` the plan exactly as ``POST /v1/pl
 standard deviation, worst), or with ``--json`` the runs and the summary (``api.sim_wire``).
 
 ``roadheader tune [--scenario NAME] [--seeds N] [--trials T] [--seed S]`` searches the
-controller gains by simulation (see ``TUNE_SCORE_HELP``).
+controller gains by simulation (see ``tuning.SCORE_HELP``).
 
 Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure.
 Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
@@ -22,23 +22,20 @@ import math
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pydantic import ValidationError
 from tqdm import tqdm
 
 from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
 from api.sim_wire import simulation_json
-from planner.control import ControllerGains
+from planner import tuning
 from planner.errors import (
     FilterDiverged,
     InvalidGeometry,
     InvalidParameter,
     PlanInfeasible,
-    PlannerError,
     SolverFailed,
 )
 from planner.planning import PLANNER_NAMES, plan_with
@@ -46,15 +43,13 @@ from planner.simulation import (
     RUN_METRICS,
     SCENARIOS,
     SimulationConfig,
-    SimulationMetrics,
     SimulationResult,
     Summary,
-    initial_plan_for,
     run_seeds,
     scenario,
-    simulate,
     summarise,
 )
+from planner.tuning import Trial
 
 EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
 
@@ -285,58 +280,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 # --- tune --------------------------------------------------------------------------------------
 
-GAIN_BOUNDS: dict[str, tuple[float, float]] = {
-    "k1": (0.3, 0.98),  # [1/step]
-    "k2": (0.3, 0.98),  # [1/step]
-    "k_lateral": (0.25, 3.0),  # [1/m]
-    "eps1": (0.0, 0.05),  # [m/step]
-    "eps2": (0.0, 0.01),  # [rad/step]
-}
-"""The box the random search draws ControllerGains from (the boundary layers keep defaults)."""
-
-NOT_CONVERGED_PENALTY_M = 0.5
-"""Score added per unit share of runs that never converged [m] (0.5 m if none converged)."""
-
-TUNE_SCORE_HELP = (
-    "score [m] = mean residual_lateral_m + mean residual_along_m "
-    f"+ {NOT_CONVERGED_PENALTY_M:g} m x the share of runs that never converged "
-    "(a candidate whose filter diverges or whose plan fails scores inf); lower is better"
-)
-
-
-@dataclass(frozen=True)
-class Trial:
-    """One candidate of the gain search and its score over the seeds."""
-
-    index: int
-    """0 is the default gains; 1.. are random draws."""
-    gains: ControllerGains
-    lateral_m: float
-    """Mean residual_lateral_m over the seeds [m]."""
-    along_m: float
-    """Mean residual_along_m over the seeds [m]."""
-    converged_share: float
-    score: float
-    """See ``TUNE_SCORE_HELP`` [m]."""
-
-
-def gain_candidates(trials: int, seed: int) -> list[ControllerGains]:
-    """The default gains, then ``trials - 1`` uniform draws from ``GAIN_BOUNDS`` (seeded)."""
-    rng = np.random.default_rng(seed)
-    out = [ControllerGains()]
-    for _ in range(trials - 1):
-        draw = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in GAIN_BOUNDS.items()}
-        out.append(replace(ControllerGains(), **draw))
-    return out
-
-
-def score_runs(metrics: Sequence[SimulationMetrics]) -> tuple[float, float, float, float]:
-    """(mean residual lateral [m], mean residual along [m], converged share, score [m])."""
-    lat = float(np.mean([m.residual_lateral_m for m in metrics]))
-    along = float(np.mean([m.residual_along_m for m in metrics]))
-    share = float(np.mean([m.converged_step is not None for m in metrics]))
-    return lat, along, share, lat + along + NOT_CONVERGED_PENALTY_M * (1.0 - share)
-
 
 def tune(
     config: SimulationConfig,
@@ -345,29 +288,9 @@ def tune(
     seed: int,
     quiet: bool = False,
 ) -> list[Trial]:
-    """Score every candidate of ``gain_candidates``; the list is in candidate order.
-
-    The initial plan does not depend on the gains, so it is planned once and shared by every
-    run of every trial; replans still happen inside the runs.
-    """
-    with _planner_errors():
-        first = initial_plan_for(config)
-    out = []
-    with _progress(trials * len(seeds), "tune", quiet) as bar:
-        for i, gains in enumerate(gain_candidates(trials, seed)):
-            metrics: list[SimulationMetrics] = []
-            failed = False
-            for s in seeds:
-                try:
-                    metrics.append(simulate(replace(config, gains=gains, seed=s), first).metrics)
-                except PlannerError:
-                    failed = True
-                bar.update()
-            if failed or not metrics:
-                out.append(Trial(i, gains, math.inf, math.inf, 0.0, math.inf))
-                continue
-            out.append(Trial(i, gains, *score_runs(metrics)))
-    return out
+    """The gain search of planner.tuning with a progress bar and CLI error mapping."""
+    with _planner_errors(), _progress(trials * len(seeds), "tune", quiet) as bar:
+        return tuning.tune(config, seeds, trials, seed, on_run=bar.update)
 
 
 def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: int) -> str:
@@ -392,7 +315,7 @@ def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: in
         f"random search over ControllerGains on {name}, seeds {seeds[0]}..{seeds[-1]}: "
         f"{len(trials)} candidates, the default gains (trial 0) then {len(trials) - 1} uniform "
         f"draws with --seed {seed} (the same --seed gives the same candidates and scores)",
-        TUNE_SCORE_HELP,
+        tuning.SCORE_HELP,
         "",
         head,
         "-" * len(head),
@@ -466,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
             "Random search over ControllerGains (k1, k2 in [0.3, 0.98], k_lateral in [0.25, 3], "
             "eps1 in [0, 0.05], eps2 in [0, 0.01]): the default gains are the first candidate, "
             "the rest are drawn uniformly with --seed, so a run is reproducible. Every candidate "
-            f"runs the scenario on seeds 0..N-1 from one shared initial plan. {TUNE_SCORE_HELP}. "
+            f"runs the scenario on seeds 0..N-1 from one shared initial plan. {tuning.SCORE_HELP}. "
             "Prints the top 5 candidates and the default's score."
         ),
     )

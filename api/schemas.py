@@ -10,14 +10,19 @@ from __future__ import annotations
 
 import hashlib
 import math
-from typing import Annotated, Any, Literal
+from datetime import datetime
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import shapely
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, create_model
 
 from planner import problem as pp
+from planner.control import Command, ControllerGains
 from planner.plan import Candidate, Plan, PlanStep
+from planner.plant import NoiseModel
 from planner.roadway import Roadway
+from planner.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
+from planner.tracking import FilterConfig, ReplanPolicy, StepPolicy, TrackerConfig, TrackerOutput
 from planner.vehicle import Slip, Vehicle, WheelSpeeds
 
 # Bounded, finite numbers: absurd magnitudes are input errors, not work for the solver.
@@ -311,3 +316,551 @@ def _lists(obj: Any) -> Any:
     if isinstance(obj, tuple | list):
         return [_lists(o) for o in obj]
     return obj
+
+
+# --- tracking sessions and simulations: requests -----------------------------------------------
+
+PlannerName = Literal["optimal", "arc", "pure_pursuit"]
+"""Every planner a request may name (``planner.planning.PLANNER_NAMES``; a test keeps them equal)."""
+
+_DEFAULT_GAINS = ControllerGains()
+_DEFAULT_FILTER = FilterConfig()
+_DEFAULT_REPLAN = ReplanPolicy()
+_DEFAULT_STEP_POLICY = StepPolicy()
+_DEFAULT_NOISE = NoiseModel()
+
+
+Gain = Annotated[float, Field(allow_inf_nan=False, ge=0.0, lt=1.0)]
+Sigma = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)]
+Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
+
+
+class ControllerModel(Wire):
+    """Gains of the sliding-mode tracking law (``planner.control.ControllerGains``), per step."""
+
+    k1_per_step: Gain = _DEFAULT_GAINS.k1
+    k2_per_step: Gain = _DEFAULT_GAINS.k2
+    eps1_m_per_step: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = (
+        _DEFAULT_GAINS.eps1
+    )
+    eps2_deg_per_step: Annotated[
+        float, Field(allow_inf_nan=False, ge=0.0, le=math.degrees(0.1))
+    ] = math.degrees(_DEFAULT_GAINS.eps2)
+    delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = _DEFAULT_GAINS.delta1
+    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=math.degrees(1.0))] = (
+        math.degrees(_DEFAULT_GAINS.delta2)
+    )
+    k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
+        _DEFAULT_GAINS.k_lateral
+    )
+
+    def to_planner(self) -> ControllerGains:
+        return ControllerGains(
+            k1=self.k1_per_step,
+            k2=self.k2_per_step,
+            eps1=self.eps1_m_per_step,
+            eps2=math.radians(self.eps2_deg_per_step),
+            delta1=self.delta1_m,
+            delta2=math.radians(self.delta2_deg),
+            k_lateral=self.k_lateral_per_m,
+        )
+
+
+class FilterModel(Wire):
+    """The state estimator and the UWB noise it assumes (``planner.tracking.FilterConfig``)."""
+
+    kind: Literal["svd-ukf", "none"] = "svd-ukf"
+    position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = (
+        _DEFAULT_FILTER.position_sigma_m
+    )
+    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=57.0)] = (
+        math.degrees(_DEFAULT_FILTER.heading_sigma_rad)
+    )
+    slip_low: Ratio = _DEFAULT_FILTER.slip_low
+    slip_high: Ratio = _DEFAULT_FILTER.slip_high
+    slip_walk_std: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = (
+        _DEFAULT_FILTER.slip_walk_std
+    )
+    slip_per_step_random: bool = _DEFAULT_FILTER.slip_per_step_random
+    slip_prior_sigma: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=0.5)] | None = None
+
+    def to_planner(self) -> FilterConfig:
+        return FilterConfig(
+            kind=self.kind,
+            position_sigma_m=self.position_sigma_m,
+            heading_sigma_rad=math.radians(self.heading_sigma_deg),
+            slip_low=self.slip_low,
+            slip_high=self.slip_high,
+            slip_walk_std=self.slip_walk_std,
+            slip_per_step_random=self.slip_per_step_random,
+            slip_prior_sigma=self.slip_prior_sigma,
+        )
+
+
+class ReplanModel(Wire):
+    """When a session or simulation plans again from the estimate (``ReplanPolicy``)."""
+
+    enabled: bool = _DEFAULT_REPLAN.enabled
+    lateral_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=100.0)] = (
+        _DEFAULT_REPLAN.lateral_threshold_m
+    )
+    heading_threshold_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.01, le=180.0)] = (
+        math.degrees(_DEFAULT_REPLAN.heading_threshold_rad)
+    )
+    along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = (
+        _DEFAULT_REPLAN.along_threshold_m
+    )
+    max_replans: Annotated[int, Field(ge=0, le=100)] = _DEFAULT_REPLAN.max_replans
+
+    def to_planner(self) -> ReplanPolicy:
+        return ReplanPolicy(
+            enabled=self.enabled,
+            lateral_threshold_m=self.lateral_threshold_m,
+            heading_threshold_rad=math.radians(self.heading_threshold_deg),
+            along_threshold_m=self.along_threshold_m,
+            max_replans=self.max_replans,
+        )
+
+
+class StepPolicyModel(Wire):
+    """Adaptive step length (``planner.tracking.StepPolicy``)."""
+
+    adaptive: bool = _DEFAULT_STEP_POLICY.adaptive
+    target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = (
+        _DEFAULT_STEP_POLICY.target_lateral_m
+    )
+    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)] = (
+        _DEFAULT_STEP_POLICY.min_step_m
+    )
+
+    def to_planner(self) -> StepPolicy:
+        return StepPolicy(self.adaptive, self.target_lateral_m, self.min_step_m)
+
+
+class SessionCreateModel(Wire):
+    """Body of ``POST /v1/sessions``."""
+
+    plan_request: PlanRequestModel
+    controller: ControllerModel = ControllerModel()
+    filter: FilterModel = FilterModel()
+    replan: ReplanModel = ReplanModel()
+    step_policy: StepPolicyModel = StepPolicyModel()
+    horizon_steps: Annotated[int, Field(ge=1, le=1000)] = 30
+    """Measurements after which a session that has run through its plan has succeeded."""
+
+    def to_planner(self) -> TrackerConfig:
+        """The tracker configuration; raises planner InvalidParameter/InvalidGeometry."""
+        return TrackerConfig(
+            request=self.plan_request.to_planner(),
+            gains=self.controller.to_planner(),
+            filter=self.filter.to_planner(),
+            replan=self.replan.to_planner(),
+            step_policy=self.step_policy.to_planner(),
+            horizon_steps=self.horizon_steps,
+        )
+
+
+class MeasurementModel(Wire):
+    """Body of ``POST /v1/sessions/{id}/measurements``: one UWB pose."""
+
+    sequence: Annotated[int, Field(ge=1, le=10**9)] = Field(
+        description="1 for the pose the machine starts from, then 2, 3, ... without gaps."
+    )
+    pose: PoseModel
+    measured_at: Annotated[AwareDatetime, Field(strict=False)] | None = Field(
+        default=None, description="When the pose was measured (RFC 3339 with a zone); stored."
+    )
+
+
+class NoiseModelIn(Wire):
+    """Process (slip) and measurement (UWB) noise of the simulated machine (``NoiseModel``)."""
+
+    slip_mode: Literal["random", "bias", "nominal"] = _DEFAULT_NOISE.slip_mode
+    slip_low: Ratio = _DEFAULT_NOISE.slip_low
+    slip_high: Ratio = _DEFAULT_NOISE.slip_high
+    nominal_slip: Ratio = _DEFAULT_NOISE.nominal_slip
+    measurement_noise: bool = _DEFAULT_NOISE.measurement_noise
+    position_sigma_m: Sigma = _DEFAULT_NOISE.position_sigma_m
+    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=57.0)] = math.degrees(
+        _DEFAULT_NOISE.heading_sigma_rad
+    )
+
+    def to_planner(self) -> NoiseModel:
+        return NoiseModel(
+            slip_mode=self.slip_mode,
+            slip_low=self.slip_low,
+            slip_high=self.slip_high,
+            nominal_slip=self.nominal_slip,
+            measurement_noise=self.measurement_noise,
+            position_sigma_m=self.position_sigma_m,
+            heading_sigma_rad=math.radians(self.heading_sigma_deg),
+        )
+
+
+class StartOffsetModel(Wire):
+    """True start minus planned start, in the planned start's frame."""
+
+    lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)] = 0.0
+    along_m: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)] = 0.0
+    heading_deg: Annotated[float, Field(allow_inf_nan=False, ge=-30.0, le=30.0)] = 0.0
+
+
+MAX_SIMULATION_STEPS = 200
+"""Longest closed-loop run ``POST /v1/simulations`` accepts [steps]."""
+
+
+class SimulationRequestModel(Wire):
+    """Body of ``POST /v1/simulations``: one seeded closed-loop run."""
+
+    plan_request: PlanRequestModel
+    controller: ControllerModel = ControllerModel()
+    filter: FilterModel = FilterModel()
+    noise: NoiseModelIn = NoiseModelIn()
+    replan: ReplanModel = ReplanModel()
+    step_policy: StepPolicyModel = StepPolicyModel()
+    start_offset: StartOffsetModel = StartOffsetModel()
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    max_steps: Annotated[int, Field(ge=1, le=MAX_SIMULATION_STEPS)] = 30
+
+    def to_planner(self) -> SimulationConfig:
+        """The simulation configuration; raises planner InvalidParameter/InvalidGeometry."""
+        o = self.start_offset
+        return SimulationConfig(
+            request=self.plan_request.to_planner(),
+            gains=self.controller.to_planner(),
+            filter=self.filter.to_planner(),
+            noise=self.noise.to_planner(),
+            replan=self.replan.to_planner(),
+            step_policy=self.step_policy.to_planner(),
+            steps=self.max_steps,
+            start_offset=(o.lateral_m, o.along_m, math.radians(o.heading_deg)),
+            band=NOISY_BAND if self.noise.measurement_noise else CLEAN_BAND,
+            seed=self.seed,
+        )
+
+
+# --- compare: partial plan requests ------------------------------------------------------------
+
+
+def _patch_model(model: type[BaseModel]) -> type[BaseModel]:
+    """``model`` with every field optional (nested wire models patched too), for overrides."""
+    fields: dict[str, Any] = {}
+    for name, info in model.model_fields.items():
+        ann = info.annotation
+        if isinstance(ann, type) and issubclass(ann, Wire):
+            ann = _patch_model(ann)
+        if info.metadata:
+            ann = Annotated[ann, *info.metadata]
+        fields[name] = (ann | None, None)
+    return create_model(f"{model.__name__}Patch", __base__=Wire, **fields)
+
+
+if TYPE_CHECKING:  # mypy sees the full models; at run time every field of a patch is optional
+    PosePatch = PoseModel
+    RoadwayPatch = RoadwayModel
+    VehiclePatch = VehicleModel
+    LimitsPatch = LimitsModel
+    RequirementsPatch = RequirementsModel
+    SlipPatch = SlipModel
+else:
+    PosePatch = _patch_model(PoseModel)
+    RoadwayPatch = _patch_model(RoadwayModel)
+    VehiclePatch = _patch_model(VehicleModel)
+    LimitsPatch = _patch_model(LimitsModel)
+    RequirementsPatch = _patch_model(RequirementsModel)
+    SlipPatch = _patch_model(SlipModel)
+
+
+class VariantModel(Wire):
+    """One row of a comparison: a planner and the parts of the base request it overrides."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64)]
+    planner: PlannerName = "optimal"
+    start: PosePatch | None = None
+    roadway: RoadwayPatch | None = None
+    vehicle: VehiclePatch | None = None
+    limits: LimitsPatch | None = None
+    requirements: RequirementsPatch | None = None
+    slip: SlipPatch | None = None
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS)] | None = None
+
+    def overrides(self) -> dict[str, Any]:
+        """The fields this variant sets, as nested dicts (what it merges onto the base)."""
+        return self.model_dump(exclude_unset=True, exclude={"name", "planner"})
+
+
+MAX_VARIANTS = 8
+"""Most variants one ``POST /v1/plans/compare`` may ask for."""
+
+
+class CompareRequestModel(Wire):
+    """Body of ``POST /v1/plans/compare``."""
+
+    base: PlanRequestModel
+    variants: Annotated[list[VariantModel], Field(min_length=1, max_length=MAX_VARIANTS)]
+
+
+def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override`` deep-merged onto ``base`` (dicts merge key by key, anything else replaces).
+
+    >>> merge({"limits": {"max_steps": 15, "max_step_m": 0.8}}, {"limits": {"max_steps": 20}})
+    {'limits': {'max_steps': 20, 'max_step_m': 0.8}}
+    """
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+# --- tracking sessions and simulations: responses ----------------------------------------------
+
+SessionStatus = Literal["executing", "succeeded", "aborted", "cancelled"]
+
+
+class EstimateOut(BaseModel):
+    pose: PoseOut
+    slip_left: float
+    slip_right: float
+
+
+class PoseErrorOut(BaseModel):
+    """Estimated (or true) pose against the reference, in the reference's frame."""
+
+    along_m: float = Field(description="Ahead of the schedule > 0 [m].")
+    lateral_m: float = Field(description="Left of the reference > 0 [m].")
+    heading_deg: float
+
+
+class CommandOut(BaseModel):
+    v_m_per_step: float
+    turn_deg_per_step: float
+    wheel_speeds: WheelSpeedsOut
+    saturated: bool = Field(description="A limit cut the control law's command.")
+
+
+class MeasurementOut(BaseModel):
+    """200 answer of ``POST /v1/sessions/{id}/measurements``."""
+
+    sequence: int
+    estimate: EstimateOut
+    pose_error: PoseErrorOut
+    command: CommandOut
+    reference_index: int
+    replanned: bool
+    status: Literal["executing", "succeeded", "aborted"]
+    plan: PlanOut | None = Field(default=None, description="The new plan when replanned.")
+
+
+class SessionCreatedOut(BaseModel):
+    """201 answer of ``POST /v1/sessions``."""
+
+    session_id: str
+    plan: PlanOut
+    status: SessionStatus
+    next_sequence: int
+
+
+class MeasurementRecordOut(BaseModel):
+    sequence: int
+    request: MeasurementModel
+    response: MeasurementOut
+    recorded_at: datetime
+
+
+class SessionOut(BaseModel):
+    """Answer of ``GET`` and ``DELETE /v1/sessions/{id}``."""
+
+    session_id: str
+    status: SessionStatus
+    plan: PlanOut = Field(description="The plan being tracked (the latest, after replans).")
+    next_sequence: int
+    created_at: datetime
+    updated_at: datetime
+    history: list[MeasurementRecordOut]
+
+
+class CompareRowOut(BaseModel):
+    name: str
+    planner: PlannerName
+    metrics: MetricsOut | None
+    plan: PlanOut | None
+    error: ProblemOut | None = Field(
+        default=None, description="Why this variant has no plan (plan-infeasible, solver-failed)."
+    )
+
+
+class CompareOut(BaseModel):
+    """200 answer of ``POST /v1/plans/compare``: one row per variant, in order."""
+
+    rows: list[CompareRowOut]
+
+
+class SimulationStepOut(BaseModel):
+    k: int
+    true_pose: PoseOut
+    measured_pose: PoseOut
+    estimate: EstimateOut
+    reference: PoseOut
+    true_error: PoseErrorOut
+    command: CommandOut
+    reference_index: int
+    replanned: bool
+    status: Literal["executing", "succeeded", "aborted"]
+    true_slip_left: float
+    true_slip_right: float
+
+
+class SimulationMetricsOut(BaseModel):
+    converged_step: int | None
+    residual_lateral_m: float
+    residual_along_m: float
+    residual_heading_deg: float
+    mean_step_m: float
+    rms_lateral_m: float
+    derived_area_m2: float
+    replans: int
+    wheel_speed_total_variation_rpm: float
+    wheel_speed_max_change_rpm: float
+    filter_repairs: int
+    slip_error: float
+
+
+class SimulationOut(BaseModel):
+    """200 answer of ``POST /v1/simulations``."""
+
+    plan: PlanOut
+    steps: list[SimulationStepOut]
+    metrics: SimulationMetricsOut
+
+
+# --- problems, health ---------------------------------------------------------------------------
+
+
+class FieldErrorOut(BaseModel):
+    field: str = Field(description="Dotted path of the offending field, e.g. limits.max_step_m.")
+    message: str
+    type: str = Field(description="Machine-readable error kind, e.g. greater_than.")
+
+
+class RelaxationOut(BaseModel):
+    requirement: str = Field(description="Request field path of the blocking requirement.")
+    current: float | bool | None
+    feasible_from: float | bool | None
+    unit: str
+    message: str
+    alone: bool
+
+
+class ProblemOut(BaseModel):
+    """An RFC 9457 problem (``application/problem+json``)."""
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    request_id: str | None = None
+    errors: list[FieldErrorOut] | None = None
+    blocking: list[RelaxationOut] | None = None
+    expected: int | None = Field(default=None, description="409: the session's next sequence.")
+    got: int | None = Field(default=None, description="409: the sequence that was sent.")
+
+
+class LivezOut(BaseModel):
+    status: Literal["alive"]
+
+
+class ReadyzOut(BaseModel):
+    status: Literal["ready", "not_ready"]
+    store: bool
+    workers_ready: int
+    workers_total: int
+
+
+# --- conversions of tracking outputs -----------------------------------------------------------
+
+
+def command_out(command: Command, step_s: float) -> CommandOut:
+    """A tracking command on the wire; wheel speeds from rad/step to rad/s over ``step_s``."""
+    return CommandOut(
+        v_m_per_step=command.v_m_per_step,
+        turn_deg_per_step=math.degrees(command.omega_rad_per_step),
+        wheel_speeds=wheel_speeds_out(
+            WheelSpeeds(
+                command.wheel_left_rad_per_step / step_s,
+                command.wheel_right_rad_per_step / step_s,
+            )
+        ),
+        saturated=command.saturated,
+    )
+
+
+def _pose(p: Any) -> PoseOut:
+    return pose_out(float(p[0]), float(p[1]), float(p[2]))
+
+
+def _error(e: Any) -> PoseErrorOut:
+    return PoseErrorOut(along_m=float(e[0]), lateral_m=float(e[1]), heading_deg=math.degrees(e[2]))
+
+
+def measurement_out(out: TrackerOutput, step_s: float, plan: PlanOut | None) -> MeasurementOut:
+    """The wire answer of one tracking step (``plan``: the new plan's wire form if replanned)."""
+    return MeasurementOut(
+        sequence=out.sequence,
+        estimate=EstimateOut(
+            pose=_pose(out.estimate), slip_left=out.slip.left, slip_right=out.slip.right
+        ),
+        pose_error=_error(out.error),
+        command=command_out(out.command, step_s),
+        reference_index=out.reference_index,
+        replanned=out.replanned,
+        status=out.status,
+        plan=plan,
+    )
+
+
+def simulation_out(result: SimulationResult, plan_id: str) -> SimulationOut:
+    """The wire answer of one closed-loop run."""
+    step_s = result.config.request.limits.step_duration_s
+    m = result.metrics
+    return SimulationOut(
+        plan=plan_out(result.plan, plan_id),
+        steps=[
+            SimulationStepOut(
+                k=s.k,
+                true_pose=_pose(s.true_pose),
+                measured_pose=_pose(s.measured_pose),
+                estimate=EstimateOut(
+                    pose=_pose(s.estimate),
+                    slip_left=s.output.slip.left,
+                    slip_right=s.output.slip.right,
+                ),
+                reference=_pose(s.reference),
+                true_error=_error(s.true_error),
+                command=command_out(s.output.command, step_s),
+                reference_index=s.output.reference_index,
+                replanned=s.output.replanned,
+                status=s.output.status,
+                true_slip_left=s.true_slip.left,
+                true_slip_right=s.true_slip.right,
+            )
+            for s in result.steps
+        ],
+        metrics=SimulationMetricsOut(
+            converged_step=m.converged_step,
+            residual_lateral_m=m.residual_lateral_m,
+            residual_along_m=m.residual_along_m,
+            residual_heading_deg=m.residual_heading_deg,
+            mean_step_m=m.mean_step_m,
+            rms_lateral_m=m.rms_lateral_m,
+            derived_area_m2=m.derived_area_m2,
+            replans=m.replans,
+            wheel_speed_total_variation_rpm=m.wheel_speed_total_variation_rpm,
+            wheel_speed_max_change_rpm=m.wheel_speed_max_change_rpm,
+            filter_repairs=m.filter_repairs,
+            slip_error=m.slip_error,
+        ),
+    )

@@ -157,21 +157,26 @@ def test_default_gains_drive_every_error_component_to_zero(e0, v_r, omega_r):
     assert np.all(np.abs(errors[:, :2]) < 0.6)
 
 
+@st.composite
+def accepted_gains(draw) -> ControllerGains:
+    """Gains the validation accepts: k + eps/delta < 1 on each channel."""
+    k1, k2 = draw(st.floats(0.0, 0.95)), draw(st.floats(0.0, 0.95))
+    d1, d2 = draw(st.floats(1e-3, 1.0)), draw(st.floats(1e-3, 0.1))
+    share1, share2 = draw(st.floats(0.0, 0.99)), draw(st.floats(0.0, 0.99))
+    return ControllerGains(
+        k1=k1,
+        k2=k2,
+        eps1=share1 * (1.0 - k1) * d1,
+        eps2=share2 * (1.0 - k2) * d2,
+        delta1=d1,
+        delta2=d2,
+        k_lateral=draw(st.floats(0.0, 10.0)),
+    )
+
+
 @settings(max_examples=60, deadline=None)
-@given(
-    st.floats(0.0, 0.8),
-    st.floats(-0.05, 0.05),
-    st.floats(-0.5, 0.5),
-    st.floats(0.0, 0.99),
-    st.floats(0.0, 0.99),
-    st.floats(0.0, 1.0),
-    st.floats(0.0, 0.1),
-    st.floats(0.0, 10.0),
-)
-def test_zero_error_gives_the_reference_controls_exactly(
-    v_r, omega_r, vr_dot, k1, k2, eps1, eps2, k_lateral
-):
-    gains = ControllerGains(k1=k1, k2=k2, eps1=eps1, eps2=eps2, k_lateral=k_lateral)
+@given(st.floats(0.0, 0.8), st.floats(-0.05, 0.05), st.floats(-0.5, 0.5), accepted_gains())
+def test_zero_error_gives_the_reference_controls_exactly(v_r, omega_r, vr_dot, gains):
     v, omega = sliding_mode([0.0, 0.0, 0.0], v_r, omega_r, vr_dot, gains)
     assert v == v_r
     assert omega == omega_r
@@ -188,10 +193,18 @@ def test_law_signs_turn_towards_the_reference():
     assert w_rot > 0.0  # reference heading further left: turn left
 
 
-@pytest.mark.parametrize("field", ["k1", "k2"])
-def test_gains_of_one_step_or_more_are_rejected(field):
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"k1": 1.0},
+        {"k2": 1.0},
+        {"k1": 0.9, "eps1": 0.01, "delta1": 0.05},  # 0.9 + 0.2: one step overshoots
+        {"k2": 0.9, "eps2": 0.002, "delta2": 0.01},
+    ],
+)
+def test_gains_of_one_step_or_more_are_rejected(kwargs):
     with pytest.raises(InvalidParameter):
-        ControllerGains(**{field: 1.0})
+        ControllerGains(**kwargs)
 
 
 # --- clamp ---------------------------------------------------------------------------------------

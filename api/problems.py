@@ -1,0 +1,338 @@
+"""RFC 9457 problem details: the one place errors become HTTP answers.
+
+Every error answer is ``application/problem+json`` with a distinct ``type`` URI per case (the table
+``PROBLEMS``), a ``title``, the ``status``, a ``detail`` for a human, the ``instance`` (the request
+path) and the ``request_id``; invalid input adds ``errors: [{"field", "message", "type"}]`` with
+dotted field paths (``limits.max_step_m``, ``variants.1.limits.max_steps``), an infeasible plan
+adds ``blocking`` (the planner's relaxations), a sequence conflict ``expected`` and ``got``.
+
+The mapping::
+
+    RequestValidationError, malformed or non-UTF-8 JSON      422 invalid-input
+    InvalidParameter, InvalidGeometry (planner)              422 invalid-input (the field)
+    PlanInfeasible                                           422 plan-infeasible (+ blocking)
+    SolverFailed, budget exhausted                           503 solver-failed + Retry-After
+    SolverFailed, numerics (retrying will not help)          422 solver-failed
+    FilterDiverged                                           422 filter-diverged
+    SessionNotFound                                          404 session-not-found
+    SequenceConflict                                         409 sequence-conflict
+    SessionClosed                                            409 session-closed
+    StoreUnavailable (and other store errors)                503 store-unavailable
+    WorkerOverloaded                                         503 overloaded + Retry-After
+    WorkerTimeout                                            503 solver-timeout + Retry-After
+    WorkerCrashed                                            503 worker-crashed + Retry-After
+    unknown route / method                                   404 not-found / 405 method-not-allowed
+    body over the limit, missing or wrong API key            413 payload-too-large, 401 unauthorized
+    anything else (a bug of ours, logged)                    500 internal-error
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import JSONResponse, Response
+
+from api.schemas import FieldErrorOut, ProblemOut, RelaxationOut
+from api.store import (
+    SequenceConflict,
+    SessionClosed,
+    SessionNotFound,
+    StoreError,
+)
+from api.workers import WorkerCrashed, WorkerError, WorkerOverloaded, WorkerTimeout
+from planner.errors import (
+    FilterDiverged,
+    InvalidGeometry,
+    InvalidParameter,
+    PlanInfeasible,
+    PlannerError,
+    Relaxation,
+    SolverFailed,
+)
+
+PROBLEM_BASE = "https://roadheader.dev/problems/"
+MEDIA_TYPE = "application/problem+json"
+
+PROBLEMS: dict[str, tuple[int, str]] = {
+    "invalid-input": (422, "Invalid input"),
+    "plan-infeasible": (422, "No plan meets the requirements"),
+    "solver-failed": (422, "The solver did not find a plan"),
+    "filter-diverged": (422, "The state estimator diverged"),
+    "session-not-found": (404, "No such session"),
+    "sequence-conflict": (409, "Sequence conflict"),
+    "session-closed": (409, "The session is closed"),
+    "not-found": (404, "Not found"),
+    "method-not-allowed": (405, "Method not allowed"),
+    "payload-too-large": (413, "Request body too large"),
+    "unauthorized": (401, "Missing or wrong API key"),
+    "overloaded": (503, "Too many solves in flight"),
+    "solver-timeout": (503, "The solver ran out of time"),
+    "worker-crashed": (503, "A solver worker crashed"),
+    "store-unavailable": (503, "The session store is unavailable"),
+    "not-ready": (503, "Not ready"),
+    "internal-error": (500, "Internal server error"),
+}
+"""Every problem ``type`` (the URI is ``PROBLEM_BASE + key``): default status and title."""
+
+log = logging.getLogger("api.problems")
+
+
+@dataclass
+class ProblemError(Exception):
+    """A problem a route raises directly (the handler below answers it)."""
+
+    kind: str
+    detail: str
+    status: int | None = None
+    errors: list[FieldErrorOut] | None = None
+    headers: dict[str, str] | None = None
+    extra: dict[str, Any] | None = None
+
+    def __str__(self) -> str:
+        return f"{self.kind}: {self.detail}"
+
+
+def problem_type(kind: str) -> str:
+    return PROBLEM_BASE + kind
+
+
+def problem(
+    request: Request | None,
+    kind: str,
+    detail: str,
+    *,
+    status: int | None = None,
+    headers: dict[str, str] | None = None,
+    **extensions: Any,
+) -> ProblemOut:
+    """The problem body of ``kind`` (a key of ``PROBLEMS``)."""
+    default_status, title = PROBLEMS[kind]
+    return ProblemOut(
+        type=problem_type(kind),
+        title=title,
+        status=status or default_status,
+        detail=detail,
+        instance=None if request is None else request.url.path,
+        request_id=None if request is None else getattr(request.state, "request_id", None),
+        **extensions,
+    )
+
+
+def problem_response(
+    body: ProblemOut, headers: dict[str, str] | None = None
+) -> Response:
+    """The answer carrying ``body`` (unset extension members are left out)."""
+    return JSONResponse(
+        body.model_dump(mode="json", exclude_none=True),
+        status_code=body.status,
+        headers=headers,
+        media_type=MEDIA_TYPE,
+    )
+
+
+def field_path(loc: Sequence[int | str], prefix: Sequence[int | str] = ()) -> str:
+    """A pydantic error location as a dotted path; a leading ``body`` is dropped.
+
+    >>> field_path(("body", "limits", "max_step_m"))
+    'limits.max_step_m'
+    >>> field_path(("limits", "max_steps"), ("variants", 1))
+    'variants.1.limits.max_steps'
+    """
+    parts = list(prefix) + list(loc)
+    if parts and parts[0] == "body":
+        parts = parts[1:]
+    return ".".join(str(p) for p in parts) or "body"
+
+
+def _message(err: dict[str, Any]) -> str:
+    msg = str(err.get("msg", "invalid"))
+    if err.get("type") == "json_invalid":
+        error = (err.get("ctx") or {}).get("error")
+        pos = err.get("loc", ("body", None))[-1]
+        return f"malformed JSON at character {pos}: {error}" if error else "malformed JSON"
+    return msg
+
+
+def field_errors(
+    errors: Iterable[Any], prefix: Sequence[int | str] = ()
+) -> list[FieldErrorOut]:
+    """pydantic/FastAPI validation errors as ``{"field", "message", "type"}`` entries."""
+    out = []
+    for err in errors:
+        loc = tuple(err.get("loc", ()))
+        if err.get("type") == "json_invalid":
+            loc = ("body",)
+        out.append(
+            FieldErrorOut(
+                field=field_path(loc, prefix), message=_message(err), type=str(err.get("type"))
+            )
+        )
+    return out
+
+
+def invalid(errors: list[FieldErrorOut]) -> ProblemError:
+    """A 422 invalid-input problem naming the fields."""
+    detail = "; ".join(f"{e.field}: {e.message}" for e in errors[:5])
+    if len(errors) > 5:
+        detail += f"; and {len(errors) - 5} more"
+    return ProblemError("invalid-input", detail, errors=errors)
+
+
+def relaxation_out(r: Relaxation) -> RelaxationOut:
+    def clean(x: float | bool | None) -> float | bool | None:
+        return None if isinstance(x, float) and not math.isfinite(x) else x
+
+    return RelaxationOut(
+        requirement=r.requirement,
+        current=clean(r.current),
+        feasible_from=clean(r.feasible_from),
+        unit=r.unit,
+        message=r.message,
+        alone=r.alone,
+    )
+
+
+def planner_problem(
+    request: Request | None, exc: PlannerError, retry_after_s: int, prefix: str = ""
+) -> tuple[ProblemOut, dict[str, str] | None]:
+    """The problem of a planner error; ``prefix`` goes before a named field ("plan_request.")."""
+    if isinstance(exc, InvalidParameter | InvalidGeometry):
+        field = prefix + exc.field
+        err = FieldErrorOut(field=field, message=exc.message, type=type(exc).__name__)
+        return problem(request, "invalid-input", f"{field}: {exc.message}", errors=[err]), None
+    if isinstance(exc, PlanInfeasible):
+        blocking = [relaxation_out(r) for r in exc.blocking]
+        return problem(request, "plan-infeasible", exc.message, blocking=blocking), None
+    if isinstance(exc, SolverFailed):
+        if exc.budget_exhausted:
+            headers = {"Retry-After": str(retry_after_s)}
+            return problem(request, "solver-failed", exc.message, status=503), headers
+        return problem(request, "solver-failed", exc.message), None
+    if isinstance(exc, FilterDiverged):
+        return problem(request, "filter-diverged", str(exc)), None
+    return problem(request, "internal-error", "unexpected planner error"), None
+
+
+def _store_problem(request: Request, exc: StoreError) -> ProblemOut:
+    if isinstance(exc, SessionNotFound):
+        return problem(request, "session-not-found", str(exc))
+    if isinstance(exc, SequenceConflict):
+        return problem(
+            request,
+            "sequence-conflict",
+            f"expected sequence {exc.expected}, got {exc.got}",
+            expected=exc.expected,
+            got=exc.got,
+        )
+    if isinstance(exc, SessionClosed):
+        return problem(request, "session-closed", str(exc))
+    log.error("store error: %s", exc, extra={"error": type(exc).__name__})
+    return problem(request, "store-unavailable", "the session store cannot be used right now")
+
+
+def install(app: FastAPI, retry_after_s: int) -> None:
+    """Register the exception handlers that turn every error into a problem."""
+    retry = {"Retry-After": str(retry_after_s)}
+
+    async def on_validation(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, RequestValidationError)
+        body = invalid(field_errors(exc.errors()))
+        return await on_problem(request, body)
+
+    async def on_problem(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, ProblemError)
+        body = problem(
+            request,
+            exc.kind,
+            exc.detail,
+            status=exc.status,
+            errors=exc.errors,
+            **(exc.extra or {}),
+        )
+        return problem_response(body, exc.headers)
+
+    async def on_planner(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, PlannerError)
+        body, headers = planner_problem(request, exc, retry_after_s)
+        return problem_response(body, headers)
+
+    async def on_store(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, StoreError)
+        body = _store_problem(request, exc)
+        return problem_response(body, retry if body.status == 503 else None)
+
+    async def on_worker(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, WorkerError)
+        kind = {
+            WorkerOverloaded: "overloaded",
+            WorkerTimeout: "solver-timeout",
+            WorkerCrashed: "worker-crashed",
+        }.get(type(exc), "worker-crashed")
+        return problem_response(problem(request, kind, str(exc)), retry)
+
+    async def on_http(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, StarletteHTTPException)
+        if exc.status_code == 404:
+            body = problem(request, "not-found", f"no resource at {request.url.path}")
+        elif exc.status_code == 405:
+            body = problem(request, "method-not-allowed", f"{request.method} is not allowed here")
+        elif exc.status_code == 413:
+            body = problem(request, "payload-too-large", str(exc.detail))
+        elif exc.status_code == 400:
+            # FastAPI's answer to a body it cannot even decode (e.g. invalid UTF-8): input
+            # that fails validation, like malformed JSON.
+            err = FieldErrorOut(field="body", message=str(exc.detail), type="body_invalid")
+            body = problem(request, "invalid-input", str(exc.detail), errors=[err])
+        else:
+            body = ProblemOut(
+                type="about:blank",
+                title=str(exc.detail),
+                status=exc.status_code,
+                detail=str(exc.detail),
+                instance=request.url.path,
+                request_id=getattr(request.state, "request_id", None),
+            )
+        headers = dict(exc.headers) if exc.headers else None
+        return problem_response(body, headers)
+
+    app.add_exception_handler(RequestValidationError, on_validation)
+    app.add_exception_handler(ProblemError, on_problem)
+    app.add_exception_handler(PlannerError, on_planner)
+    app.add_exception_handler(StoreError, on_store)
+    app.add_exception_handler(WorkerError, on_worker)
+    app.add_exception_handler(StarletteHTTPException, on_http)
+
+
+PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {
+        "description": description,
+        "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemOut"}}},
+    }
+    for status, description in (
+        (401, "Missing or wrong API key (when one is configured)."),
+        (413, "Request body over the size limit."),
+        (422, "Invalid input, or no plan meets the requirements (type plan-infeasible)."),
+        (503, "Overloaded, solver out of time, or store unavailable; see Retry-After."),
+    )
+}
+"""OpenAPI ``responses`` of every /v1 operation (404/409 are added where they apply)."""
+
+
+def responses(*extra: int) -> dict[int | str, dict[str, Any]]:
+    """``PROBLEM_RESPONSES`` plus the problems of ``extra`` statuses (404, 409)."""
+    out = dict(PROBLEM_RESPONSES)
+    for status in extra:
+        out[status] = {
+            "description": {404: "No such session.", 409: "Sequence conflict."}.get(
+                status, "Problem."
+            ),
+            "content": {MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/ProblemOut"}}},
+        }
+    return out
