@@ -266,6 +266,9 @@ PAPER_FILTER = FilterConfig(kind="svd-ukf", slip_prior_sigma=0.01, slip_walk_std
 """The SVD-UKF told the paper's noise model: slip drawn every step from U[0.1, 0.35], so its
 mean (0.225) is known well; the slip states only absorb a small drift."""
 
+BIAS_FILTER = FilterConfig(kind="svd-ukf", slip_per_step_random=False, slip_walk_std=0.0005)
+"""The SVD-UKF for an unknown slip bias: a wide prior (that of U[0.1, 0.35]), no per-step draw."""
+
 _TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
 _TRAJ2 = PlanRequest(
     start=WORKED_EXAMPLE,
@@ -300,13 +303,13 @@ SCENARIOS: dict[str, SimulationConfig] = {
     ),
     "slip-bias": SimulationConfig(
         _TRAJ1,
-        filter=FilterConfig(kind="svd-ukf", slip_per_step_random=False),
+        filter=BIAS_FILTER,
         noise=NoiseModel(slip_mode="bias"),
         band=NOISY_BAND,
     ),
     "slip-bias-known": SimulationConfig(
         _TRAJ1,
-        filter=FilterConfig(kind="svd-ukf", slip_per_step_random=False),
+        filter=BIAS_FILTER,
         noise=NoiseModel(slip_mode="bias"),
         band=NOISY_BAND,
         slip_known=True,

@@ -188,7 +188,7 @@ def psd_ok(P: np.ndarray) -> bool:
     return bool(eig[0] >= -1e-9 * max(abs(eig[-1]), 1e-300))
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_filter_covariance_stays_finite_symmetric_psd(short_plan, seed):
     cfg = replace(SHORT, seed=seed)

@@ -201,6 +201,22 @@ def test_error_past_a_threshold_replans_from_the_estimate(plan, move):
     assert out.command.omega_rad_per_step == pytest.approx(out.plan.omega[0], abs=1e-12)
 
 
+def test_filtered_estimate_far_off_replans_from_the_estimate(plan):
+    state, _ = start(UKF, plan)
+    state, first = step(UKF, state, plan.poses[0])
+    assert not first.replanned
+    state, out = step(UKF, state, offset(plan.poses[1], lateral=-2.0))
+    assert abs(reference_error(out.estimate, plan.poses[1])[1]) > POLICY.lateral_threshold_m
+    assert out.replanned
+    assert out.plan is not None
+    np.testing.assert_allclose(out.plan.request.start.as_tuple(), out.estimate, atol=1e-12)
+    np.testing.assert_allclose(state.plan_start, out.estimate, atol=1e-12)
+    assert state.belief_x is not None
+    np.testing.assert_allclose(state.belief_x[:3], out.estimate, atol=1e-12)  # belief kept
+    assert state.sequence == 2
+    assert state.index == 1
+
+
 @pytest.mark.parametrize(
     "move", [{"lateral": -0.4}, {"heading": math.radians(4.0)}, {"along": 1.0}]
 )
