@@ -31,6 +31,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterable, Sequence
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
 
@@ -83,6 +84,9 @@ PROBLEMS: dict[str, tuple[int, str]] = {
 
 log = logging.getLogger("api.problems")
 
+REQUEST_ID: ContextVar[str | None] = ContextVar("request_id", default=None)
+"""The current request's id (set by ``api.main.RequestContext``; in problems and log lines)."""
+
 
 @dataclass
 class ProblemError(Exception):
@@ -120,14 +124,12 @@ def problem(
         status=status or default_status,
         detail=detail,
         instance=None if request is None else request.url.path,
-        request_id=None if request is None else getattr(request.state, "request_id", None),
+        request_id=REQUEST_ID.get(),
         **extensions,
     )
 
 
-def problem_response(
-    body: ProblemOut, headers: dict[str, str] | None = None
-) -> Response:
+def problem_response(body: ProblemOut, headers: dict[str, str] | None = None) -> Response:
     """The answer carrying ``body`` (unset extension members are left out)."""
     return JSONResponse(
         body.model_dump(mode="json", exclude_none=True),
@@ -160,9 +162,7 @@ def _message(err: dict[str, Any]) -> str:
     return msg
 
 
-def field_errors(
-    errors: Iterable[Any], prefix: Sequence[int | str] = ()
-) -> list[FieldErrorOut]:
+def field_errors(errors: Iterable[Any], prefix: Sequence[int | str] = ()) -> list[FieldErrorOut]:
     """pydantic/FastAPI validation errors as ``{"field", "message", "type"}`` entries."""
     out = []
     for err in errors:
@@ -200,13 +200,12 @@ def relaxation_out(r: Relaxation) -> RelaxationOut:
 
 
 def planner_problem(
-    request: Request | None, exc: PlannerError, retry_after_s: int, prefix: str = ""
+    request: Request | None, exc: PlannerError, retry_after_s: int
 ) -> tuple[ProblemOut, dict[str, str] | None]:
-    """The problem of a planner error; ``prefix`` goes before a named field ("plan_request.")."""
+    """The problem of a planner error, and its headers."""
     if isinstance(exc, InvalidParameter | InvalidGeometry):
-        field = prefix + exc.field
-        err = FieldErrorOut(field=field, message=exc.message, type=type(exc).__name__)
-        return problem(request, "invalid-input", f"{field}: {exc.message}", errors=[err]), None
+        err = FieldErrorOut(field=exc.field, message=exc.message, type=type(exc).__name__)
+        return problem(request, "invalid-input", f"{exc.field}: {exc.message}", errors=[err]), None
     if isinstance(exc, PlanInfeasible):
         blocking = [relaxation_out(r) for r in exc.blocking]
         return problem(request, "plan-infeasible", exc.message, blocking=blocking), None
@@ -217,7 +216,8 @@ def planner_problem(
         return problem(request, "solver-failed", exc.message), None
     if isinstance(exc, FilterDiverged):
         return problem(request, "filter-diverged", str(exc)), None
-    return problem(request, "internal-error", "unexpected planner error"), None
+    log.error("unexpected planner error: %r", exc)
+    return problem(request, "internal-error", "unexpected planner error", status=500), None
 
 
 def _store_problem(request: Request, exc: StoreError) -> ProblemOut:
@@ -297,7 +297,7 @@ def install(app: FastAPI, retry_after_s: int) -> None:
                 status=exc.status_code,
                 detail=str(exc.detail),
                 instance=request.url.path,
-                request_id=getattr(request.state, "request_id", None),
+                request_id=REQUEST_ID.get(),
             )
         headers = dict(exc.headers) if exc.headers else None
         return problem_response(body, headers)

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
 from datetime import datetime
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -18,6 +21,7 @@ from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, create_model
 
 from planner import problem as pp
 from planner.control import Command, ControllerGains
+from planner.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.plan import Candidate, Plan, PlanStep
 from planner.plant import NoiseModel
 from planner.roadway import Roadway
@@ -321,7 +325,7 @@ def _lists(obj: Any) -> Any:
 # --- tracking sessions and simulations: requests -----------------------------------------------
 
 PlannerName = Literal["optimal", "arc", "pure_pursuit"]
-"""Every planner a request may name (``planner.planning.PLANNER_NAMES``; a test keeps them equal)."""
+"""Every planner a request may name (``planning.PLANNER_NAMES``; a test keeps them equal)."""
 
 _DEFAULT_GAINS = ControllerGains()
 _DEFAULT_FILTER = FilterConfig()
@@ -539,6 +543,32 @@ class SimulationRequestModel(Wire):
         )
 
 
+def prefixed(exc: PlannerError, prefix: str) -> PlannerError:
+    """``exc`` with ``prefix`` before the request fields it names (for a nested plan request).
+
+    Field errors and the blocking requirements of an infeasible plan name paths of the plan
+    request; in ``POST /v1/sessions`` and ``/v1/simulations`` that request is ``plan_request``.
+    """
+    if isinstance(exc, InvalidParameter | InvalidGeometry):
+        return type(exc)(prefix + exc.field, exc.message)
+    if isinstance(exc, PlanInfeasible):
+        blocking = tuple(replace(r, requirement=prefix + r.requirement) for r in exc.blocking)
+        return PlanInfeasible(exc.message, blocking)
+    return exc
+
+
+@contextmanager
+def prefixed_errors(prefix: str) -> Iterator[None]:
+    """Re-raise planner errors of the block with ``prefix`` before their field paths."""
+    try:
+        yield
+    except PlannerError as exc:
+        new = prefixed(exc, prefix)
+        if new is exc:
+            raise
+        raise new from exc
+
+
 # --- compare: partial plan requests ------------------------------------------------------------
 
 
@@ -546,7 +576,7 @@ def _patch_model(model: type[BaseModel]) -> type[BaseModel]:
     """``model`` with every field optional (nested wire models patched too), for overrides."""
     fields: dict[str, Any] = {}
     for name, info in model.model_fields.items():
-        ann = info.annotation
+        ann: Any = info.annotation
         if isinstance(ann, type) and issubclass(ann, Wire):
             ann = _patch_model(ann)
         if info.metadata:

@@ -230,7 +230,8 @@ def swept_region(
         )
     # Snap-rounding is robust where the floating-point overlay is not, at twice the cost: keep it
     # for degenerate paths (a body point creeping by far less than the geometry's size).
-    moved = np.linalg.norm(np.diff(np.concatenate([corners, ref[:1]]), axis=1), axis=-1)
+    # (max-abs, not a norm: a step of 1e-300 m squared underflows to 0)
+    moved = np.max(np.abs(np.diff(np.concatenate([corners, ref[:1]]), axis=1)), axis=-1)
     grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
     body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
@@ -283,9 +284,16 @@ def area_metrics(
     s_lo = float(sd[:, 0].min()) - _BAND_MARGIN_M
     s_hi = float(sd[:, 0].max()) + _BAND_MARGIN_M
     depth = max(float(np.abs(sd[:, 1]).max()), roadway.half_width_m) + _BAND_MARGIN_M
-    derived = shapely.difference(region, shapely.union(roadway.corridor(s_lo, s_hi), start_fp))
-    left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth))
-    right = shapely.intersection(derived, _band(roadway, s_lo, s_hi, -depth, 0.0))
+    # Snap-rounded overlays: a region unioned on the grid (a degenerate path) has edges within a
+    # nanometre of the start footprint's, where the floating-point overlay can fail.
+    grid = _SNAP_GRID_M
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        excavated = shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
+        derived = shapely.difference(region, excavated, grid_size=grid)
+        left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth), grid_size=grid)
+        right = shapely.intersection(
+            derived, _band(roadway, s_lo, s_hi, -depth, 0.0), grid_size=grid
+        )
     return AreaMetrics(
         swept_area_m2=float(shapely.area(region)),
         derived_area_m2=float(shapely.area(derived)),

@@ -122,7 +122,7 @@ def converged_step(errors: FloatArray, band: ConvergenceBand, window: int = 5) -
 
     >>> e = np.zeros((10, 3)); e[:3, 1] = 1.0
     >>> converged_step(e, ConvergenceBand(0.05, 0.01), window=2)
-    4
+    5
     """
     n = errors.shape[0]
     if n < window:
@@ -266,8 +266,8 @@ PAPER_FILTER = FilterConfig(kind="svd-ukf", slip_prior_sigma=0.01, slip_walk_std
 """The SVD-UKF told the paper's noise model: slip drawn every step from U[0.1, 0.35], so its
 mean (0.225) is known well; the slip states only absorb a small drift."""
 
-BIAS_FILTER = FilterConfig(kind="svd-ukf", slip_per_step_random=False, slip_walk_std=0.0005)
-"""The SVD-UKF for an unknown slip bias: a wide prior (that of U[0.1, 0.35]), no per-step draw."""
+BIAS_FILTER = FilterConfig(kind="svd-ukf", slip_per_step_random=False, slip_walk_std=0.0)
+"""The SVD-UKF for an unknown constant slip bias: a wide prior (that of U[0.1, 0.35]), no drift."""
 
 _TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
 _TRAJ2 = PlanRequest(

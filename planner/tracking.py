@@ -28,7 +28,7 @@ from planner.planning import PlannerOptions, plan
 from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest, Pose
 from planner.roadway import wrap_angle
 from planner.ukf import UKFState, predict, update
-from planner.vehicle import FloatArray, Slip, max_wheel_speed_rad_per_step, rollout
+from planner.vehicle import FloatArray, Slip, max_wheel_speed_rad_per_step
 
 FilterKind = Literal["svd-ukf", "none"]
 Status = Literal["executing", "succeeded", "aborted"]
@@ -153,6 +153,8 @@ class TrackerState:
     """Start pose of the current plan (mine frame)."""
     plan_v: tuple[float, ...]
     plan_omega: tuple[float, ...]
+    plan_poses: tuple[tuple[float, float, float], ...]
+    """Reference poses of the plan, start included (rolled out once, when the plan is set)."""
     transition_steps: int
     index: int
     """Steps commanded on the current plan so far (the reference index)."""
@@ -168,7 +170,8 @@ class TrackerState:
 
     @property
     def reference_poses(self) -> FloatArray:
-        return rollout(self.plan_start, np.array(self.plan_v), np.array(self.plan_omega))
+        """Shape (n+1, 3): the plan's poses, start included."""
+        return np.array(self.plan_poses)
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,7 @@ def _state_for_plan(
 ) -> TrackerState:
     return TrackerState(
         plan_start=p.request.start.as_tuple(),
+        plan_poses=tuple((float(a), float(b), float(c)) for a, b, c in p.poses),
         plan_v=tuple(float(x) for x in p.v),
         plan_omega=tuple(float(x) for x in p.omega),
         transition_steps=p.metrics.transition_steps,

@@ -37,6 +37,12 @@ def rectangle(pose: tuple[float, float, float], vehicle: Vehicle = VEHICLE) -> n
     return body @ rot.T + np.array([x, y])
 
 
+def outside(a: shapely.Geometry, b: shapely.Geometry) -> float:
+    """Area of ``a`` outside ``b`` [m^2], snap-rounded on a 2^-40 m grid (~1e-12 m): GEOS 3.14's
+    floating-point overlay returned 28 m^2 for a rectangle against a region that contains it."""
+    return float(shapely.difference(a, b, grid_size=2.0**-40).area)
+
+
 def assert_areas(m: AreaMetrics, swept: float, derived: float, left: float, right: float) -> None:
     # exact shapely overlays of the same rectangles: only rounding, 1e-9 relative
     tol = 1e-9 * swept
@@ -56,8 +62,8 @@ def test_footprints_are_the_body_rectangles() -> None:
     for fp, pose in zip(fps, poses, strict=True):
         assert fp.is_valid
         assert fp.area == pytest.approx(L * W, rel=1e-12)
-        expected = shapely.Polygon(rectangle(tuple(pose)))
-        assert shapely.symmetric_difference(fp, expected).area < 1e-9
+        ring = np.asarray(fp.exterior.coords)
+        np.testing.assert_allclose(ring[:4], rectangle(tuple(pose)), rtol=0, atol=1e-9)
 
 
 def test_footprints_reject_a_single_pose_without_the_batch_axis() -> None:
@@ -84,7 +90,8 @@ def test_no_steps_sweeps_the_start_footprint() -> None:
     start = WORKED_EXAMPLE_START.as_tuple()
     region = swept_region(start, [], [], VEHICLE)
     assert region.area == pytest.approx(L * W, rel=1e-12)
-    assert shapely.symmetric_difference(region, shapely.Polygon(rectangle(start))).area < 1e-9
+    ring = np.asarray(region.exterior.coords)
+    np.testing.assert_allclose(ring[:4], rectangle(start), rtol=0, atol=1e-12)
     m = area_metrics(region, start, ROADWAY, VEHICLE)
     assert_areas(m, swept=L * W, derived=0.0, left=0.0, right=0.0)
 
@@ -152,7 +159,7 @@ def test_pure_rotation_matches_start_end_and_corner_sectors(
     bound = chord_deficit(phi, steps * samples, vehicle)
     assert -1e-7 <= missing <= bound + 1e-7
     # nothing outside the true region (a convex hull of consecutive footprints would be)
-    assert shapely.difference(region, oracle).area < 1e-7
+    assert outside(region, oracle) < 1e-7
 
 
 def test_full_turn_about_p_sweeps_the_disc_of_the_far_corners() -> None:
@@ -309,7 +316,10 @@ def test_swept_region_covers_every_footprint_of_the_path(
     v, omega = plan
     region = swept_region(start, v, omega, VEHICLE, samples)
     assert region.is_valid
-    assert region.area >= L * W * (1 - 1e-12)
+    # Paths creeping by under 1 um are unioned on a ~1 nm grid: vertices move by up to 0.5 nm,
+    # the area by up to the perimeter (< 100 m here) times that. 1e-7 m^2 covers it.
+    slack = 1e-7
+    assert region.area >= L * W - slack
     ends = [start]
     for vk, wk in zip(v, omega, strict=True):  # step ends by the closed-form arc
         x, y, th = ends[-1]
@@ -317,7 +327,7 @@ def test_swept_region_covers_every_footprint_of_the_path(
         chord = vk * (math.sin(half) / half if half else 1.0)
         ends.append((x + chord * math.cos(th + wk / 2), y + chord * math.sin(th + wk / 2), th + wk))
     for pose in ends:
-        assert shapely.difference(shapely.Polygon(rectangle(pose)), region).area < 1e-9
+        assert outside(shapely.Polygon(rectangle(pose)), region) < slack
 
 
 @pytest.mark.parametrize(

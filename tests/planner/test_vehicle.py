@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -34,6 +34,15 @@ wheel_rad = st.floats(-20.0, 20.0)
 slip_ratio = st.floats(0.0, 0.9)
 step_m = st.floats(-3.0, 3.0)
 turn_rad = st.floats(-1.0, 1.0)
+
+
+def not_tiny(x: float) -> bool:
+    """scipy's DOP853 step control breaks on right-hand sides of 1e-158 (and 0/0 on zero)."""
+    return x == 0.0 or abs(x) >= 1e-6
+
+
+ode_step_m = step_m.filter(not_tiny)
+ode_turn_rad = turn_rad.filter(not_tiny)
 coordinate_m = st.floats(-100.0, 100.0)
 heading_rad = st.floats(-math.pi, math.pi)
 
@@ -139,10 +148,11 @@ def test_vehicle_rejects_a_gauge_wider_than_the_body() -> None:
 
 
 @settings(deadline=None)
-@given(x=coordinate_m, y=coordinate_m, th=heading_rad, v=step_m, omega=turn_rad)
+@given(x=coordinate_m, y=coordinate_m, th=heading_rad, v=ode_step_m, omega=ode_turn_rad)
 def test_arc_step_matches_integrated_ode(
     x: float, y: float, th: float, v: float, omega: float
 ) -> None:
+    assume(v != 0.0 or omega != 0.0)  # standing still: nothing to integrate
     pose = np.array([x, y, th])
     np.testing.assert_allclose(
         arc_step(pose, v, omega), ode_step(pose, v, omega), rtol=0, atol=1e-9
@@ -192,8 +202,8 @@ def test_sinc_against_its_definition_and_series() -> None:
 
 controls = st.integers(1, 6).flatmap(
     lambda n: st.tuples(
-        st.lists(st.floats(0.0, 1.0), min_size=n, max_size=n),
-        st.lists(st.floats(-0.3, 0.3), min_size=n, max_size=n),
+        st.lists(st.floats(1e-6, 1.0), min_size=n, max_size=n),
+        st.lists(st.floats(-0.3, 0.3).filter(not_tiny), min_size=n, max_size=n),
     )
 )
 

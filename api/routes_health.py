@@ -1,0 +1,112 @@
+"""Health and metrics: ``GET /livez``, ``GET /readyz``, ``GET /metrics`` (Prometheus).
+
+``/livez`` answers from the event loop alone (it touches neither the store nor the workers), so it
+stays fast while every worker is busy. ``/readyz`` is 200 when the store answers a query and at
+least one warm worker is alive, else 503 with the same body.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import APIRouter
+from prometheus_client import (
+    CONTENT_TYPE_LATEST,
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    generate_latest,
+)
+from starlette.responses import JSONResponse, Response
+
+from api.schemas import LivezOut, ReadyzOut
+from api.store import SessionStore
+from api.workers import WorkerPool
+
+_LATENCY_BUCKETS_S = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30)
+
+
+class Metrics:
+    """The service's Prometheus metrics, in a registry of their own (one per app)."""
+
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry(auto_describe=True)
+        self.requests = Counter(
+            "roadheader_http_requests",
+            "HTTP requests answered, by route template and status.",
+            ("method", "route", "status"),
+            registry=self.registry,
+        )
+        self.latency = Histogram(
+            "roadheader_http_request_duration_seconds",
+            "Time to answer an HTTP request, by route template [s].",
+            ("method", "route"),
+            buckets=_LATENCY_BUCKETS_S,
+            registry=self.registry,
+        )
+        self.jobs = Histogram(
+            "roadheader_solver_job_duration_seconds",
+            "Wall time of a solver job in a worker, by kind and outcome [s].",
+            ("kind", "outcome"),
+            buckets=_LATENCY_BUCKETS_S,
+            registry=self.registry,
+        )
+        self.in_flight = Gauge(
+            "roadheader_solver_jobs_in_flight",
+            "Solver jobs admitted (running or waiting for a worker).",
+            registry=self.registry,
+        )
+        self.workers_ready = Gauge(
+            "roadheader_solver_workers_ready",
+            "Warm solver workers alive.",
+            registry=self.registry,
+        )
+
+    def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
+        self.requests.labels(method, route, str(status)).inc()
+        self.latency.labels(method, route).observe(seconds)
+
+    def observe_job(self, kind: str, seconds: float, outcome: str) -> None:
+        self.jobs.labels(kind, outcome).observe(seconds)
+
+    def track_pool(self, pool: WorkerPool) -> None:
+        self.in_flight.set_function(lambda: pool.admitted)
+        self.workers_ready.set_function(lambda: pool.ready)
+
+
+def build(store: SessionStore, pool: WorkerPool, metrics: Metrics) -> APIRouter:
+    """The health routes."""
+    router = APIRouter(tags=["health"])
+
+    @router.get("/livez", response_model=LivezOut, summary="The process is alive")
+    async def livez() -> LivezOut:
+        return LivezOut(status="alive")
+
+    @router.get(
+        "/readyz",
+        response_model=ReadyzOut,
+        responses={503: {"model": ReadyzOut, "description": "Not ready (same body)."}},
+        summary="The store answers and a warm worker is available",
+    )
+    async def readyz() -> Response:
+        store_ok = await asyncio.to_thread(store.ping)
+        ready = store_ok and pool.ready > 0
+        body = ReadyzOut(
+            status="ready" if ready else "not_ready",
+            store=store_ok,
+            workers_ready=pool.ready,
+            workers_total=pool.total,
+        )
+        return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
+
+    @router.get(
+        "/metrics",
+        summary="Prometheus metrics",
+        response_class=Response,
+        responses={200: {"content": {CONTENT_TYPE_LATEST: {"schema": {"type": "string"}}}}},
+    )
+    async def metrics_text() -> Response:
+        return Response(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    return router

@@ -1,0 +1,46 @@
+"""``POST /v1/simulations``: one seeded closed-loop run against a simulated machine."""
+
+from __future__ import annotations
+
+import hashlib
+
+from fastapi import APIRouter
+from starlette.responses import Response
+
+from api import workers
+from api.problems import responses
+from api.schemas import SimulationOut, SimulationRequestModel, prefixed_errors
+from api.settings import Settings
+from api.workers import WorkerPool
+
+JSON = "application/json"
+
+
+def build(pool: WorkerPool, settings: Settings) -> APIRouter:
+    """The simulation route over ``pool``."""
+    router = APIRouter(prefix="/v1", tags=["simulations"])
+
+    @router.post(
+        "/simulations",
+        response_model=SimulationOut,
+        responses=responses(),
+        summary="Run the closed loop against a simulated machine",
+    )
+    async def simulate(body: SimulationRequestModel) -> Response:
+        """Plan from ``plan_request``, then for up to ``max_steps`` steps: the simulated
+        machine (slip and UWB noise from ``noise``, seeded by ``seed``) reports its pose, the
+        tracker (``controller``, ``filter``, ``replan``) answers a command, the machine drives
+        it. Returns every step (true, measured, estimated and reference poses, the command) and
+        the run's metrics; the same body always gives the same answer."""
+        with prefixed_errors("plan_request."):
+            body.plan_request.to_planner()
+        config = body.to_planner()
+        digest = hashlib.sha256(body.model_dump_json().encode()).hexdigest()
+        pid = f"sim-{digest[:20]}"
+        with prefixed_errors("plan_request."):
+            text = await pool.run(
+                "simulation", settings.simulate_timeout_s, workers.simulate_job, config, pid
+            )
+        return Response(text, media_type=JSON)
+
+    return router

@@ -1,0 +1,244 @@
+"""Tracking sessions: the tracker's state as JSON, the worker jobs, and the session service.
+
+What is stored per session (``api/store.py`` keeps it as opaque JSON text):
+
+- ``config_json``: the ``POST /v1/sessions`` body as validated (defaults filled in), from which
+  every measurement rebuilds the same ``TrackerConfig``;
+- ``plan_json``: the wire form (``PlanOut``) of the plan being tracked, replaced on a replan;
+- ``state_json``: the whole ``TrackerState`` (plan controls, filter mean and covariance,
+  reference index, counters). JSON floats round-trip exactly (``repr``), so a restarted server
+  continues a session bit for bit;
+- per measurement: the request as validated and the exact response JSON, which is what an
+  idempotent retry gets back.
+
+A measurement is answered only after ``record_measurement`` has committed it.
+Concurrent measurements of one session are serialised by a per-session lock in this process;
+between processes sharing the database, the store's sequence check decides.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import math
+import time
+import uuid
+import weakref
+from datetime import UTC, datetime
+from functools import lru_cache
+from typing import Any
+
+from api.schemas import (
+    MeasurementModel,
+    SessionCreateModel,
+    measurement_out,
+    plan_out,
+    prefixed_errors,
+)
+from api.store import (
+    CLOSED_STATUSES,
+    SequenceConflict,
+    SessionClosed,
+    SessionNotFound,
+    SessionRecord,
+    SessionStore,
+)
+from api.workers import WorkerPool
+from planner.plan import Plan
+from planner.tracking import TrackerConfig, TrackerState, start, step
+
+# --- TrackerState <-> JSON ---------------------------------------------------------------------
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _tuples(value: Any) -> Any:
+    if isinstance(value, list):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
+def state_to_json(state: TrackerState) -> str:
+    """The tracker state as JSON (tuples become arrays; non-finite numbers are an error)."""
+    data = {f.name: _plain(getattr(state, f.name)) for f in dataclasses.fields(state)}
+    return json.dumps(data, allow_nan=False, separators=(",", ":"))
+
+
+def state_from_json(text: str) -> TrackerState:
+    """The tracker state stored by ``state_to_json`` (arrays become tuples again)."""
+    data = json.loads(text)
+    return TrackerState(**{k: _tuples(v) for k, v in data.items()})
+
+
+@lru_cache(maxsize=256)
+def tracker_config(config_json: str) -> TrackerConfig:
+    """The tracker configuration of a stored session body (cached per worker)."""
+    return SessionCreateModel.model_validate_json(config_json).to_planner()
+
+
+def plan_id(session_id: str, replans: int) -> str:
+    """Id of a session's plan: the initial one is ``...-plan-0``, replan k is ``...-plan-k``."""
+    return f"{session_id}-plan-{replans}"
+
+
+def _plan_json(plan: Plan, pid: str) -> str:
+    return plan_out(plan, pid).model_dump_json()
+
+
+# --- worker jobs (module level, plain data in and out) -----------------------------------------
+
+
+def start_job(config_json: str, session_id: str) -> tuple[str, str]:
+    """Plan a new session: ``(state_json, plan_json)``."""
+    state, plan = start(tracker_config(config_json))
+    return state_to_json(state), _plan_json(plan, plan_id(session_id, 0))
+
+
+def measurement_job(
+    config_json: str, state_json: str, pose: tuple[float, float, float], session_id: str
+) -> tuple[str, str, str | None, str]:
+    """One tracking step: ``(state_json, response_json, new plan_json or None, status)``.
+
+    ``pose`` is (x [m], y [m], heading [rad]) in the mine frame.
+    """
+    config = tracker_config(config_json)
+    state, out = step(config, state_from_json(state_json), pose)
+    new_plan = None if out.plan is None else plan_out(out.plan, plan_id(session_id, state.replans))
+    response = measurement_out(out, config.request.limits.step_duration_s, new_plan)
+    plan_json = None if new_plan is None else new_plan.model_dump_json()
+    return state_to_json(state), response.model_dump_json(), plan_json, state.status
+
+
+# --- the service (event-loop side) -------------------------------------------------------------
+
+
+def _iso(at: float) -> str:
+    return datetime.fromtimestamp(at, UTC).isoformat()
+
+
+def _session_json(record: SessionRecord, history: list[Any] | None) -> str:
+    """The SessionOut JSON assembled from the stored JSON texts (returned byte for byte)."""
+    head = {
+        "session_id": record.session_id,
+        "status": record.status,
+        "next_sequence": record.next_sequence,
+        "created_at": _iso(record.created_at),
+        "updated_at": _iso(record.updated_at),
+    }
+    parts = [json.dumps(head)[:-1], ',"plan":', record.plan_json]
+    if history is not None:
+        rows = [
+            f'{{"sequence":{m.sequence},"request":{m.request_json},'
+            f'"response":{m.response_json},"recorded_at":{json.dumps(_iso(m.created_at))}}}'
+            for m in history
+        ]
+        parts += [',"history":[', ",".join(rows), "]"]
+    parts.append("}")
+    return "".join(parts)
+
+
+class SessionService:
+    """Tracking sessions over a store and a worker pool."""
+
+    def __init__(self, store: SessionStore, pool: WorkerPool, solve_timeout_s: float) -> None:
+        self.store = store
+        self.pool = pool
+        self.timeout_s = solve_timeout_s
+        self._locks: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
+
+    def _lock(self, session_id: str) -> asyncio.Lock:
+        lock = self._locks.get(session_id)
+        if lock is None:
+            lock = asyncio.Lock()
+            self._locks[session_id] = lock
+        return lock
+
+    async def create(self, body: SessionCreateModel) -> tuple[str, str]:
+        """Plan and store a new session: ``(session_id, SessionCreatedOut JSON)``."""
+        with prefixed_errors("plan_request."):
+            body.plan_request.to_planner()
+        body.to_planner()  # the tracker's own parameters (their fields are top level)
+        config_json = body.model_dump_json()
+        session_id = "ses-" + uuid.uuid4().hex
+        with prefixed_errors("plan_request."):
+            state_json, plan_json = await self.pool.run(
+                "session start", self.timeout_s, start_job, config_json, session_id
+            )
+        status = state_from_json(state_json).status
+        await asyncio.to_thread(
+            self.store.create, session_id, config_json, plan_json, state_json, status, time.time()
+        )
+        head = json.dumps({"session_id": session_id, "status": status, "next_sequence": 1})
+        return session_id, head[:-1] + ',"plan":' + plan_json + "}"
+
+    async def _record(self, session_id: str) -> SessionRecord:
+        record = await asyncio.to_thread(self.store.get, session_id)
+        if record is None:
+            raise SessionNotFound(session_id)
+        return record
+
+    async def get(self, session_id: str) -> str:
+        """The SessionOut JSON with the whole history."""
+        record = await self._record(session_id)
+        history = await asyncio.to_thread(self.store.history, session_id)
+        return _session_json(record, history)
+
+    async def cancel(self, session_id: str) -> str:
+        """Cancel (status "cancelled"; a finished session keeps its status): SessionOut JSON."""
+        async with self._lock(session_id):
+            record = await asyncio.to_thread(self.store.cancel, session_id, time.time())
+        history = await asyncio.to_thread(self.store.history, session_id)
+        return _session_json(record, history)
+
+    async def measure(self, session_id: str, body: MeasurementModel) -> str:
+        """Accept one measurement (or answer a retry) and return the MeasurementOut JSON."""
+        request_json = body.model_dump_json()
+        async with self._lock(session_id):
+            record = await self._record(session_id)
+            if body.sequence != record.next_sequence:
+                return await self._replay(record, body.sequence, request_json)
+            if record.status in CLOSED_STATUSES:
+                raise SessionClosed(session_id, record.status)
+            p = body.pose
+            pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
+            state_json, response_json, plan_json, status = await self.pool.run(
+                "measurement",
+                self.timeout_s,
+                measurement_job,
+                record.config_json,
+                record.state_json,
+                pose,
+                session_id,
+            )
+            try:
+                await asyncio.to_thread(
+                    self.store.record_measurement,
+                    session_id,
+                    body.sequence,
+                    request_json,
+                    response_json,
+                    state_json,
+                    plan_json,
+                    status,
+                    time.time(),
+                )
+            except SequenceConflict:
+                # another server process took this sequence first: answer as a retry would be
+                record = await self._record(session_id)
+                return await self._replay(record, body.sequence, request_json)
+            return response_json
+
+    async def _replay(self, record: SessionRecord, sequence: int, request_json: str) -> str:
+        """The stored answer of an identical retry; otherwise a 409 naming the next sequence."""
+        if sequence < record.next_sequence:
+            stored = await asyncio.to_thread(
+                self.store.get_measurement, record.session_id, sequence
+            )
+            if stored is not None and stored.request_json == request_json:
+                return stored.response_json
+        raise SequenceConflict(record.session_id, record.next_sequence, sequence)
