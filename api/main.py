@@ -48,7 +48,12 @@ _REQUEST_ID_OK = re.compile(r"^[A-Za-z0-9._:/+=-]{1,128}$")
 
 # --- logging -----------------------------------------------------------------------------------
 
-_STANDARD_ATTRS = set(vars(logging.makeLogRecord({}))) | {"message", "asctime", "taskName"}
+_STANDARD_ATTRS = set(vars(logging.makeLogRecord({}))) | {
+    "message",
+    "asctime",
+    "taskName",
+    "color_message",  # uvicorn's coloured copy of the message
+}
 
 
 class JsonFormatter(logging.Formatter):
@@ -88,17 +93,21 @@ class _StderrHandler(logging.StreamHandler):  # type: ignore[type-arg]
 
 
 def configure_logging(level: str) -> None:
-    """JSON lines on stderr for ``api.*`` and uvicorn's own loggers (idempotent)."""
+    """JSON lines on stderr for ``api.*`` and uvicorn's own loggers (idempotent).
+
+    uvicorn's handlers are replaced (its ``uvicorn.error`` propagates to ``uvicorn``), and its
+    access log is switched off: ``api.access`` logs every request with its id and route.
+    """
     handler = _StderrHandler()
     handler.setFormatter(JsonFormatter())
-    for name in ("api", "uvicorn", "uvicorn.error"):
+    for name in ("api", "uvicorn"):
         logger = logging.getLogger(name)
-        logger.handlers = [h for h in logger.handlers if not isinstance(h, _StderrHandler)]
-        if name != "uvicorn.error":  # uvicorn.error propagates to uvicorn
-            logger.addHandler(handler)
-        logger.propagate = name == "uvicorn.error"
+        logger.handlers = [handler]
+        logger.propagate = False
         logger.setLevel(level)
-    # our access log replaces uvicorn's (it carries the request id and the route)
+    error = logging.getLogger("uvicorn.error")
+    error.handlers = []
+    error.propagate = True
     logging.getLogger("uvicorn.access").disabled = True
 
 

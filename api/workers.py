@@ -250,16 +250,21 @@ class WorkerPool:
         )
         self._idle.put_nowait(slot)
 
-    def _kill(self, slot: _Slot) -> None:
-        """End the slot's process now (SIGKILL: a solver stuck in C ignores anything else)."""
+    def _kill(self, slot: _Slot, *, wait: bool = False) -> ProcessPoolExecutor | None:
+        """End the slot's process now (SIGKILL: a solver stuck in C ignores anything else).
+
+        Returns the old executor; with ``wait`` it is not shut down here (``close`` joins it).
+        """
         executor, slot.executor, slot.ready = slot.executor, None, False
         if executor is None:
-            return
+            return None
         # the executor keeps its processes in a private mapping; there is no public kill
         for proc in list(executor._processes.values()):
             with suppress(ProcessLookupError, OSError, AttributeError):
                 proc.kill()
-        executor.shutdown(wait=False, cancel_futures=True)
+        if not wait:
+            executor.shutdown(wait=False, cancel_futures=True)
+        return executor
 
     def _recycle(self, slot: _Slot, generation: int, reason: str) -> None:
         if slot.generation != generation or self._closed:
@@ -273,12 +278,23 @@ class WorkerPool:
             self._idle.put_nowait(slot)
 
     async def close(self) -> None:
-        """Stop every worker (busy ones are killed)."""
+        """Stop every worker: idle ones exit, busy ones are killed; then join them all."""
         self._closed = True
         for task in list(self._tasks):
             task.cancel()
+        idle = set()
+        while not self._idle.empty():
+            idle.add(self._idle.get_nowait().index)
+        executors = []
         for slot in self._slots:
-            self._kill(slot)
+            if slot.index in idle:
+                executors.append(slot.executor)
+                slot.executor, slot.ready = None, False
+            else:
+                executors.append(self._kill(slot, wait=True))
+        for executor in executors:
+            if executor is not None:
+                await asyncio.to_thread(executor.shutdown, wait=True, cancel_futures=True)
 
     # -- jobs --
 
@@ -325,8 +341,9 @@ class WorkerPool:
                 self._recycle(slot, generation, f"submit failed: {exc}")
                 raise WorkerCrashed("a solver worker was lost; retry") from exc
             try:
-                waiting = asyncio.shield(asyncio.wrap_future(cfut))
-                result = await asyncio.wait_for(waiting, timeout_s)
+                # on timeout wait_for cancels the asyncio wrapper only: a running job cannot be
+                # cancelled, which is why its process is killed
+                result = await asyncio.wait_for(asyncio.wrap_future(cfut), timeout_s)
             except TimeoutError:
                 outcome = "timeout"
                 self._recycle(slot, generation, f"{kind} overran {timeout_s:g} s")

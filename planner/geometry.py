@@ -10,7 +10,9 @@ hull: under rotation that hull covers ground the body never touches.
 
 Two shortcuts leave that union unchanged: quads lying inside one of their two footprints are
 dropped, and a quad twisted into a bow-tie is replaced by a triangle that differs from it only
-inside a footprint (see ``_untwisted``).
+inside a footprint (see ``_untwisted``). GEOS's floating-point overlay can return wrong areas for
+nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
+area metrics therefore use snap-rounding on a nanometre grid.
 """
 
 from __future__ import annotations
@@ -29,19 +31,20 @@ from planner.vehicle import CORNERS, FloatArray, Vehicle, body_points, subposes
 Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
 """What ``swept_region`` returns (mine frame)."""
 
-# Sub-poses per step, measured: swept and derived area of 15 steps of 0.8 m from the worked
-# example (0.8, 0, 95 deg), against 200 sub-poses per step (error falls as 1/m^2; footprints alone,
-# without the quads, are first order: -1.80 % at m = 2, -0.19 % at m = 20):
-#   m   swept, left/right turns  derived, +3 deg/step  -3 deg/step  S (-3 x7, 0, +3 x7)
-#   1   -0.143 %                  -0.140 %             -0.290 %     -0.728 %  (swept -0.127 %)
-#   2   -0.035 %                  -0.035 %             -0.071 %     -0.184 %  (swept -0.032 %)
-#   3   -0.016 %                  -0.016 %             -0.031 %     -0.082 %
-#   4   -0.009 %                  -0.009 %             -0.018 %     -0.046 %
-#   8   -0.002 %                  -0.002 %             -0.005 %     -0.011 %
-# m = 2 is the smallest count whose swept area is within 0.1 %. A derived area much smaller than
-# the swept one has a larger relative error (the absolute error is the same, ~0.01-0.03 m^2).
+# Sub-poses per step, measured (shapely 2.2, GEOS 3.14.1): area error of 15 steps of 0.8 m from
+# the worked example (0.8, 0, 95 deg) against 200 sub-poses per step. It falls as 1/m^2; the
+# footprints alone, without the quads, are first order (swept -1.80 % at m = 2, -0.19 % at 20).
+#   m   swept, +-3 deg/step   swept, S   derived, +3 deg/step   derived, -3   derived, S
+#   1   -0.143 %              -0.127 %   -0.140 %               -0.290 %      -0.728 %
+#   2   -0.035 %              -0.032 %   -0.035 %               -0.071 %      -0.184 %
+#   3   -0.016 %              -0.014 %   -0.016 %               -0.031 %      -0.082 %
+#   4   -0.009 %              -0.008 %   -0.009 %               -0.018 %      -0.046 %
+#   8   -0.002 %              -0.002 %   -0.002 %               -0.005 %      -0.011 %
+# (S: -3 deg/step x 7, 0, +3 deg/step x 7.) m = 2 is the smallest count whose swept area is within
+# 0.1 %. A derived area much smaller than the swept one has a larger relative error (the absolute
+# error is about the same, 0.01-0.03 m^2 at m = 2).
 # Time of `score`, 20 steps of 0.8 m (2-core container, min / median of 50): m = 2: +3 deg/step
-# 3.6 / 3.8 ms, S-curve 3.4 / 3.6 ms, straight 2.8 / 3.0 ms; m = 4: 6.3 / 6.7 ms (+3 deg/step).
+# 4.0 / 4.2 ms, S-curve 3.9 / 4.1 ms, straight 3.2 / 3.4 ms; m = 4: 7.0 / 7.2 ms (+3 deg/step).
 DEFAULT_SAMPLES_PER_STEP = 2
 """Sub-poses per step of the swept-region union (measured above)."""
 
@@ -274,7 +277,7 @@ def area_metrics(
     >>> import math
     >>> start = [-0.5, 0.0, math.pi / 2]
     >>> m = area_metrics(swept_region(start, [2.0], [0.0], Vehicle()), start, Roadway(), Vehicle())
-    >>> [round(a, 9) for a in (m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2)]
+    >>> [round(a, 6) for a in (m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2)]
     [2.8, 2.8, 0.0]
     """
     start_fp = footprints(np.asarray(start_pose, dtype=float)[None, :], vehicle)[0]

@@ -310,9 +310,11 @@ def _lateral_sigma(config: TrackerConfig, belief: UKFState | None) -> float:
 def _step_cap(config: TrackerConfig, need_m: float) -> float:
     """Step-length cap [m/step]: the plan's max step, or the adaptive policy's.
 
-    ``need_m`` is the lateral error against the reference plus its 1-sigma uncertainty. The
-    slip's heading kick grows with the step, so the policy drives the full step while ``need``
-    is within the target and shortens it linearly to ``min_step_m`` at twice the target.
+    ``need_m`` is the lateral offset from the reference that a full step would reach if the
+    heading error stayed, plus the estimate's 1-sigma lateral uncertainty. The slip's heading
+    kick grows with the step, so the policy drives the full step while ``need`` is within the
+    target and shortens it linearly to ``min_step_m`` at twice the target: short steps while the
+    machine points away, until the controller has turned it back.
     """
     lim, sp = config.request.limits, config.step_policy
     if not sp.adaptive:
@@ -383,18 +385,20 @@ def step(
             )
     veh, lim = config.request.vehicle, config.request.limits
     reference = refs[idx]
-    cap = _step_cap(config, abs(float(err[1])) + _lateral_sigma(config, belief))
     if config.step_policy.adaptive:
         # shorter steps than planned: follow the path, not the schedule
         idx, reference = _path_reference(state, refs, idx, est)
         if idx >= len(state.plan_v):
             idx = len(state.plan_v) - 1
             reference = refs[idx]
+    err = reference_error(est, reference)
+    # the lateral offset a full step would reach if the heading error stayed, plus 1 sigma
+    ahead = abs(float(err[1] + lim.max_step_m * math.sin(err[2])))
+    cap = _step_cap(config, ahead + _lateral_sigma(config, belief))
     v_r, w_r = state.plan_v[idx], state.plan_omega[idx]
     vr_dot = v_r - state.plan_v[idx - 1] if idx > 0 else 0.0
     if config.step_policy.adaptive and v_r > cap:
         w_r, v_r, vr_dot = w_r * cap / v_r, cap, 0.0  # same curvature, shorter step
-    err = reference_error(est, reference)
     limits = CommandLimits(
         cap,
         lim.max_turn_rad_per_step,

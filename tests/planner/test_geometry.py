@@ -43,13 +43,17 @@ def outside(a: shapely.Geometry, b: shapely.Geometry) -> float:
     return float(shapely.difference(a, b, grid_size=2.0**-40).area)
 
 
+SNAPPED_TOL_M2 = 1e-6
+"""The area metrics' overlays snap-round on a ~0.93 nm grid: each vertex moves by under 0.7 nm, an
+area by under that times the perimeter (< 200 m in these scenes), 1.4e-7 m^2."""
+
+
 def assert_areas(m: AreaMetrics, swept: float, derived: float, left: float, right: float) -> None:
-    # exact shapely overlays of the same rectangles: only rounding, 1e-9 relative
-    tol = 1e-9 * swept
-    assert m.swept_area_m2 == pytest.approx(swept, abs=tol)
-    assert m.derived_area_m2 == pytest.approx(derived, abs=tol)
-    assert m.overcut_left_m2 == pytest.approx(left, abs=tol)
-    assert m.overcut_right_m2 == pytest.approx(right, abs=tol)
+    # the swept region is an exact union of the same rectangles: only rounding, 1e-9 relative
+    assert m.swept_area_m2 == pytest.approx(swept, rel=1e-9)
+    assert m.derived_area_m2 == pytest.approx(derived, abs=SNAPPED_TOL_M2)
+    assert m.overcut_left_m2 == pytest.approx(left, abs=SNAPPED_TOL_M2)
+    assert m.overcut_right_m2 == pytest.approx(right, abs=SNAPPED_TOL_M2)
 
 
 # --- footprints ---------------------------------------------------------------------------------
@@ -162,6 +166,35 @@ def test_pure_rotation_matches_start_end_and_corner_sectors(
     assert outside(region, oracle) < 1e-7
 
 
+@pytest.mark.parametrize(
+    ("v", "omega"),
+    [
+        ([0.0, 1.4e-45, 0.0], [0.125, 0.0, 0.125]),  # a denormal creep between two turns
+        ([0.0, 1e-15, 1e-300, 0.0], [0.125, 1e-300, 0.0, 0.125]),
+        ([1e-12, 1e-12], [0.125, 0.125]),
+    ],
+)
+def test_turns_with_creeping_steps_match_the_pure_rotation(
+    v: list[float], omega: list[float]
+) -> None:
+    # GEOS 3.14's floating-point overlay got such near-coincident footprints wrong (lost half the
+    # corner fans); these paths are unioned with snap-rounding. Start at y = 0, where a creep of
+    # 1e-45 m is not absorbed by rounding.
+    start = (2.0, 0.0, 0.0)
+    region = swept_region(start, v, omega, VEHICLE, DEFAULT_SAMPLES_PER_STEP)
+    oracle = rotation_oracle(start, 0.25)
+    missing = oracle.area - region.area
+    turning = sum(1 for w in omega if abs(w) > 1e-3) * DEFAULT_SAMPLES_PER_STEP
+    assert -1e-6 <= missing <= chord_deficit(0.25, turning) + 1e-6
+    assert outside(region, oracle) < 1e-6
+
+
+def test_a_creep_of_a_femtometre_sweeps_one_footprint() -> None:
+    # floating-point union of the two footprints 1e-15 m apart once gave 56 m^2
+    region = swept_region((-1.0075738018961031, 0.0, math.pi / 2), [1e-15], [0.0], VEHICLE, 1)
+    assert region.area == pytest.approx(L * W, abs=1e-7)
+
+
 def test_full_turn_about_p_sweeps_the_disc_of_the_far_corners() -> None:
     start = (0.8, 0.0, math.radians(95.0))
     steps, samples = 120, DEFAULT_SAMPLES_PER_STEP
@@ -196,8 +229,8 @@ def test_translation_along_the_left_edge_overcuts_the_outer_half(distance_m: flo
     steps = max(1, round(distance_m / STEP))
     v = np.full(steps, distance_m / steps)
     _, m = score((-0.5, -40.0, math.pi / 2), v, np.zeros(steps), VEHICLE, ROADWAY)
-    outside = 1.4 * distance_m
-    assert_areas(m, swept=L * W + W * distance_m, derived=outside, left=outside, right=0.0)
+    strip_m2 = 1.4 * distance_m
+    assert_areas(m, swept=L * W + W * distance_m, derived=strip_m2, left=strip_m2, right=0.0)
 
 
 @pytest.mark.parametrize(
@@ -215,9 +248,9 @@ def test_translation_partly_outside_any_roadway(
     distance_m = 6.0
     start = tuple(road.pose_to_mine([-2.0, d_m, 0.0]))
     _, m = score(start, np.full(8, distance_m / 8), np.zeros(8), VEHICLE, road)
-    outside = outside_width_m * distance_m
-    left, right = (outside, 0.0) if side == "left" else (0.0, outside)
-    assert_areas(m, swept=L * W + W * distance_m, derived=outside, left=left, right=right)
+    strip_m2 = outside_width_m * distance_m
+    left, right = (strip_m2, 0.0) if side == "left" else (0.0, strip_m2)
+    assert_areas(m, swept=L * W + W * distance_m, derived=strip_m2, left=left, right=right)
 
 
 # --- the left/right sign convention -------------------------------------------------------------
@@ -229,10 +262,10 @@ def test_overcut_sides_follow_the_line_direction_not_the_mine_axes() -> None:
     region = swept_region(start, [2.0], [0.0], VEHICLE)
     north = area_metrics(region, start, Roadway(2.0, 0.0, math.pi / 2), VEHICLE)
     south = area_metrics(region, start, Roadway(2.0, 0.0, -math.pi / 2), VEHICLE)
-    assert north.overcut_left_m2 == pytest.approx(2.8, rel=1e-9)
-    assert north.overcut_right_m2 == pytest.approx(0.0, abs=1e-9)
-    assert south.overcut_right_m2 == pytest.approx(2.8, rel=1e-9)
-    assert south.overcut_left_m2 == pytest.approx(0.0, abs=1e-9)
+    assert north.overcut_left_m2 == pytest.approx(2.8, abs=SNAPPED_TOL_M2)
+    assert north.overcut_right_m2 == pytest.approx(0.0, abs=SNAPPED_TOL_M2)
+    assert south.overcut_right_m2 == pytest.approx(2.8, abs=SNAPPED_TOL_M2)
+    assert south.overcut_left_m2 == pytest.approx(0.0, abs=SNAPPED_TOL_M2)
 
 
 def test_turning_in_place_on_the_line_overcuts_both_sides_symmetrically() -> None:
@@ -242,8 +275,10 @@ def test_turning_in_place_on_the_line_overcuts_both_sides_symmetrically() -> Non
     start = tuple(ROADWAY.pose_to_mine([4.0, 0.0, 0.0]))
     _, m = score(start, np.zeros(5), np.full(5, math.radians(4.0)), VEHICLE, ROADWAY)
     assert m.overcut_left_m2 > 0.05
-    assert m.overcut_left_m2 == pytest.approx(m.overcut_right_m2, rel=1e-9)
-    assert m.overcut_left_m2 + m.overcut_right_m2 == pytest.approx(m.derived_area_m2, rel=1e-9)
+    assert m.overcut_left_m2 == pytest.approx(m.overcut_right_m2, abs=SNAPPED_TOL_M2)
+    assert m.overcut_left_m2 + m.overcut_right_m2 == pytest.approx(
+        m.derived_area_m2, abs=SNAPPED_TOL_M2
+    )
 
 
 def test_a_long_rear_swings_out_on_the_right_in_a_left_turn() -> None:
@@ -291,11 +326,11 @@ def test_metrics_are_invariant_under_a_rigid_motion_of_the_scene(
     moved_start = np.r_[rot @ start[:2] + shift, start[2] + angle]
     _, here = score(start, v, omega, VEHICLE, ROADWAY)
     _, there = score(moved_start, v, omega, VEHICLE, moved_road)
-    # the same polygons up to coordinate rounding (~1e-13 m at 1e3 m): 1e-6 m^2 is a 1 um sliver
+    # the same polygons up to rounding (~1e-13 m at 1e3 m) and the ~1 nm snapping: SNAPPED_TOL_M2
     for name in ("swept_area_m2", "derived_area_m2", "overcut_left_m2", "overcut_right_m2"):
-        assert getattr(there, name) == pytest.approx(getattr(here, name), abs=1e-6), name
+        assert getattr(there, name) == pytest.approx(getattr(here, name), abs=SNAPPED_TOL_M2), name
     assert here.overcut_left_m2 + here.overcut_right_m2 == pytest.approx(
-        here.derived_area_m2, abs=1e-6
+        here.derived_area_m2, abs=SNAPPED_TOL_M2
     )
 
 

@@ -1,0 +1,93 @@
+"""Fixtures of the HTTP service tests: apps on a temporary SQLite file, driven in-process.
+
+``service(tmp_path, **settings)`` builds an app with ``create_app``, runs its lifespan (worker
+processes start, the store opens) and yields an ``AsyncRoadheaderClient`` on
+``httpx.ASGITransport``; tests that do not plan pass ``warm_steps=()`` so their worker starts in a
+fraction of a second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from fastapi import FastAPI
+
+from api.client import AsyncRoadheaderClient
+from api.main import create_app
+from api.settings import Settings
+
+WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
+"""The worked example of docs/model.md: 1.2 m left of the line x = 2, 5 deg away from it."""
+
+PLAN_BODY: dict[str, Any] = {"start": WORKED_START}
+
+TRACKING_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_steps": 20}}
+"""The tracking scenarios' request (their plans keep a margin on the step and turn limits, which
+the default 15 steps cannot fit from the worked example's start)."""
+
+BASE_URL = "http://roadheader.test"
+
+
+@pytest.fixture(scope="session")
+def anyio_backend() -> str:
+    return "asyncio"
+
+
+@asynccontextmanager
+async def running(app: FastAPI, api_key: str | None = None) -> AsyncIterator[AsyncRoadheaderClient]:
+    """Run ``app``'s lifespan and yield a client on it."""
+    async with app.router.lifespan_context(app):
+        transport = httpx.ASGITransport(app=app)
+        async with AsyncRoadheaderClient(BASE_URL, api_key, transport=transport) as client:
+            yield client
+
+
+def settings_for(directory: Path, **overrides: Any) -> Settings:
+    values: dict[str, Any] = {
+        "database_path": directory / "roadheader.sqlite3",
+        "solver_workers": 1,
+        "log_level": "WARNING",
+    }
+    values.update(overrides)
+    return Settings(**values)
+
+
+@asynccontextmanager
+async def service(directory: Path, **overrides: Any) -> AsyncIterator[AsyncRoadheaderClient]:
+    """A running app with ``settings_for(directory, **overrides)``; waits until it is ready."""
+    app = create_app(settings_for(directory, **overrides))
+    async with running(app, overrides.get("api_key")) as client:
+        await wait_ready(client)
+        yield client
+
+
+async def wait_ready(client: AsyncRoadheaderClient, timeout_s: float = 60.0) -> None:
+    """Poll /readyz until a warm worker is up."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while (await client.readyz()).status != "ready":
+        if asyncio.get_running_loop().time() > deadline:
+            raise TimeoutError("the service did not become ready")
+        await asyncio.sleep(0.05)
+
+
+def raw(client: AsyncRoadheaderClient) -> httpx.AsyncClient:
+    """The client's httpx client, to send what the typed client would not."""
+    return client._client
+
+
+def wheel_rad_per_step(command: Any, step_duration_s: float) -> tuple[float, float]:
+    """A measurement answer's wheel speeds back in rad/step (what the plant takes)."""
+    ws = command.wheel_speeds
+    return ws.left_rad_s * step_duration_s, ws.right_rad_s * step_duration_s
+
+
+def pose_json(z: Any) -> dict[str, float]:
+    """A plant pose (x, y, theta [rad]) as a wire pose."""
+    return {"x_m": float(z[0]), "y_m": float(z[1]), "heading_deg": math.degrees(float(z[2]))}
