@@ -24,10 +24,13 @@ worker costs its warm-up only, and no worker is forked from the threaded server 
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import logging
 import multiprocessing
 import os
 import signal
+import sys
+import threading
 import time
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -51,6 +54,8 @@ from planner.simulation import SimulationConfig, simulate
 
 T = TypeVar("T")
 log = logging.getLogger("api.workers")
+
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 
 PRELOAD = ["api.workers", "api.sessions"]
 """Modules the fork server imports once, so that workers start with them loaded."""
@@ -108,9 +113,33 @@ class _Failed:
         return kinds.get(self.kind, PlannerError)(*self.args)
 
 
+def _die_with_parent() -> None:
+    """End this worker when its parent (the fork server, which ends with the service) does.
+
+    After ``kill -9`` of the service nothing else would stop an idle worker: it would wait on its
+    job queue for ever. Linux: the kernel sends SIGKILL (``PR_SET_PDEATHSIG``), busy or not;
+    elsewhere a daemon thread polls the parent id.
+    """
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        with suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(0)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def init_worker(warm_steps: tuple[int, ...]) -> None:
-    """Initializer of every worker: leave Ctrl-C to the server, build the solvers once."""
+    """Initializer of every worker: leave Ctrl-C to the server, end with it, build the solvers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     for n in warm_steps:
         warm_up(n)
 
