@@ -24,12 +24,10 @@ worker costs its warm-up only, and no worker is forked from the threaded server 
 from __future__ import annotations
 
 import asyncio
-import ctypes
 import logging
 import multiprocessing
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
@@ -55,7 +53,7 @@ from planner.simulation import SimulationConfig, simulate
 T = TypeVar("T")
 log = logging.getLogger("api.workers")
 
-_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+_SERVER_POLL_S = 0.5  # [s] how often a worker checks that the service is still there
 
 PRELOAD = ["api.workers", "api.sessions"]
 """Modules the fork server imports once, so that workers start with them loaded."""
@@ -113,33 +111,31 @@ class _Failed:
         return kinds.get(self.kind, PlannerError)(*self.args)
 
 
-def _die_with_parent() -> None:
-    """End this worker when its parent (the fork server, which ends with the service) does.
+def _die_with_server(server_pid: int) -> None:
+    """End this worker soon after the service process is gone.
 
-    After ``kill -9`` of the service nothing else would stop an idle worker: it would wait on its
-    job queue for ever. Linux: the kernel sends SIGKILL (``PR_SET_PDEATHSIG``), busy or not;
-    elsewhere a daemon thread polls the parent id.
+    After ``kill -9`` of the service nothing else stops an idle worker: it waits on its job
+    queue, and it keeps the fork server alive too (every child holds the server's "alive" pipe).
+    A daemon thread polls the service's pid; a busy worker goes when its job ends.
     """
-    parent = os.getppid()
-    if sys.platform.startswith("linux"):
-        with suppress(OSError, AttributeError):
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    if os.getppid() != parent:  # the parent died before the request took effect
-        os._exit(0)
 
     def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(0)
+        while True:
+            try:
+                os.kill(server_pid, 0)
+            except ProcessLookupError:
+                os._exit(0)
+            except PermissionError:  # alive, under another user (not our case, but not gone)
+                pass
+            time.sleep(_SERVER_POLL_S)
 
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    threading.Thread(target=watch, name="server-watch", daemon=True).start()
 
 
-def init_worker(warm_steps: tuple[int, ...]) -> None:
+def init_worker(server_pid: int, warm_steps: tuple[int, ...]) -> None:
     """Initializer of every worker: leave Ctrl-C to the server, end with it, build the solvers."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
+    _die_with_server(server_pid)
     for n in warm_steps:
         warm_up(n)
 
@@ -235,7 +231,7 @@ class WorkerPool:
             max_workers=1,
             mp_context=self._ctx,
             initializer=init_worker,
-            initargs=(self._warm_steps,),
+            initargs=(os.getpid(), self._warm_steps),
         )
         task = asyncio.get_running_loop().create_task(
             self._warm(slot, slot.executor, slot.generation, delay_s)

@@ -41,12 +41,14 @@ Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
 #   4   -0.009 %              -0.008 %   -0.009 %               -0.018 %      -0.046 %
 #   8   -0.002 %              -0.002 %   -0.002 %               -0.005 %      -0.011 %
 # (S: -3 deg/step x 7, 0, +3 deg/step x 7.) m = 2 is the smallest count whose swept area is within
-# 0.1 %. A derived area much smaller than the swept one has a larger relative error (the absolute
-# error is about the same, 0.01-0.03 m^2 at m = 2).
+# 0.1 %; a derived area much smaller than the swept one has a larger relative error (the absolute
+# error is about the same, 0.01-0.03 m^2 at m = 2), and m = 3 is the smallest with both within
+# 0.1 % on all four plans. m = 3 costs about 5.5 ms for 20 steps.
 # Time of `score`, 20 steps of 0.8 m (2-core container, min / median of 50): m = 2: +3 deg/step
 # 4.0 / 4.2 ms, S-curve 3.9 / 4.1 ms, straight 3.2 / 3.4 ms; m = 4: 7.0 / 7.2 ms (+3 deg/step).
-DEFAULT_SAMPLES_PER_STEP = 2
-"""Sub-poses per step of the swept-region union (measured above)."""
+DEFAULT_SAMPLES_PER_STEP = 3
+"""Sub-poses per step of the swept-region union: the smallest count at which both the swept and
+the derived area (what the planner minimises) are within 0.1 % of 200 per step (measured above)."""
 
 _INSIDE_TOL_M = 1e-9
 """Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out

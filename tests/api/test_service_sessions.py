@@ -3,6 +3,7 @@ sequence conflicts, cancelling, and a session that continues across a restart of
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 from collections.abc import AsyncIterator
@@ -269,3 +270,17 @@ async def test_a_session_continues_exactly_after_a_restart(
     assert [_comparable(a) for a in before + after] == [_comparable(a) for a in reference]
     assert session.next_sequence == 13
     assert [h.response for h in session.history] == before + after
+
+
+async def test_concurrent_copies_of_a_measurement_are_accepted_once(
+    client: AsyncRoadheaderClient,
+) -> None:
+    sid = (await client.create_session(SESSION_BODY)).session_id
+    url = f"/v1/sessions/{sid}/measurements"
+    body = {"sequence": 1, "pose": WORKED_START}
+    responses = await asyncio.gather(*(raw(client).post(url, json=body) for _ in range(4)))
+    assert {r.status_code for r in responses} == {200}
+    assert len({r.content for r in responses}) == 1
+    session = await client.get_session(sid)
+    assert session.next_sequence == 2
+    assert len(session.history) == 1
