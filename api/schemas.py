@@ -679,6 +679,9 @@ class MeasurementOut(BaseModel):
     pose_error: PoseErrorOut
     command: CommandOut
     reference_index: int
+    reference: PoseOut | None = Field(
+        default=None, description="The plan's reference pose the command tracks."
+    )
     replanned: bool
     status: Literal["executing", "succeeded", "aborted"]
     plan: PlanOut | None = Field(default=None, description="The new plan when replanned.")
@@ -846,6 +849,7 @@ def measurement_out(out: TrackerOutput, step_s: float, plan: PlanOut | None) -> 
         pose_error=_error(out.error),
         command=command_out(out.command, step_s),
         reference_index=out.reference_index,
+        reference=_pose(out.reference),
         replanned=out.replanned,
         status=out.status,
         plan=plan,

@@ -18,7 +18,10 @@ turns back into the planner error.
 
 Workers come from the ``forkserver`` start method: the server process imports the planner once
 (``set_forkserver_preload``) and forks each worker from that clean, single-threaded state, so a new
-worker costs its warm-up only, and no worker is forked from the threaded server process.
+worker costs its warm-up only, and no worker is forked from the threaded server process. As with
+any non-fork start method, a script that builds the app itself must guard its entry point with
+``if __name__ == "__main__":`` (each worker re-imports the main module); uvicorn and pytest do.
+Workers watch the service's pid and exit when it is gone (``kill -9`` included).
 """
 
 from __future__ import annotations
