@@ -216,27 +216,19 @@ class NumpyCorrectionNLP:
         if n > 1:
             dw = np.diff(om)
             rows += [b.turn_change_max - dw, b.turn_change_max + dw]
-        if getattr(b, "follow_on", False):
+        if b.follow_on:
             # the first follow-on step turns by -TH_n: its change from the last turn is
             # omega_{n-1} + TH_n, within the turn-change limit
             fo = om[-1] + TH[-1]
             rows += [np.array([b.turn_change_max - fo, b.turn_change_max + fo])]
-        rows.append(
-            np.array(
-                [
-                    b.lateral_tol - D[-1],
-                    b.lateral_tol + D[-1],
-                    b.heading_tol - TH[-1],
-                    b.heading_tol + TH[-1],
-                ]
-            )
-        )
+        lat, head = b.lateral_tol - cnlp.TOL_MARGIN, b.heading_tol - cnlp.TOL_MARGIN
+        rows.append(np.array([lat - D[-1], lat + D[-1], head - TH[-1], head + TH[-1]]))
         if not b.head_may_cross:
             rows.append((fd + self.front * np.sin(fth)).ravel() - self.head_margin)
         if math.isfinite(b.along_min):
-            rows.append(np.array([S[-1] - b.along_min]))
+            rows.append(np.array([S[-1] - b.along_min - cnlp.TOL_MARGIN]))
         if math.isfinite(b.along_max):
-            rows.append(np.array([b.along_max - S[-1]]))
+            rows.append(np.array([b.along_max - cnlp.TOL_MARGIN - S[-1]]))
         return np.concatenate(rows)
 
     def eq(self, x: np.ndarray) -> np.ndarray:
@@ -247,11 +239,6 @@ class NumpyCorrectionNLP:
     def scipy_bounds(self) -> list[tuple[float, float]]:
         b = self.b
         turns = [(-b.turn_max, b.turn_max)] * self.n
-        if not hasattr(b, "follow_on"):
-            # older planner/nlp.py: the last transition turn leaves room to straighten out
-            # within the turn-change limit, |omega_{n-1}| <= turn_change_max - heading_tol
-            last = max(min(b.turn_max, b.turn_change_max - b.heading_tol), 0.0)
-            turns[-1] = (-last, last)
         return [(b.v_min, b.v_max)] * self.n + turns
 
     def max_violation(self, x: np.ndarray) -> float:

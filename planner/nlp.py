@@ -32,7 +32,7 @@ from planner.vehicle import FloatArray
 
 Variant = Literal["main", "elastic"]
 
-NLP_SUBSTEPS = 5
+NLP_SUBSTEPS = 3
 """Sub-poses per step at which the surrogate and the head-crossing constraint are evaluated."""
 SOFTPLUS_SHARPNESS = 20.0  # [1/m] softplus(beta*x)/beta ~ max(x, 0) with 5 cm rounding
 START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicator

@@ -242,6 +242,12 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
         info = SolverInfo("already_on_line", 0, 0.0, ())
         return make_plan(request, np.zeros(0), np.zeros(0), "optimal", info)
 
+    veh, lim = request.vehicle, request.limits
+    slowest = max(request.slip.left, request.slip.right)
+    if lim.min_step_m / (veh.wheel_radius_m * (1.0 - slowest)) > max_wheel_speed_rad_per_step(
+        veh, lim.step_duration_s
+    ):
+        raise limits_conflict(request)  # not even a straight minimum step is within the drive
     search = _Search(request, options)
     n_max = request.limits.max_steps
     fill_v = request.limits.max_step_m
@@ -260,6 +266,8 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     if not search.results and not search.budget_hit:
         elastic = search.elastic(n_max)
         if not elastic.success:
+            if elastic.status == "Infeasible_Problem_Detected":
+                raise limits_conflict(request)
             raise SolverFailed(
                 f"the feasibility check did not converge ({elastic.status})", elastic.status
             )
@@ -269,14 +277,14 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     best = search.best()
     # On a tie (nothing cut) fewer steps win: try the heuristic's own step count from its
     # (valid) controls.
-    few = math.ceil(options.fewer_steps_fraction * n_max)
+    few = fewer_steps(n_max, options)
     if (
         best is not None
         and best[0].metrics.derived_area_m2 <= AREA_TIE_M2
         and arc_valid
-        and m <= few
+        and m <= few < n_max
     ):
-        search.solve(m, "arc", search.guess_v, search.guess_w)
+        search.solve(few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0))
         best = search.best()
     if best is None:
         status = res.status if res is not None else "not_started"
@@ -306,8 +314,10 @@ def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
     req, n_max = request.requirements, request.limits.max_steps
     alone_ok: list[Relaxation] = []
     joint_only: list[Relaxation] = []
-    for name in SLACK_NAMES:
-        if joint.slacks[name] < SLACK_FEASIBLE:
+    positive = [name for name in SLACK_NAMES if joint.slacks[name] >= SLACK_FEASIBLE]
+    for name in positive:
+        if len(positive) == 1:  # the joint solve already is that requirement's relaxation alone
+            alone_ok.append(_relaxation(request, name, joint, True))
             continue
         weights = {k: 1.0 if k == name else 1e4 for k in SLACK_NAMES}
         alone = search.elastic(n_max, weights=weights)
@@ -360,6 +370,35 @@ def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
         )
     message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
     return PlanInfeasible(message, tuple(blocking))
+
+
+def limits_conflict(request: PlanRequest) -> PlanInfeasible:
+    """The control limits themselves admit no step (the elastic NLP is infeasible)."""
+    veh, lim, slip = request.vehicle, request.limits, request.slip
+    w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
+    # a straight minimum step needs v_min / (r (1 - i)) on each track
+    need = lim.min_step_m / (veh.wheel_radius_m * (1.0 - max(slip.left, slip.right)))
+    if need > w_max:
+        rpm = need / lim.step_duration_s * 60.0 / (2.0 * math.pi)
+        relax = Relaxation(
+            "vehicle.max_wheel_speed_rpm",
+            veh.max_wheel_speed_rpm,
+            round(rpm * 1.001, 4),
+            "rpm",
+            f"a {lim.min_step_m} m step needs {rpm:.4f} rpm, above the "
+            f"{veh.max_wheel_speed_rpm} rpm wheel-speed limit",
+            True,
+        )
+    else:
+        relax = Relaxation(
+            "limits",
+            None,
+            None,
+            "",
+            "the step, turn, turn-change and wheel-speed limits admit no plan together",
+            True,
+        )
+    return PlanInfeasible("no plan meets the requirements: " + relax.message, (relax,))
 
 
 def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) -> Relaxation:
@@ -444,11 +483,17 @@ def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
     return hi, True
 
 
+def fewer_steps(n_max: int, options: PlannerOptions) -> int:
+    """The step count of the tie-breaking candidate (fewer steps win a tie)."""
+    return max(1, math.ceil(options.fewer_steps_fraction * n_max))
+
+
 def warm_up(max_steps: int = 15) -> float:
-    """Build the solvers a default request uses; returns the build time [s]."""
+    """Build the solvers a request with this step limit uses; returns the build time [s]."""
     t0 = time.perf_counter()
     get_nlp(max_steps)
     get_nlp(max_steps, "elastic")
+    get_nlp(fewer_steps(max_steps, PlannerOptions()))
     return time.perf_counter() - t0
 
 
