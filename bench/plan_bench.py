@@ -137,6 +137,7 @@ class NumpyCorrectionNLP:
         # reward of the mean step length, if this version of planner/nlp.py has one
         self.w_progress = float(getattr(cnlp, "PROGRESS_WEIGHT", 0.0))
         self.head_margin = cnlp.HEAD_MARGIN_M
+        self.tol_margin = cnlp.TOL_MARGIN
         self.frac = np.arange(1, self.m + 1) / self.m  # (m,)
         self.n_evals = 0
 
@@ -221,14 +222,14 @@ class NumpyCorrectionNLP:
             # omega_{n-1} + TH_n, within the turn-change limit
             fo = om[-1] + TH[-1]
             rows += [np.array([b.turn_change_max - fo, b.turn_change_max + fo])]
-        lat, head = b.lateral_tol - cnlp.TOL_MARGIN, b.heading_tol - cnlp.TOL_MARGIN
+        lat, head = b.lateral_tol - self.tol_margin, b.heading_tol - self.tol_margin
         rows.append(np.array([lat - D[-1], lat + D[-1], head - TH[-1], head + TH[-1]]))
         if not b.head_may_cross:
             rows.append((fd + self.front * np.sin(fth)).ravel() - self.head_margin)
         if math.isfinite(b.along_min):
-            rows.append(np.array([S[-1] - b.along_min - cnlp.TOL_MARGIN]))
+            rows.append(np.array([S[-1] - b.along_min - self.tol_margin]))
         if math.isfinite(b.along_max):
-            rows.append(np.array([b.along_max - cnlp.TOL_MARGIN - S[-1]]))
+            rows.append(np.array([b.along_max - self.tol_margin - S[-1]]))
         return np.concatenate(rows)
 
     def eq(self, x: np.ndarray) -> np.ndarray:
