@@ -1,5 +1,5 @@
 # Two entry points, both self-contained on a fresh machine with Python 3.11:
-#   make run   - create .venv, install, run the main job
+#   make run   - create .venv, install, serve the HTTP API on 127.0.0.1:8000 (SQLite file)
 #   make test  - create .venv, install with test extras, lint, type-check, run the tests
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
@@ -14,7 +14,7 @@ $(BIN)/activate: pyproject.toml
 	touch $(BIN)/activate
 
 run: $(BIN)/activate
-	$(BIN)/roadheader plan --start 0.8,0.0,95
+	$(BIN)/roadheader serve --host 127.0.0.1 --port 8000
 
 lint: $(BIN)/activate
 	$(BIN)/ruff check planner api tests bench

@@ -342,6 +342,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_serve(args: argparse.Namespace) -> int:
+    if not 0 < args.port < 65536:
+        raise CliError(f"--port: must be in 1..65535, got {args.port}")
+    from api.main import serve  # the web stack loads only for this command
+
+    serve(args.host, args.port)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="roadheader", description="Path-correction planning for boom roadheaders."
@@ -405,6 +414,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tn.add_argument("--seed", type=int, default=0, metavar="S", help="random-search seed (0)")
     tn.set_defaults(func=_cmd_tune)
+
+    sv = sub.add_parser(
+        "serve",
+        help="run the HTTP service (settings from ROADHEADER_* environment variables)",
+        description="Run the HTTP planning service under uvicorn; docs/api.md lists the settings.",
+    )
+    sv.add_argument("--host", default="127.0.0.1", help="interface to listen on")
+    sv.add_argument("--port", type=int, default=8000, help="TCP port")
+    sv.set_defaults(func=_cmd_serve)
     return parser
 
 

@@ -254,7 +254,8 @@ class CorrectionNLP:
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "ipopt.max_iter": 300,
-            "ipopt.tol": 1e-8,
+            "ipopt.tol": 1e-6,  # optimality; feasibility is held much tighter:
+            "ipopt.constr_viol_tol": 1e-8,  # plans are re-simulated and verified to 1e-7
             "ipopt.acceptable_iter": 0,  # never accept a merely "acceptable" point as a plan
             "ipopt.mu_strategy": "adaptive",
             # A compiled nlpsol's options are fixed, so every solve has this hard wall-time cap;

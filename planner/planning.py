@@ -36,7 +36,7 @@ class PlannerOptions:
 
     time_budget_s: float = 2.0
     """Wall-time budget of one plan request, all candidate solves included [s]."""
-    diagnosis_budget_s: float = 0.3
+    diagnosis_budget_s: float = 0.1
     """Wall-time budget of the step-count search that explains an infeasible request [s]."""
     fewer_steps_fraction: float = 2.0 / 3.0
     """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from planner import estimation_model as em
 from planner._checks import in_range
 from planner.control import Command, CommandLimits, ControllerGains, clamp, pose_error, track
-from planner.errors import FilterDiverged, InvalidParameter, PlannerError
+from planner.errors import FilterDiverged, InvalidParameter, PlanInfeasible, PlannerError
 from planner.plan import Plan
 from planner.planning import PlannerOptions, plan
 from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest, Pose
@@ -196,9 +196,19 @@ class TrackerOutput:
 
 
 def _plan_for(config: TrackerConfig, start: ArrayLike, covered: int) -> Plan:
-    """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all."""
+    """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all.
+
+    With the tracking margins first; when those leave no feasible plan, with the full limits
+    (the controller then has less authority, but a plan within the limits beats none).
+    """
     follow_on = min(max(covered - 1, 1), MAX_FOLLOW_ON_STEPS)  # never an empty plan
-    return plan(config.planning_request(start, follow_on), PlannerOptions())
+    try:
+        return plan(config.planning_request(start, follow_on), PlannerOptions())
+    except PlanInfeasible:
+        if config.step_margin == 1.0 and config.turn_margin == 1.0:
+            raise
+        full = replace(config, step_margin=1.0, turn_margin=1.0)
+        return plan(full.planning_request(start, follow_on), PlannerOptions())
 
 
 def start(config: TrackerConfig, initial_plan: Plan | None = None) -> tuple[TrackerState, Plan]:
