@@ -1,4 +1,4 @@
-"""The ``roadheader`` command line: plan, simulate, tune (and, as they land, serve, compare).
+"""The ``roadheader`` command line: plan, simulate, tune, serve, compare.
 
 ``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json] [--json]`` prints a
 table of steps and metrics, or with ``--json`` the plan exactly as ``POST /v1/plans`` answers.
@@ -10,6 +10,10 @@ standard deviation, worst), or with ``--json`` the runs and the summary (``api.s
 ``roadheader tune [--scenario NAME] [--seeds N] [--trials T] [--seed S]`` searches the
 controller gains by simulation (see ``tuning.SCORE_HELP``).
 
+``roadheader compare SCENARIO.toml [--out DIR] [--seeds N] [--no-sim]`` plans (and simulates)
+every variant of a scenario file, prints the comparison table, and writes the table, the figures
+and an HTML report to DIR (``api.compare``, ``api.report``; docs/comparing-trajectories.md).
+
 Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure.
 Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
 """
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -166,12 +171,12 @@ MAX_SIM_STEPS = 500
 """Longest run ``--steps`` accepts [steps]."""
 
 
-def _progress(total: int, desc: str, quiet: bool) -> tqdm:
+def _progress(total: int, desc: str, quiet: bool, unit: str = "run") -> tqdm:
     """A progress bar on stderr; off with ``quiet`` or when stderr is not a terminal."""
     return tqdm(
         total=total,
         desc=desc,
-        unit="run",
+        unit=unit,
         file=sys.stderr,
         disable=quiet or not sys.stderr.isatty(),
         leave=False,
@@ -351,6 +356,47 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- compare -----------------------------------------------------------------------------------
+
+DEFAULT_COMPARE_SEEDS = 20
+"""Closed-loop runs per variant when neither ``--seeds`` nor the scenario file says."""
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from api import compare  # the comparison loads matplotlib (api.report) only for this command
+
+    if args.seeds is not None and not 1 <= args.seeds <= compare.MAX_SEEDS:
+        raise CliError(f"--seeds: must be in [1, {compare.MAX_SEEDS}], got {args.seeds}")
+    try:
+        scenario = compare.load_scenario(args.scenario)
+    except compare.ScenarioError as exc:
+        raise CliError(f"invalid scenario: {exc}") from exc
+    out_dir = Path(args.out)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"--out: cannot create {out_dir}: {exc.strerror or exc}") from exc
+    count = 0 if args.no_sim else args.seeds or scenario.seeds or DEFAULT_COMPARE_SEEDS
+    seeds = list(range(count))
+    variants = scenario.variants
+    with _progress(len(variants), "plan", False, unit="variant") as bar:
+        outcomes = compare.plan_variants(variants, on_plan=lambda _: bar.update())
+    runs = sum(o.plan is not None for o in outcomes) * len(seeds)
+    with _progress(runs, "simulate", False) as bar:
+        outcomes = compare.simulate_outcomes(outcomes, seeds, on_run=lambda _: bar.update())
+    print(f"{scenario.title}\n")
+    print(compare.format_table([o.table for o in outcomes]))
+    from api.report import write_report
+
+    try:
+        written = write_report(out_dir, scenario, outcomes, command=args.command_line, seeds=seeds)
+    except OSError as exc:
+        raise CliError(f"--out: cannot write to {out_dir}: {exc.strerror or exc}") from exc
+    names = ", ".join(p.name for p in written)
+    print(f"roadheader: wrote {names} to {out_dir}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="roadheader", description="Path-correction planning for boom roadheaders."
@@ -423,11 +469,38 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--host", default="127.0.0.1", help="interface to listen on")
     sv.add_argument("--port", type=int, default=8000, help="TCP port")
     sv.set_defaults(func=_cmd_serve)
+
+    cp = sub.add_parser(
+        "compare",
+        help="compare trajectory variants of a scenario file: table, figures, HTML report",
+        description=(
+            "Plan every variant of a TOML scenario file (a base POST /v1/plans body and "
+            "variants overriding parts of it, each with a planner), simulate each over N seeds "
+            "with track slip and UWB noise, print the comparison table and write table.csv, "
+            "table.json, the figures (PNG and SVG) and report.html to --out. A variant without "
+            "a plan gets a row with its error. docs/comparing-trajectories.md has the format."
+        ),
+    )
+    cp.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
+    cp.add_argument(
+        "--out", default="compare-out", metavar="DIR", help="output directory (./compare-out)"
+    )
+    cp.add_argument(
+        "--seeds",
+        type=int,
+        metavar="N",
+        help=f"closed-loop runs per variant (default: the file's seeds, else "
+        f"{DEFAULT_COMPARE_SEEDS})",
+    )
+    cp.add_argument("--no-sim", action="store_true", help="plan only, no closed-loop runs")
+    cp.set_defaults(func=_cmd_compare)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
+    args.command_line = shlex.join(["roadheader", *argv])  # the report says how it was made
     try:
         code: int = args.func(args)
     except CliError as exc:

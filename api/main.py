@@ -30,7 +30,14 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from api import problems, routes_health, routes_plans, routes_sessions, routes_simulations
+from api import (
+    problems,
+    routes_health,
+    routes_plans,
+    routes_sessions,
+    routes_simulations,
+    routes_viewer,
+)
 from api.problems import REQUEST_ID, problem, problem_response
 from api.routes_health import Metrics
 from api.schemas import ProblemOut
@@ -319,6 +326,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(routes_sessions.build(sessions))
     app.include_router(routes_simulations.build(pool, settings))
     app.include_router(routes_health.build(store, pool, metrics))
+    app.include_router(routes_viewer.build())
     # added last = outermost: the context sees every answer, the 413 guard runs after the key
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     key = settings.api_key.get_secret_value() if settings.api_key is not None else None

@@ -39,6 +39,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import JSONResponse, Response
+from starlette.routing import Match, Route
 
 from api.schemas import FieldErrorOut, ProblemOut, RelaxationOut
 from api.store import (
@@ -130,9 +131,14 @@ def problem(
 
 
 def problem_response(body: ProblemOut, headers: dict[str, str] | None = None) -> Response:
-    """The answer carrying ``body`` (unset extension members are left out)."""
+    """The answer carrying ``body`` (unset extension members are left out).
+
+    Only the problem's own members are dropped when null: a null inside a member (a blocking
+    requirement's ``current`` or ``feasible_from``) is part of the answer and stays.
+    """
+    data = {k: v for k, v in body.model_dump(mode="json").items() if v is not None}
     return JSONResponse(
-        body.model_dump(mode="json", exclude_none=True),
+        data,
         status_code=body.status,
         headers=headers,
         media_type=MEDIA_TYPE,
@@ -237,6 +243,21 @@ def _store_problem(request: Request, exc: StoreError) -> ProblemOut:
     return problem(request, "store-unavailable", "the session store cannot be used right now")
 
 
+def _allowed_methods(request: Request) -> str:
+    """The ``Allow`` header of a 405: every method of every route on the request's path.
+
+    Starlette's own header names the methods of the first route whose path matches only, and
+    a path may have several routes (``GET`` and ``DELETE /v1/sessions/{id}`` are two).
+    """
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        if isinstance(route, Route) and route.methods:
+            match, _ = route.matches(request.scope)
+            if match is not Match.NONE:
+                methods |= route.methods
+    return ", ".join(sorted(methods))
+
+
 def install(app: FastAPI, retry_after_s: int) -> None:
     """Register the exception handlers that turn every error into a problem."""
     retry = {"Retry-After": str(retry_after_s)}
@@ -300,6 +321,8 @@ def install(app: FastAPI, retry_after_s: int) -> None:
                 request_id=REQUEST_ID.get(),
             )
         headers = dict(exc.headers) if exc.headers else None
+        if exc.status_code == 405:
+            headers = {**(headers or {}), "Allow": _allowed_methods(request)}
         return problem_response(body, headers)
 
     app.add_exception_handler(RequestValidationError, on_validation)

@@ -14,10 +14,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from datetime import datetime
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args
 
 import shapely
-from pydantic import AwareDatetime, BaseModel, ConfigDict, Field, create_model
+from pydantic import AwareDatetime, BaseModel, BeforeValidator, ConfigDict, Field, create_model
 
 from planner import problem as pp
 from planner.control import Command, ControllerGains
@@ -34,6 +34,33 @@ Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
 Angle = Annotated[float, Field(allow_inf_nan=False, ge=-3600.0, le=3600.0)]
 Length = Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=1000.0)]
 SlipRatio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, lt=1.0)]
+
+
+def _integral(value: Any) -> Any:
+    """A float with no fractional part as the int it is; anything else unchanged.
+
+    JSON has one number type and JSON Schema's ``integer`` is any number without a fractional
+    part, so ``2.0`` is the integer 2 under the published schema. The models are strict (no
+    strings, no bools for numbers); this admits exactly the integral floats besides.
+    """
+    if type(value) is float and value.is_integer():
+        return int(value)
+    return value
+
+
+INTEGRAL = BeforeValidator(_integral)
+"""The last metadata of every integer field: ``Annotated[int, Field(...), INTEGRAL]`` (after
+the constraints, which then stay ``minimum``/``maximum`` in the JSON schema)."""
+
+
+def degrees_at_most(rad: float) -> float:
+    """The largest angle [deg] that converts to at most ``rad`` (``math.radians`` rounds, and
+    the planner checks its limits in radians: ``radians(degrees(0.1))`` is over 0.1)."""
+    deg = math.degrees(rad)
+    while math.radians(deg) > rad:
+        deg = math.nextafter(deg, -math.inf)
+    return deg
+
 
 _DEFAULT_VEHICLE = Vehicle()
 _DEFAULT_ROADWAY = Roadway()
@@ -87,14 +114,16 @@ class LimitsModel(Wire):
     min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
         _DEFAULT_LIMITS.min_step_m
     )
-    max_turn_deg_per_step: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=45.0)] = (
+    max_turn_deg_per_step: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=45.0)] = (
         math.degrees(_DEFAULT_LIMITS.max_turn_rad_per_step)
     )
-    max_turn_change_deg_per_step: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=90.0)] = (
+    max_turn_change_deg_per_step: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=90.0)] = (
         math.degrees(_DEFAULT_LIMITS.max_turn_change_rad_per_step)
     )
-    max_steps: Annotated[int, Field(ge=1, le=pp.MAX_STEPS_CAP)] = _DEFAULT_LIMITS.max_steps
-    step_duration_s: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=86400.0)] = (
+    max_steps: Annotated[int, Field(ge=1, le=pp.MAX_STEPS_CAP), INTEGRAL] = (
+        _DEFAULT_LIMITS.max_steps
+    )
+    step_duration_s: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=86400.0)] = (
         _DEFAULT_LIMITS.step_duration_s
     )
 
@@ -126,7 +155,7 @@ class PlanRequestModel(Wire):
     limits: LimitsModel = LimitsModel()
     requirements: RequirementsModel = RequirementsModel()
     slip: SlipModel = SlipModel()
-    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS)] = 5
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] = 5
 
     def to_planner(self) -> pp.PlanRequest:
         """The planner's request; raises planner InvalidParameter/InvalidGeometry."""
@@ -348,10 +377,10 @@ class ControllerModel(Wire):
         _DEFAULT_GAINS.eps1
     )
     eps2_deg_per_step: Annotated[
-        float, Field(allow_inf_nan=False, ge=0.0, le=math.degrees(0.1))
+        float, Field(allow_inf_nan=False, ge=0.0, le=degrees_at_most(0.1))
     ] = math.degrees(_DEFAULT_GAINS.eps2)
     delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = _DEFAULT_GAINS.delta1
-    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=math.degrees(1.0))] = (
+    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=degrees_at_most(1.0))] = (
         math.degrees(_DEFAULT_GAINS.delta2)
     )
     k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
@@ -414,7 +443,7 @@ class ReplanModel(Wire):
     along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = (
         _DEFAULT_REPLAN.along_threshold_m
     )
-    max_replans: Annotated[int, Field(ge=0, le=100)] = _DEFAULT_REPLAN.max_replans
+    max_replans: Annotated[int, Field(ge=0, le=100), INTEGRAL] = _DEFAULT_REPLAN.max_replans
 
     def to_planner(self) -> ReplanPolicy:
         return ReplanPolicy(
@@ -449,7 +478,7 @@ class SessionCreateModel(Wire):
     filter: FilterModel = FilterModel()
     replan: ReplanModel = ReplanModel()
     step_policy: StepPolicyModel = StepPolicyModel()
-    horizon_steps: Annotated[int, Field(ge=1, le=1000)] = 30
+    horizon_steps: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = 30
     """Measurements after which a session that has run through its plan has succeeded."""
 
     def to_planner(self) -> TrackerConfig:
@@ -467,7 +496,7 @@ class SessionCreateModel(Wire):
 class MeasurementModel(Wire):
     """Body of ``POST /v1/sessions/{id}/measurements``: one UWB pose."""
 
-    sequence: Annotated[int, Field(ge=1, le=10**9)] = Field(
+    sequence: Annotated[int, Field(ge=1, le=10**9), INTEGRAL] = Field(
         description="1 for the pose the machine starts from, then 2, 3, ... without gaps."
     )
     pose: PoseModel
@@ -523,8 +552,8 @@ class SimulationRequestModel(Wire):
     replan: ReplanModel = ReplanModel()
     step_policy: StepPolicyModel = StepPolicyModel()
     start_offset: StartOffsetModel = StartOffsetModel()
-    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
-    max_steps: Annotated[int, Field(ge=1, le=MAX_SIMULATION_STEPS)] = 30
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1), INTEGRAL] = 0
+    max_steps: Annotated[int, Field(ge=1, le=MAX_SIMULATION_STEPS), INTEGRAL] = 30
 
     def to_planner(self) -> SimulationConfig:
         """The simulation configuration; raises planner InvalidParameter/InvalidGeometry."""
@@ -612,11 +641,38 @@ class VariantModel(Wire):
     limits: LimitsPatch | None = None
     requirements: RequirementsPatch | None = None
     slip: SlipPatch | None = None
-    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS)] | None = None
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
 
     def overrides(self) -> dict[str, Any]:
-        """The fields this variant sets, as nested dicts (what it merges onto the base)."""
-        return self.model_dump(exclude_unset=True, exclude={"name", "planner"})
+        """The fields this variant sets, as nested dicts (what it merges onto the base).
+
+        A null overrides nothing where the plan request cannot hold a null (``"limits": null``
+        or ``"limits": {"max_steps": null}`` keep the base's limits); where it can
+        (``requirements.final_along_min_m``) the null is the override.
+        """
+        data = self.model_dump(exclude_unset=True, exclude={"name", "planner"})
+        return _without_nulls(data, PlanRequestModel)
+
+
+def _nullable(annotation: Any) -> bool:
+    return annotation is None or type(None) in get_args(annotation)
+
+
+def _without_nulls(data: dict[str, Any], model: type[BaseModel]) -> dict[str, Any]:
+    """``data`` less the nulls of fields of ``model`` that cannot be null (nested too)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        annotation = model.model_fields[key].annotation
+        if value is None and not _nullable(annotation):
+            continue
+        if (
+            isinstance(value, dict)
+            and isinstance(annotation, type)
+            and issubclass(annotation, BaseModel)
+        ):
+            value = _without_nulls(value, annotation)
+        out[key] = value
+    return out
 
 
 MAX_VARIANTS = 8

@@ -13,18 +13,25 @@ app on an in-memory store that never starts (no worker, no file), and the reques
 
 from __future__ import annotations
 
+import asyncio
+import re
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 import schemathesis
+from fastapi import FastAPI
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import CHECKS, load_all_checks
+from schemathesis.openapi.checks import RejectedPositiveData
 from schemathesis.python import asgi
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 from starlette.types import Receive, Scope, Send
 
 from api.main import create_app
+from api.problems import PROBLEM_BASE
 from api.settings import Settings
 from tests.api.conftest import settings_for
 
@@ -40,15 +47,70 @@ def _openapi_document() -> dict[str, Any]:
 
 
 class _AppProxy:
-    """The ASGI app schemathesis calls: every event goes to ``target`` (set by the fixture)."""
+    """The ASGI app schemathesis calls: requests go to ``target``, lifespans are the proxy's.
+
+    schemathesis runs an ASGI app's lifespan per test item (it ends them in every item's
+    teardown), but the service's store opens with ``create_app`` and closes at the end of its
+    lifespan, so the service cannot be restarted. The proxy answers schemathesis' lifespans
+    itself and runs the target's lifespan once, on the same event loop (the one the requests
+    are served on, which the worker pool's asyncio objects are bound to), from the first
+    startup until ``stop()``.
+    """
 
     def __init__(self) -> None:
-        self.target: Any = None
+        self.target: FastAPI | None = None
+        self._stop: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stopped = threading.Event()
+        self._error: BaseException | None = None
+        self._task: asyncio.Task[None] | None = None
+
+    async def _serve(self, app: FastAPI, started: asyncio.Future[None]) -> None:
+        try:
+            async with app.router.lifespan_context(app):
+                started.set_result(None)
+                assert self._stop is not None
+                await self._stop.wait()
+        except BaseException as exc:
+            self._error = exc
+            if not started.done():
+                started.set_exception(exc)
+        finally:
+            self._stopped.set()
+
+    async def _lifespan(self, receive: Receive, send: Send) -> None:
+        while True:
+            message = await receive()
+            if message["type"] == "lifespan.startup":
+                if self._stop is None:
+                    assert self.target is not None
+                    self._loop = asyncio.get_running_loop()
+                    self._stop = asyncio.Event()
+                    started = self._loop.create_future()
+                    self._task = self._loop.create_task(self._serve(self.target, started))
+                    await started
+                await send({"type": "lifespan.startup.complete"})
+            elif message["type"] == "lifespan.shutdown":
+                await send({"type": "lifespan.shutdown.complete"})
+                return
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if self.target is None:
             raise RuntimeError("no app: the test did not request the running_app fixture")
+        if scope["type"] == "lifespan":
+            await self._lifespan(receive, send)
+            return
         await self.target(scope, receive, send)
+
+    def stop(self, timeout_s: float = 60.0) -> None:
+        """End the target's lifespan (the worker process stops, the store closes)."""
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+            if not self._stopped.wait(timeout_s):
+                raise TimeoutError("the app's lifespan did not end")
+        self.target, self._loop, self._stop = None, None, None
+        if self._error is not None:
+            raise self._error
 
 
 PROXY = _AppProxy()
@@ -58,7 +120,7 @@ schema.app = PROXY
 
 @pytest.fixture(scope="module")
 def running_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    """The app on a temporary SQLite file, its lifespan run by schemathesis, until ready."""
+    """The app on a temporary SQLite file, its lifespan run once for the module, until ready."""
     PROXY.target = create_app(
         settings_for(
             tmp_path_factory.mktemp("schemathesis"),
@@ -69,7 +131,7 @@ def running_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
         )
     )
     try:
-        with asgi.get_client(PROXY) as client:  # starts the lifespan: the worker, the store
+        with asgi.get_client(PROXY) as client:  # the first lifespan startup starts the app
             deadline = time.monotonic() + 120.0
             while client.get("/readyz").status_code != 200:
                 if time.monotonic() > deadline:
@@ -77,8 +139,8 @@ def running_app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
                 time.sleep(0.05)
         yield
     finally:
-        asgi.shutdown_lifespans()  # the worker process stops, the store closes
-        PROXY.target = None
+        asgi.shutdown_lifespans()
+        PROXY.stop()
 
 
 def test_every_check_is_enabled() -> None:
@@ -92,6 +154,53 @@ def test_every_check_is_enabled() -> None:
     assert [n for n in names if not config.get_by_name(name=n).enabled] == []
 
 
+PLANNER_VERDICTS = {PROBLEM_BASE + kind for kind in ("plan-infeasible", "solver-failed")}
+"""Problem types that answer a well-formed request: no plan meets its requirements, or the solver
+found none. They are the planner's verdict on the request, not a rejection of its form."""
+
+CROSS_FIELD_RULES = {
+    "limits.min_step_m": "at most limits.max_step_m",
+    "requirements.final_along_max_m": "at least requirements.final_along_min_m",
+    "roadway.width_m": "wider than vehicle.width_m",
+    "start": "within 10 scene sizes of the centre line (scene: vehicle length, roadway width)",
+    "vehicle.reference_from_front_m": "at most vehicle.length_m",
+    "vehicle.track_gauge_m": "at most vehicle.width_m",
+    "filter.slip_high": "at least filter.slip_low",
+    "noise.slip_high": "at least noise.slip_low",
+    "controller.k1": "k1_per_step + eps1_m_per_step / delta1_m below 1",
+    "controller.k2": "k2_per_step + eps2_deg_per_step / delta2_deg (in rad) below 1",
+    "name": "variant names are unique",
+}
+"""The constraints between fields that a JSON schema cannot state, by the field a 422
+invalid-input names (after its ``plan_request.``, ``base.`` or ``variants.N.`` prefix). The
+service checks them and answers 422 (declared on every /v1 operation); a schema-valid request
+rejected for any other field is a failure: its constraint belongs in the schema."""
+
+_PREFIX = re.compile(r"^(plan_request\.|base\.|variants\.\d+\.)+")
+
+
+def _planner_rejection(response: Any) -> bool:
+    """A 422 that is the planner's verdict or one of ``CROSS_FIELD_RULES``."""
+    if response.status_code != 422:
+        return False
+    body = response.json()
+    if body.get("type") in PLANNER_VERDICTS:
+        return True
+    if body.get("type") != PROBLEM_BASE + "invalid-input" or not body.get("errors"):
+        return False
+    return all(_PREFIX.sub("", e["field"]) in CROSS_FIELD_RULES for e in body["errors"])
+
+
+def positive_data_accepted(ctx: Any, response: Any, case: Any) -> bool | None:
+    """schemathesis' ``positive_data_acceptance``, less the planner's documented 422s."""
+    try:
+        return positive_data_acceptance(ctx, response, case)
+    except RejectedPositiveData:
+        if _planner_rejection(response):
+            return None
+        raise
+
+
 @schema.parametrize()
 @settings(
     max_examples=100,
@@ -101,4 +210,6 @@ def test_every_check_is_enabled() -> None:
     suppress_health_check=list(HealthCheck),
 )
 def test_every_operation_conforms_to_the_schema(case: Any, running_app: None) -> None:
-    case.call_and_validate()
+    case.call_and_validate(
+        excluded_checks=[positive_data_acceptance], additional_checks=[positive_data_accepted]
+    )
