@@ -3,15 +3,16 @@
 
 A comparison is a base plan request and variants; each variant names a planner ("optimal" or a
 baseline) and the parts of the request it overrides, deep-merged onto the base
-(``schemas.merge``). The flow, and who uses each stage::
+(``schemas.merge``). The stages, and who uses them::
 
-    scenario file (TOML)       --load_scenario---->  Scenario                       CLI
-    CompareRequestModel        --variants--------->  [Variant], errors variants.N.*  both
-    Variant                    --plan_variant----->  Plan | PlannerError            both (HTTP: in
-                                                                                    a worker)
-    Variant + PlanOut | error  --row-------------->  CompareRowOut (the HTTP row)   both
-    Variant + Plan             --simulate_variant->  [SimulationResult], one a seed CLI
-    CompareRowOut + runs       --table_row-------->  TableRow (printed, CSV, JSON)  both
+    scenario file (TOML)       --load_scenario---->  Scenario                        CLI
+    CompareRequestModel        --variants--------->  [Variant]; errors variants.N.*  both
+    Variant                    --plan_variant----->  Plan | PlannerError             CLI (*)
+    Variant + PlanOut | error  --row-------------->  CompareRowOut (the HTTP row)    both
+    Variant + Plan             --simulate_variant->  [SimulationResult], one a seed  CLI
+    CompareRowOut + runs       --table_row-------->  TableRow (printed, CSV, JSON)   both
+
+(*) The service runs the same ``plan_with`` in a worker process (``workers.plan_job``).
 
 The table is computed from the wire row (``CompareRowOut``), so the service's answer and the
 command's table hold the same numbers. Errors::
@@ -254,6 +255,7 @@ class TableRow:
 
 TABLE_COLUMNS = tuple(f.name for f in TableRow.__dataclass_fields__.values())
 """Keys of a table row, in order (the CSV header)."""
+_PLAN_COLUMNS = TABLE_COLUMNS[2 : TABLE_COLUMNS.index("seeds")]  # from the plan alone
 
 
 def wheel_speed_metrics(
@@ -311,41 +313,31 @@ def table_row(
             residual_lateral_worst_m=lat.worst,
             derived_area_closed_loop_mean_m2=s["derived_area_m2"].mean,
         )
-    if plan is None:
-        return TableRow(
-            compare_row.name,
-            compare_row.planner,
-            None,
-            None,
-            None,
-            None,
-            None,
-            None,
-            None,
-            None,
-            error=_problem_json(compare_row),
-            simulation_error=simulation_error,
-            **sim,
+    plan_columns: dict[str, Any] = dict.fromkeys(_PLAN_COLUMNS)
+    if plan is not None:
+        m = plan.metrics
+        max_change, mean_diff = wheel_speed_metrics(
+            [s.wheel_speeds.left_rpm for s in plan.steps],
+            [s.wheel_speeds.right_rpm for s in plan.steps],
+            m.transition_steps,
         )
-    m = plan.metrics
-    max_change, mean_diff = wheel_speed_metrics(
-        [s.wheel_speeds.left_rpm for s in plan.steps],
-        [s.wheel_speeds.right_rpm for s in plan.steps],
-        m.transition_steps,
-    )
+        plan_columns = {
+            "transition_steps": m.transition_steps,
+            "head_crossed_centre_line": m.head_crossed_centre_line,
+            "swept_area_m2": m.swept_area_m2,
+            "derived_area_m2": m.derived_area_m2,
+            "overcut_left_m2": m.overcut_left_m2,
+            "overcut_right_m2": m.overcut_right_m2,
+            "max_wheel_speed_change_rpm": max_change,
+            "mean_track_speed_difference_rpm": mean_diff,
+        }
     return TableRow(
-        compare_row.name,
-        compare_row.planner,
-        m.transition_steps,
-        m.head_crossed_centre_line,
-        m.swept_area_m2,
-        m.derived_area_m2,
-        m.overcut_left_m2,
-        m.overcut_right_m2,
-        max_change,
-        mean_diff,
-        simulation_error=simulation_error,
+        name=compare_row.name,
+        planner=compare_row.planner,
+        **plan_columns,
         **sim,
+        error=_problem_json(compare_row),
+        simulation_error=simulation_error,
     )
 
 
@@ -368,11 +360,11 @@ class Outcome:
 
 
 def plan_variants(
-    variants: Sequence[Variant], on_plan: Callable[[Variant], None] | None = None
+    to_plan: Sequence[Variant], on_plan: Callable[[Variant], None] | None = None
 ) -> list[Outcome]:
     """Plan every variant in this process; an infeasible one gets its error row."""
     out = []
-    for variant in variants:
+    for variant in to_plan:
         try:
             plan = plan_variant(variant)
         except PlannerError as exc:  # as the service's worker answers it: the row's error

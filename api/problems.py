@@ -341,7 +341,19 @@ PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
     for status, description in (
         (401, "Missing or wrong API key (when one is configured)."),
         (413, "Request body over the size limit."),
-        (422, "Invalid input, or no plan meets the requirements (type plan-infeasible)."),
+        (
+            422,
+            "Invalid input (type invalid-input, the fields in `errors`): a value outside its "
+            "schema, or one that breaks a rule between fields that the schema cannot state "
+            "(limits.min_step_m at most limits.max_step_m, roadway.width_m wider than "
+            "vehicle.width_m, vehicle.track_gauge_m at most vehicle.width_m, "
+            "vehicle.reference_from_front_m at most vehicle.length_m, the start within ten "
+            "scene sizes of the centre line, requirements.final_along_max_m at least "
+            "final_along_min_m, slip_high at least slip_low, k + eps/delta below 1 for the "
+            "controller, unique variant names). Or a verdict on a well-formed request: no plan "
+            "meets the requirements (plan-infeasible, with `blocking`), the solver found no "
+            "plan (solver-failed), the state estimator diverged (filter-diverged).",
+        ),
         (503, "Overloaded, solver out of time, or store unavailable; see Retry-After."),
     )
 }

@@ -314,7 +314,9 @@ def write_figures(outcomes: Sequence[Outcome], out_dir: Path) -> dict[str, bytes
     }
     pngs: dict[str, bytes] = {}
     for name, fig in made.items():
-        if fig is None:
+        if fig is None:  # not made this time: an earlier run's would contradict the report
+            for ext in ("png", "svg"):
+                (out_dir / f"{name}.{ext}").unlink(missing_ok=True)
             continue
         try:
             buffer = io.BytesIO()
@@ -356,9 +358,10 @@ body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: 
        max-width: 1150px; margin: 2em auto; padding: 0 1em; }
 h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { font-size: 1.2em; margin-top: 1.6em; }
 .meta { color: #555; font-size: 0.92em; } .meta code { font-size: 0.95em; }
-table { border-collapse: collapse; font-size: 0.9em; margin: 0.6em 0; }
-th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; vertical-align: top; }
-th { background: #eee; } td.name, th.name { text-align: left; min-width: 14em; }
+.scroll { overflow-x: auto; }
+table { border-collapse: collapse; font-size: 0.82em; margin: 0.6em 0; }
+th, td { border: 1px solid #bbb; padding: 0.2em 0.35em; text-align: right; vertical-align: top; }
+th { background: #eee; font-weight: 600; } td.name, th.name { text-align: left; min-width: 9em; }
 tr.error td { background: #fff3f3; } td.detail { text-align: left; max-width: 40em; }
 .swatch { display: inline-block; width: 0.9em; height: 0.9em; margin-right: 0.4em;
           vertical-align: -0.1em; border: 1px solid #555; }
@@ -431,7 +434,7 @@ def _table_html(outcomes: Sequence[Outcome]) -> str:
         if r.simulation_error is not None:
             detail = html.escape(f"simulation failed: {r.simulation_error}")
             body.append(f"<tr><td></td><td class='detail' colspan='14'>{detail}</td></tr>")
-    return f"<table>{head}{''.join(body)}</table>"
+    return f"<div class='scroll'><table>{head}{''.join(body)}</table></div>"
 
 
 def _variants_html(scenario: Scenario) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -493,6 +494,23 @@ class SessionCreateModel(Wire):
         )
 
 
+_RFC3339 = re.compile(r"\d{4}-\d{2}-\d{2}[Tt]\d{2}:\d{2}:\d{2}(\.\d+)?([Zz]|[+-]\d{2}:\d{2})")
+
+
+def _rfc3339_text(value: Any) -> Any:
+    """Only an RFC 3339 date-time string (or a ``datetime``, from Python) becomes a datetime.
+
+    The field is parsed in lax mode (a JSON string is not a ``datetime``), where pydantic would
+    also take a number or a numeric string as a Unix time; the schema promises a date-time.
+    """
+    if isinstance(value, datetime) or (isinstance(value, str) and _RFC3339.fullmatch(value)):
+        return value
+    raise ValueError("must be an RFC 3339 date-time with a zone, e.g. 2026-01-02T03:04:05Z")
+
+
+RFC3339 = BeforeValidator(_rfc3339_text)
+
+
 class MeasurementModel(Wire):
     """Body of ``POST /v1/sessions/{id}/measurements``: one UWB pose."""
 
@@ -500,7 +518,7 @@ class MeasurementModel(Wire):
         description="1 for the pose the machine starts from, then 2, 3, ... without gaps."
     )
     pose: PoseModel
-    measured_at: Annotated[AwareDatetime, Field(strict=False)] | None = Field(
+    measured_at: Annotated[AwareDatetime, Field(strict=False), RFC3339] | None = Field(
         default=None, description="When the pose was measured (RFC 3339 with a zone); stored."
     )
 

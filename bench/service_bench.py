@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/service_bench.py        # defaults below, about 30-60 s on 2 cores
+    .venv/bin/python bench/service_bench.py        # defaults below: about 20-40 s on 2 cores
 
 What it does, in one process:
 
@@ -322,6 +322,7 @@ class Outcome:
     latencies_s: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     replans: int = 0
+    replan_latencies_s: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -357,8 +358,18 @@ class Phase:
         return self.ok / busy if busy > 0 else math.nan
 
 
+STOP = threading.Event()
+"""Set when the bench is ending early: client threads stop before their next request."""
+
+
+class Stopped(Exception):
+    """Raised in a client thread when ``STOP`` is set."""
+
+
 def post(client: httpx.Client, path: str, body: Any, expect: int, out: Outcome) -> Any | None:
     """POST and time it; a transport error or another status than ``expect`` is an error."""
+    if STOP.is_set():
+        raise Stopped
     t0 = time.perf_counter()
     try:
         r = client.post(path, json=body)
@@ -385,23 +396,34 @@ def run_clients(
 
     def client_thread(job: Callable[[httpx.Client, Outcome], None]) -> Outcome:
         out = Outcome()
-        with httpx.Client(base_url=server.base_url, timeout=HTTP_TIMEOUT_S) as client:
-            client.get("/livez")  # open the keep-alive connection before the clock starts
-            barrier.wait()
-            try:
+        try:
+            with httpx.Client(base_url=server.base_url, timeout=HTTP_TIMEOUT_S) as client:
+                client.get("/livez")  # open the keep-alive connection before the clock starts
+                barrier.wait(READY_TIMEOUT_S)
                 job(client, out)
-            except Exception as exc:  # a bench bug still counts, and must not hang the others
-                out.errors.append(f"client: {type(exc).__name__}: {exc}")
+        except (Stopped, threading.BrokenBarrierError):
+            out.errors.append("client: stopped early")
+        except Exception as exc:  # a bench bug still counts, and must not hang the others
+            out.errors.append(f"client: {type(exc).__name__}: {exc}")
         return out
 
     before = scrape(server.base_url)
     srv0, wrk0 = server.cpu()
-    with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+    pool = ThreadPoolExecutor(max_workers=len(jobs))
+    try:
         futures = [pool.submit(client_thread, job) for job in jobs]
-        barrier.wait()
+        barrier.wait(READY_TIMEOUT_S)
         t0, c0 = time.perf_counter(), time.process_time()
         outcomes = [f.result() for f in futures]
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    except BaseException:
+        # Ctrl-C, SIGTERM or a failure here: release the clients (they stop before their next
+        # request) and do not wait for them, so the caller can stop the server at once
+        STOP.set()
+        barrier.abort()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     srv1, wrk1 = server.cpu()
     after = scrape(server.base_url)
     return Phase(
@@ -462,7 +484,9 @@ def drive_sessions(
                 sent += 1
                 if answer is None:
                     break  # the error is counted; go on with the next session
-                out.replans += bool(answer["replanned"])
+                if answer["replanned"]:  # this measurement planned again in the worker
+                    out.replans += 1
+                    out.replan_latencies_s.append(out.latencies_s[-1])
                 if answer["status"] != "executing":
                     break
                 ws = answer["command"]["wheel_speeds"]
@@ -496,6 +520,7 @@ def sigterm_as_exit() -> Iterator[None]:
     """SIGTERM to the bench ends it through ``finally`` blocks (the server is stopped)."""
 
     def handler(signum: int, _: Any) -> None:
+        STOP.set()
         raise SystemExit(128 + signum)
 
     old = signal.signal(signal.SIGTERM, handler)
@@ -750,6 +775,14 @@ def main() -> int:
         "plan()'s own clock (solver.solve_time_ms of the plan) p50: in the worker "
         f"{pct(http_solver_ms, 50):.1f} ms, in-process {pct(inproc_solver_ms, 50):.1f} ms"
     )
+
+    for ph in (meas1, meas8):
+        rl = [x * 1e3 for o in ph.outcomes for x in o.replan_latencies_s]
+        if rl:
+            print(
+                f"measurements with a replan, {ph.clients} client(s): {len(rl)} of {ph.ok}, "
+                f"latency {min(rl):.0f}..{max(rl):.0f} ms (included in the rows above)"
+            )
 
     errors = [*setup_errors.errors, *(e for ph in phases for e in ph.errors)]
 

@@ -36,8 +36,9 @@ class PlannerOptions:
 
     time_budget_s: float = 2.0
     """Wall-time budget of one plan request, all candidate solves included [s]."""
-    diagnosis_budget_s: float = 0.1
-    """Wall-time budget of the step-count search that explains an infeasible request [s]."""
+    diagnosis_bisections: int = 2
+    """Bisection steps of the step-count search that explains an infeasible request (each one
+    elastic solve of about 30 ms); fewer give a coarser, still valid, upper bound."""
     fewer_steps_fraction: float = 2.0 / 3.0
     """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of
     the step limit: on a tie the plan with fewer steps wins."""
@@ -346,7 +347,7 @@ def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
             )
     n_ok, exact = _smallest_feasible_steps(search)
     if n_ok is not None:
-        at = f"from {n_ok} steps" if exact else f"with at most {n_ok} steps (search cut short)"
+        at = f"from {n_ok} steps" if exact else f"with at most {n_ok} steps"
         blocking.append(
             Relaxation(
                 "limits.max_steps",
@@ -458,29 +459,30 @@ def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) ->
 def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
     """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack.
 
-    Returns ``(n, exact)``; ``exact`` is False when the diagnosis budget stopped the bisection,
-    and ``n`` is then the smallest count proven feasible (an upper bound).
+    A probe at 2N (doubling up to the cap), then at most ``diagnosis_bisections`` bisection
+    steps: the answer is deterministic for a request. Returns ``(n, exact)``; when the
+    bisection stopped early ``exact`` is False and ``n`` is the smallest count proven
+    feasible (an upper bound).
     """
-    deadline = time.perf_counter() + search.options.diagnosis_budget_s
     lo = search.request.limits.max_steps  # infeasible
     hi = MAX_STEPS_CAP
     if lo >= hi:
         return None, True
     probe = min(hi, 2 * lo)
     while not _feasible(search.elastic(probe)):
-        if probe == hi or time.perf_counter() > deadline:
-            return None, probe == hi
+        if probe == hi:
+            return None, True
         lo, probe = probe, min(hi, 2 * probe)
     hi = probe
-    while hi - lo > 1:
-        if time.perf_counter() > deadline:
-            return hi, False
+    for _ in range(search.options.diagnosis_bisections):
+        if hi - lo <= 1:
+            break
         mid = (lo + hi) // 2
         if _feasible(search.elastic(mid)):
             hi = mid
         else:
             lo = mid
-    return hi, True
+    return hi, hi - lo <= 1
 
 
 def fewer_steps(n_max: int, options: PlannerOptions) -> int:
@@ -494,6 +496,8 @@ def warm_up(max_steps: int = 15) -> float:
     get_nlp(max_steps)
     get_nlp(max_steps, "elastic")
     get_nlp(fewer_steps(max_steps, PlannerOptions()))
+    if max_steps < MAX_STEPS_CAP:  # the first probe of the infeasibility diagnosis
+        get_nlp(min(MAX_STEPS_CAP, 2 * max_steps), "elastic")
     return time.perf_counter() - t0
 
 

@@ -33,7 +33,7 @@ from starlette.types import Receive, Scope, Send
 from api.main import create_app
 from api.problems import PROBLEM_BASE
 from api.settings import Settings
-from tests.api.conftest import settings_for
+from tests.api.conftest import TRACKING_PLAN_REQUEST, settings_for
 
 pytestmark = pytest.mark.slow
 
@@ -154,9 +154,12 @@ def test_every_check_is_enabled() -> None:
     assert [n for n in names if not config.get_by_name(name=n).enabled] == []
 
 
-PLANNER_VERDICTS = {PROBLEM_BASE + kind for kind in ("plan-infeasible", "solver-failed")}
-"""Problem types that answer a well-formed request: no plan meets its requirements, or the solver
-found none. They are the planner's verdict on the request, not a rejection of its form."""
+PLANNER_VERDICTS = {
+    PROBLEM_BASE + kind for kind in ("plan-infeasible", "solver-failed", "filter-diverged")
+}
+"""Problem types that answer a well-formed request: no plan meets its requirements, the solver
+found none, the estimator diverged. They are the planner's verdict on the request, not a
+rejection of its form."""
 
 CROSS_FIELD_RULES = {
     "limits.min_step_m": "at most limits.max_step_m",
@@ -210,6 +213,60 @@ def positive_data_accepted(ctx: Any, response: Any, case: Any) -> bool | None:
     suppress_health_check=list(HealthCheck),
 )
 def test_every_operation_conforms_to_the_schema(case: Any, running_app: None) -> None:
+    case.call_and_validate(
+        excluded_checks=[positive_data_acceptance], additional_checks=[positive_data_accepted]
+    )
+
+
+MEASUREMENTS = "/v1/sessions/{session_id}/measurements"
+
+
+class LiveSessions:
+    """Sessions to send generated measurements to: a new one whenever the last has closed."""
+
+    def __init__(self) -> None:
+        self.session_id: str | None = None
+        self.opened = 0
+
+    def next(self, client: Any) -> tuple[str, int]:
+        """An open session and its next sequence."""
+        if self.session_id is not None:
+            data = client.get(f"/v1/sessions/{self.session_id}").json()
+            if data["status"] == "executing":
+                return self.session_id, data["next_sequence"]
+        created = client.post("/v1/sessions", json={"plan_request": TRACKING_PLAN_REQUEST})
+        assert created.status_code == 201, created.text
+        self.session_id = created.json()["session_id"]
+        self.opened += 1
+        return self.session_id, 1
+
+
+@pytest.fixture(scope="module")
+def live_sessions(running_app: None) -> LiveSessions:
+    return LiveSessions()
+
+
+@schema.include(path=MEASUREMENTS, method="POST").parametrize()
+@settings(
+    max_examples=100,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=list(HealthCheck),
+)
+def test_measurements_of_a_live_session_conform(case: Any, live_sessions: LiveSessions) -> None:
+    """Generated measurements sent to a real, open session (above, the generated session ids
+    all meet 404): a positive body gets the session's next sequence, so the tracker takes
+    arbitrary schema-valid poses; the rest meet 409 or 422."""
+    with asgi.get_client(PROXY) as client:
+        session_id, sequence = live_sessions.next(client)
+    case.path_parameters = {"session_id": session_id}
+    if (
+        case.meta is not None
+        and case.meta.generation.mode.is_positive
+        and isinstance(case.body, dict)
+    ):
+        case.body["sequence"] = sequence
     case.call_and_validate(
         excluded_checks=[positive_data_acceptance], additional_checks=[positive_data_accepted]
     )
