@@ -51,17 +51,17 @@ from planner.errors import InvalidGeometry, InvalidParameter, PlannerError
 from planner.plan import Plan
 from planner.planning import plan_with
 from planner.plant import NoiseModel
-from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest
+from planner.problem import PlanRequest
 from planner.simulation import (
     NOISY_BAND,
     PAPER_FILTER,
     SimulationConfig,
     SimulationResult,
     run_seeds,
-    simulate,
     summarise,
     tracker_config,
 )
+from planner.tracking import follow_on_steps_for
 
 # --- errors ------------------------------------------------------------------------------------
 
@@ -200,16 +200,9 @@ def simulate_variant(
     config = simulation_config(variant, plan)
     if variant.planner == "optimal":
         return run_seeds(config, seeds, on_result)
-    follow_on = min(max(config.steps - 1, 1), MAX_FOLLOW_ON_STEPS)  # as the tracker's own plans
+    follow_on = follow_on_steps_for(config.steps)  # as the tracker's own plans
     margined = tracker_config(config).planning_request(variant.request.start.as_tuple(), follow_on)
-    initial = plan_with(margined, variant.planner)
-    results = []
-    for seed in seeds:
-        result = simulate(replace(config, seed=seed), initial)
-        results.append(result)
-        if on_result is not None:
-            on_result(result)
-    return results
+    return run_seeds(config, seeds, on_result, plan_with(margined, variant.planner))
 
 
 # --- the table ---------------------------------------------------------------------------------

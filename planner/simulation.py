@@ -338,9 +338,11 @@ def run_seeds(
     config: SimulationConfig,
     seeds: Sequence[int],
     on_result: Callable[[SimulationResult], None] | None = None,
+    initial_plan: Plan | None = None,
 ) -> list[SimulationResult]:
-    """Run ``config`` once per seed (the initial plan is shared); ``on_result`` after each."""
-    first = initial_plan_for(config)
+    """Run ``config`` once per seed, all from one initial plan (``initial_plan_for(config)``
+    unless given); ``on_result`` after each run."""
+    first = initial_plan or initial_plan_for(config)
     results = []
     for seed in seeds:
         result = simulate(replace(config, seed=seed), first)

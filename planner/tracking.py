@@ -195,13 +195,19 @@ class TrackerOutput:
     """The new plan when replanned."""
 
 
+def follow_on_steps_for(covered: int) -> int:
+    """Follow-on steps a tracking plan gets so that it covers ``covered`` steps (at least one
+    step, so a plan is never empty)."""
+    return min(max(covered - 1, 1), MAX_FOLLOW_ON_STEPS)
+
+
 def _plan_for(config: TrackerConfig, start: ArrayLike, covered: int) -> Plan:
     """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all.
 
     With the tracking margins first; when those leave no feasible plan, with the full limits
     (the controller then has less authority, but a plan within the limits beats none).
     """
-    follow_on = min(max(covered - 1, 1), MAX_FOLLOW_ON_STEPS)  # never an empty plan
+    follow_on = follow_on_steps_for(covered)
     try:
         return plan(config.planning_request(start, follow_on), PlannerOptions())
     except PlanInfeasible:
