@@ -1,14 +1,30 @@
 """Schemathesis against the app's own OpenAPI schema: every operation, all checks, zero failures.
 
-The app runs in-process (schemathesis' ASGI transport runs its lifespan, so the solver worker
-process and the SQLite store are real) with one solver worker and budgets generous enough that
-no schema-valid request meets a 503 on this 2-core machine. Every operation gets up to 100
-generated examples (positive and negative data), derandomized so that a run is reproducible,
-and every check schemathesis has is applied to every answer.
+The app runs in-process (schemathesis' ASGI transport; the solver worker process and the SQLite
+store are real) with one solver worker and budgets generous enough that no schema-valid request
+meets a 503 on this 2-core machine. Per operation schemathesis runs its coverage phase (the
+schema's boundary values, each field missing or of the wrong type, undeclared methods: several
+hundred requests for a body-taking operation) and then 100 generated examples of positive and
+negative data (``max_examples=100``; an operation without parameters has only one), derandomized
+so that every run sends the same requests. About two minutes in all here, most of it in
+``POST /v1/plans`` and ``/v1/plans/compare`` (one solve per schema-valid request that is not
+refused up front); ``POST /v1/simulations`` is kept at its honest bound (``max_steps`` up to
+200) and takes about 15 s.
 
-The schema is the one ``create_app`` serves at ``/openapi.json``; it is read at import from an
-app on an in-memory store that never starts (no worker, no file), and the requests go through
-``_AppProxy`` to the app the module fixture builds on a temporary file and runs.
+Every check schemathesis has is applied (``test_every_check_is_enabled``), with one refinement:
+``positive_data_acceptance`` says that a schema-valid request must not get 4xx, and this API
+answers some schema-valid requests with a documented 422 -- the planner's verdict on a
+well-formed request (``PLANNER_VERDICTS``: no plan meets the requirements, ...) and the rules
+between fields that a JSON schema cannot state (``CROSS_FIELD_RULES``: ``min_step_m`` at most
+``max_step_m``, a corridor wider than the machine, ...; listed in the 422's description of every
+/v1 operation). ``positive_data_accepted`` runs schemathesis' check and lets exactly those
+through; a schema-valid request refused for anything else (request validation stricter than the
+schema, a single-field bound of the planner that the schema does not state) still fails.
+
+The schema is the one ``create_app`` serves at ``/openapi.json``, read at import from an app on
+an in-memory store that never starts (no worker, no file): ``schema.parametrize()`` needs it at
+collection (``schemathesis.pytest.from_fixture`` does not run on pytest 9.2). The requests go
+through ``_AppProxy`` to the app that the module fixture builds on a temporary file.
 """
 
 from __future__ import annotations
@@ -204,13 +220,17 @@ def positive_data_accepted(ctx: Any, response: Any, case: Any) -> bool | None:
         raise
 
 
+SLOW_AND_FILTERED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large]
+"""Solves take 50-500 ms, and schemathesis filters its own draws (negative data, unique items)."""
+
+
 @schema.parametrize()
 @settings(
     max_examples=100,
     deadline=None,
     derandomize=True,
     database=None,
-    suppress_health_check=list(HealthCheck),
+    suppress_health_check=SLOW_AND_FILTERED,
 )
 def test_every_operation_conforms_to_the_schema(case: Any, running_app: None) -> None:
     case.call_and_validate(
@@ -252,7 +272,7 @@ def live_sessions(running_app: None) -> LiveSessions:
     deadline=None,
     derandomize=True,
     database=None,
-    suppress_health_check=list(HealthCheck),
+    suppress_health_check=SLOW_AND_FILTERED,
 )
 def test_measurements_of_a_live_session_conform(case: Any, live_sessions: LiveSessions) -> None:
     """Generated measurements sent to a real, open session (above, the generated session ids

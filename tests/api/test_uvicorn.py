@@ -129,13 +129,27 @@ class Server:
             for path in ("/livez", "/readyz"):
                 while True:
                     if self.process.poll() is not None:
-                        raise RuntimeError(f"uvicorn exited with {self.process.returncode}")
+                        raise RuntimeError(
+                            f"uvicorn exited with {self.process.returncode}:\n{self.log_tail()}"
+                        )
+                    status = None
                     with suppress(httpx.TransportError):
-                        if http.get(path).status_code == 200:
-                            break
+                        status = http.get(path).status_code
+                    if status == 200:
+                        break
+                    if status is not None and status >= 500 and path == "/livez":
+                        raise RuntimeError(f"/livez answered {status}:\n{self.log_tail()}")
                     if time.monotonic() > deadline:
-                        raise TimeoutError(f"{self.url}{path} did not answer 200 in {timeout_s} s")
+                        raise TimeoutError(
+                            f"{self.url}{path} did not answer 200 in {timeout_s} s:\n"
+                            + self.log_tail()
+                        )
                     time.sleep(0.05)
+
+    def log_tail(self, chars: int = 4000) -> str:
+        """The end of the server's log (stdout and stderr)."""
+        self._log.flush()
+        return Path(self._log.name).read_text(errors="replace")[-chars:]
 
     def kill9(self, timeout_s: float = 15.0) -> set[int]:
         """SIGKILL the uvicorn process; returns its former descendants still alive after
