@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
@@ -243,6 +243,18 @@ def _store_problem(request: Request, exc: StoreError) -> ProblemOut:
     return problem(request, "store-unavailable", "the session store cannot be used right now")
 
 
+def _all_routes(routes: Iterable[Any]) -> Iterator[Any]:
+    """Every route, including those of included routers (FastAPI wraps them; their routes keep
+    their full paths)."""
+    for route in routes:
+        yield route
+        inner = getattr(route, "routes", None)
+        if inner is None:
+            inner = getattr(getattr(route, "original_router", None), "routes", None)
+        if inner:
+            yield from _all_routes(inner)
+
+
 def _allowed_methods(request: Request) -> str:
     """The ``Allow`` header of a 405: every method of every route on the request's path.
 
@@ -250,7 +262,7 @@ def _allowed_methods(request: Request) -> str:
     a path may have several routes (``GET`` and ``DELETE /v1/sessions/{id}`` are two).
     """
     methods: set[str] = set()
-    for route in request.app.router.routes:
+    for route in _all_routes(request.app.router.routes):
         if isinstance(route, Route) and route.methods:
             match, _ = route.matches(request.scope)
             if match is not Match.NONE:

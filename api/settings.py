@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from planner.problem import MAX_STEPS_CAP
@@ -51,6 +51,14 @@ class Settings(BaseSettings):
     worker_start_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 120.0
     """How long a new worker may take to start and warm up before it is replaced [s]."""
     log_level: LogLevel = "INFO"
+
+    @field_validator("api_key", mode="before")
+    @classmethod
+    def _empty_key_is_no_key(cls, value: object) -> object:
+        # ROADHEADER_API_KEY= (set but empty) must not enable a guard that an empty header opens
+        if isinstance(value, str) and not value.strip():
+            return None
+        return value
 
 
 def load_settings() -> Settings:

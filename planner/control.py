@@ -49,13 +49,13 @@ class ControllerGains:
     """Lateral gain c in alpha = arctan(c vr ye) [1/m]; 1 is the paper's law."""
 
     def __post_init__(self) -> None:
-        in_range("controller.k1", self.k1, 0.0, 1.0, hi_open=True)
-        in_range("controller.k2", self.k2, 0.0, 1.0, hi_open=True)
-        in_range("controller.eps1", self.eps1, 0.0, 1.0)
-        in_range("controller.eps2", self.eps2, 0.0, 0.1)
-        in_range("controller.delta1", self.delta1, 1e-6, 10.0)
-        in_range("controller.delta2", self.delta2, 1e-6, 1.0)
-        in_range("controller.k_lateral", self.k_lateral, 0.0, 100.0)
+        in_range("controller.k1_per_step", self.k1, 0.0, 1.0, hi_open=True)
+        in_range("controller.k2_per_step", self.k2, 0.0, 1.0, hi_open=True)
+        in_range("controller.eps1_m_per_step", self.eps1, 0.0, 1.0)
+        in_range("controller.eps2_deg_per_step", self.eps2, 0.0, 0.1)
+        in_range("controller.delta1_m", self.delta1, 1e-6, 10.0)
+        in_range("controller.delta2_deg", self.delta2, 1e-6, 1.0)
+        in_range("controller.k_lateral_per_m", self.k_lateral, 0.0, 100.0)
         # Near s = 0 one step removes (k + eps/delta) s: above 1 it overshoots, and the
         # discrete loop oscillates (docs/tracking.md, "Gains").
         for i, (k, eps, delta) in enumerate(
@@ -63,7 +63,7 @@ class ControllerGains:
         ):
             if k + eps / delta >= 1.0:
                 raise InvalidParameter(
-                    f"controller.k{i}",
+                    f"controller.k{i}_per_step",
                     f"k{i} + eps{i}/delta{i} = {k + eps / delta:.3f} must stay below 1 "
                     "(one step would overshoot)",
                 )

@@ -418,22 +418,22 @@ def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) ->
         )
     if name == "lateral":
         tol = req.terminal_lateral_tol_m
-        need = tol + slack
+        need = round(tol + slack + 5e-5, 4)  # rounded up: the reported value is feasible
         return Relaxation(
             "requirements.terminal_lateral_tol_m",
             tol,
-            round(need + 5e-5, 4),
+            need,
             "m",
             f"terminal lateral tolerance {tol} m: feasible from {need:.4f} m{how}",
             alone,
         )
     if name == "heading":
         tol = math.degrees(req.terminal_heading_tol_rad)
-        need = tol + math.degrees(slack)
+        need = round(tol + math.degrees(slack) + 5e-4, 3)  # rounded up, as above
         return Relaxation(
             "requirements.terminal_heading_tol_deg",
             tol,
-            round(need + 5e-4, 3),
+            need,
             "deg",
             f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg{how}",
             alone,

@@ -186,8 +186,8 @@ CROSS_FIELD_RULES = {
     "vehicle.track_gauge_m": "at most vehicle.width_m",
     "filter.slip_high": "at least filter.slip_low",
     "noise.slip_high": "at least noise.slip_low",
-    "controller.k1": "k1_per_step + eps1_m_per_step / delta1_m below 1",
-    "controller.k2": "k2_per_step + eps2_deg_per_step / delta2_deg (in rad) below 1",
+    "controller.k1_per_step": "k1_per_step + eps1_m_per_step / delta1_m below 1",
+    "controller.k2_per_step": "k2_per_step + eps2_deg_per_step / delta2_deg (in rad) below 1",
     "name": "variant names are unique",
 }
 """The constraints between fields that a JSON schema cannot state, by the field a 422
