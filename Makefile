@@ -31,6 +31,7 @@ test: lint typecheck pytest
 bench: $(BIN)/activate
 	$(BIN)/python bench/plan_bench.py
 	$(BIN)/python bench/tracking_bench.py
+	$(BIN)/python bench/service_bench.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache .hypothesis
