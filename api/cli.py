@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shlex
 import sys
 from collections.abc import Iterator, Sequence
@@ -506,6 +507,9 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as exc:
         print(f"roadheader: {exc}", file=sys.stderr)
         return exc.code
+    except BrokenPipeError:  # e.g. `roadheader plan --json | head`: the reader has gone
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error at exit
+        return 0
     return code
 
 
