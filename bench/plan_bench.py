@@ -494,9 +494,9 @@ def main() -> int:
         lat_ex_ms.append(dt - score_clock["t"] * 1e3)
         nlp_ms.append(sum(c.solve_time_ms for c in p.solver.candidates))
         first_ms.append(p.solver.candidates[0].solve_time_ms)
-        if len(p.solver.candidates) > 1:
+        if any(c.steps == n_few for c in p.solver.candidates):
             few_taken += 1
-            few_won += p.metrics.transition_steps < N_STEPS
+        few_won += p.metrics.transition_steps < N_STEPS
         n_cands.append(len(p.solver.candidates))
         t0 = time.perf_counter()
         _score(p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway)
@@ -531,7 +531,7 @@ def main() -> int:
         + f"; NLP candidates per ok plan: {cand_hist}"
     )
     print(
-        f"fewer-steps path ({n_few} steps: elastic check + main solve) taken on {few_taken} of "
+        f"tie-breaking candidate ({n_few} steps) solved on {few_taken} of "
         f"{outcomes['ok']} plans; a plan with fewer than {N_STEPS} steps chosen on {few_won}"
     )
     print(

@@ -36,7 +36,7 @@ class PlannerOptions:
 
     time_budget_s: float = 2.0
     """Wall-time budget of one plan request, all candidate solves included [s]."""
-    diagnosis_bisections: int = 2
+    diagnosis_bisections: int = 1
     """Bisection steps of the step-count search that explains an infeasible request (each one
     elastic solve of about 30 ms); fewer give a coarser, still valid, upper bound."""
     fewer_steps_fraction: float = 2.0 / 3.0
@@ -260,6 +260,17 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
         request, search.guess_v, search.sign * search.guess_w
     )
     res: NLPResult | None = None
+    # Fewer steps win a tie (nothing cut). When the heuristic made it within the tie-breaking
+    # step count, that candidate goes first; if it cuts nothing (the best possible tie bucket)
+    # no N-step plan can beat it and the N-step solve is skipped.
+    few = fewer_steps(n_max, options)
+    if arc_valid and m <= few < n_max:
+        res = search.solve(
+            few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0)
+        )
+        early = search.best()
+        if early is not None and early[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
+            return _finish(search, early)
     if arc_valid:
         res = search.solve(
             n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
@@ -276,17 +287,6 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
             raise explain_infeasible(search, elastic)
         res = search.solve(n_max, "elastic", elastic.v, elastic.omega)
     best = search.best()
-    # On a tie (nothing cut) fewer steps win: try the heuristic's own step count from its
-    # (valid) controls.
-    few = fewer_steps(n_max, options)
-    if (
-        best is not None
-        and best[0].metrics.derived_area_m2 <= AREA_TIE_M2
-        and arc_valid
-        and m <= few < n_max
-    ):
-        search.solve(few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0))
-        best = search.best()
     if best is None:
         status = res.status if res is not None else "not_started"
         raise SolverFailed(
@@ -294,6 +294,11 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
             status,
             budget_exhausted=search.budget_hit,
         )
+    return _finish(search, best)
+
+
+def _finish(search: _Search, best: tuple[Plan, NLPResult]) -> Plan:
+    """The chosen plan with the search's solver record."""
     chosen, chosen_res = best
     info = SolverInfo(
         status=chosen_res.status,
