@@ -1,0 +1,389 @@
+"""Wire models of plans and comparisons (``POST /v1/plans``, ``/v1/plans/compare``)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args
+
+import shapely
+from pydantic import BaseModel, Field, create_model
+
+from api.schemas.base import (
+    INTEGRAL,
+    Angle,
+    Coord,
+    Length,
+    PlannerName,
+    PointModel,
+    PointOut,
+    PoseModel,
+    PoseOut,
+    SlipRatio,
+    WheelSpeedsOut,
+    Wire,
+    pose_out,
+    wheel_speeds_out,
+)
+from api.schemas.problems import ProblemOut
+from planner import problem as pp
+from planner.plan import Candidate, Plan, PlanStep
+from planner.roadway import Roadway
+from planner.vehicle import Slip, Vehicle
+
+_DEFAULT_VEHICLE = Vehicle()
+_DEFAULT_ROADWAY = Roadway()
+_DEFAULT_LIMITS = pp.Limits()
+_DEFAULT_REQ = pp.Requirements()
+_DEFAULT_SLIP = Slip()
+
+
+class RoadwayModel(Wire):
+    point: PointModel = PointModel(x_m=_DEFAULT_ROADWAY.point_x_m, y_m=_DEFAULT_ROADWAY.point_y_m)
+    heading_deg: Angle = math.degrees(_DEFAULT_ROADWAY.heading_rad)
+    width_m: Length = _DEFAULT_ROADWAY.width_m
+
+
+class VehicleModel(Wire):
+    length_m: Length = _DEFAULT_VEHICLE.length_m
+    width_m: Length = _DEFAULT_VEHICLE.width_m
+    reference_from_front_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] = (
+        _DEFAULT_VEHICLE.reference_from_front_m
+    )
+    track_gauge_m: Length = _DEFAULT_VEHICLE.track_gauge_m
+    wheel_radius_m: Length = _DEFAULT_VEHICLE.wheel_radius_m
+    max_wheel_speed_rpm: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=1e4)] = (
+        _DEFAULT_VEHICLE.max_wheel_speed_rpm
+    )
+
+
+class LimitsModel(Wire):
+    max_step_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=100.0)] = (
+        _DEFAULT_LIMITS.max_step_m
+    )
+    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
+        _DEFAULT_LIMITS.min_step_m
+    )
+    max_turn_deg_per_step: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=45.0)] = (
+        math.degrees(_DEFAULT_LIMITS.max_turn_rad_per_step)
+    )
+    max_turn_change_deg_per_step: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=90.0)] = (
+        math.degrees(_DEFAULT_LIMITS.max_turn_change_rad_per_step)
+    )
+    max_steps: Annotated[int, Field(ge=1, le=pp.MAX_STEPS_CAP), INTEGRAL] = (
+        _DEFAULT_LIMITS.max_steps
+    )
+    step_duration_s: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=86400.0)] = (
+        _DEFAULT_LIMITS.step_duration_s
+    )
+
+
+class RequirementsModel(Wire):
+    head_may_cross_centre_line: bool = _DEFAULT_REQ.head_may_cross_centre_line
+    final_along_min_m: Coord | None = None
+    final_along_max_m: Coord | None = None
+    constant_controls: bool = _DEFAULT_REQ.constant_controls
+    terminal_lateral_tol_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=10.0)] = (
+        _DEFAULT_REQ.terminal_lateral_tol_m
+    )
+    terminal_heading_tol_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=28.0)] = (
+        math.degrees(_DEFAULT_REQ.terminal_heading_tol_rad)
+    )
+
+
+class SlipModel(Wire):
+    left: SlipRatio = _DEFAULT_SLIP.left
+    right: SlipRatio = _DEFAULT_SLIP.right
+
+
+class PlanRequestModel(Wire):
+    """Body of ``POST /v1/plans``; everything but ``start`` defaults to docs/model.md."""
+
+    start: PoseModel
+    roadway: RoadwayModel = RoadwayModel()
+    vehicle: VehicleModel = VehicleModel()
+    limits: LimitsModel = LimitsModel()
+    requirements: RequirementsModel = RequirementsModel()
+    slip: SlipModel = SlipModel()
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] = 5
+
+    def to_planner(self) -> pp.PlanRequest:
+        """The planner's request; raises planner InvalidParameter/InvalidGeometry."""
+        r, v, lim, q = self.roadway, self.vehicle, self.limits, self.requirements
+        return pp.PlanRequest(
+            start=pp.Pose(self.start.x_m, self.start.y_m, math.radians(self.start.heading_deg)),
+            roadway=Roadway(r.point.x_m, r.point.y_m, math.radians(r.heading_deg), r.width_m),
+            vehicle=Vehicle(
+                v.length_m,
+                v.width_m,
+                v.reference_from_front_m,
+                v.track_gauge_m,
+                v.wheel_radius_m,
+                v.max_wheel_speed_rpm,
+            ),
+            limits=pp.Limits(
+                max_step_m=lim.max_step_m,
+                min_step_m=lim.min_step_m,
+                max_turn_rad_per_step=math.radians(lim.max_turn_deg_per_step),
+                max_turn_change_rad_per_step=math.radians(lim.max_turn_change_deg_per_step),
+                max_steps=lim.max_steps,
+                step_duration_s=lim.step_duration_s,
+            ),
+            requirements=pp.Requirements(
+                head_may_cross_centre_line=q.head_may_cross_centre_line,
+                final_along_min_m=q.final_along_min_m,
+                final_along_max_m=q.final_along_max_m,
+                constant_controls=q.constant_controls,
+                terminal_lateral_tol_m=q.terminal_lateral_tol_m,
+                terminal_heading_tol_rad=math.radians(q.terminal_heading_tol_deg),
+            ),
+            slip=Slip(self.slip.left, self.slip.right),
+            follow_on_steps=self.follow_on_steps,
+        )
+
+
+# --- responses ---------------------------------------------------------------------------------
+
+
+class StepOut(BaseModel):
+    index: int
+    section: Literal["transition", "follow_on"]
+    v_m_per_step: float
+    turn_deg_per_step: float
+    pose: PoseOut = Field(description="Pose of P after the step (mine frame).")
+    head: PointOut
+    rear: PointOut
+    wheel_speeds: WheelSpeedsOut
+
+
+class MetricsOut(BaseModel):
+    transition_steps: int
+    swept_area_m2: float
+    derived_area_m2: float
+    overcut_left_m2: float
+    overcut_right_m2: float
+    max_step_m: float
+    final_lateral_error_m: float
+    final_heading_error_deg: float
+    head_crossed_centre_line: bool
+
+
+class GeometryOut(BaseModel):
+    """GeoJSON geometry in the mine frame (x east, y north, metres)."""
+
+    type: Literal["Polygon", "MultiPolygon"]
+    coordinates: list[Any]
+
+
+class CandidateOut(BaseModel):
+    steps: int
+    guess: str
+    status: str
+    feasible: bool
+    derived_area_m2: float | None
+    iterations: int
+    solve_time_ms: float
+
+
+class SolverOut(BaseModel):
+    status: str
+    iterations: int
+    solve_time_ms: float
+    candidates: list[CandidateOut]
+
+
+class PlanOut(BaseModel):
+    """200 answer of ``POST /v1/plans``."""
+
+    plan_id: str
+    planner: str
+    steps: list[StepOut]
+    metrics: MetricsOut
+    swept_region: GeometryOut
+    solver: SolverOut
+
+
+def _step_out(s: PlanStep) -> StepOut:
+    return StepOut(
+        index=s.index,
+        section=s.section,
+        v_m_per_step=s.v_m_per_step,
+        turn_deg_per_step=math.degrees(s.turn_rad_per_step),
+        pose=pose_out(s.pose.x_m, s.pose.y_m, s.pose.heading_rad),
+        head=PointOut(x_m=s.head[0], y_m=s.head[1]),
+        rear=PointOut(x_m=s.rear[0], y_m=s.rear[1]),
+        wheel_speeds=wheel_speeds_out(s.wheel_speeds),
+    )
+
+
+def _candidate_out(c: Candidate) -> CandidateOut:
+    return CandidateOut(
+        steps=c.steps,
+        guess=c.guess,
+        status=c.status,
+        feasible=c.feasible,
+        derived_area_m2=c.derived_area_m2,
+        iterations=c.iterations,
+        solve_time_ms=c.solve_time_ms,
+    )
+
+
+def plan_id_for(body: PlanRequestModel, planner: str) -> str:
+    """A content id: the same request to the same planner always has the same id."""
+    digest = hashlib.sha256((planner + body.model_dump_json()).encode()).hexdigest()
+    return f"plan-{digest[:20]}"
+
+
+def plan_out(plan: Plan, plan_id: str) -> PlanOut:
+    """The wire form of a plan."""
+    m = plan.metrics
+    geo = shapely.geometry.mapping(plan.swept_region)
+    return PlanOut(
+        plan_id=plan_id,
+        planner=plan.planner,
+        steps=[_step_out(s) for s in plan.steps],
+        metrics=MetricsOut(
+            transition_steps=m.transition_steps,
+            swept_area_m2=m.swept_area_m2,
+            derived_area_m2=m.derived_area_m2,
+            overcut_left_m2=m.overcut_left_m2,
+            overcut_right_m2=m.overcut_right_m2,
+            max_step_m=m.max_step_m,
+            final_lateral_error_m=m.final_lateral_error_m,
+            final_heading_error_deg=math.degrees(m.final_heading_error_rad),
+            head_crossed_centre_line=m.head_crossed_centre_line,
+        ),
+        swept_region=GeometryOut(type=geo["type"], coordinates=_lists(geo["coordinates"])),
+        solver=SolverOut(
+            status=plan.solver.status,
+            iterations=plan.solver.iterations,
+            solve_time_ms=plan.solver.solve_time_ms,
+            candidates=[_candidate_out(c) for c in plan.solver.candidates],
+        ),
+    )
+
+
+def _lists(obj: Any) -> Any:
+    """GeoJSON coordinates from shapely's nested tuples."""
+    if isinstance(obj, tuple | list):
+        return [_lists(o) for o in obj]
+    return obj
+
+
+# --- compare: partial plan requests ------------------------------------------------------------
+
+
+def _patch_model(model: type[BaseModel]) -> type[BaseModel]:
+    """``model`` with every field optional (nested wire models patched too), for overrides."""
+    fields: dict[str, Any] = {}
+    for name, info in model.model_fields.items():
+        ann: Any = info.annotation
+        if isinstance(ann, type) and issubclass(ann, Wire):
+            ann = _patch_model(ann)
+        if info.metadata:
+            ann = Annotated[ann, *info.metadata]
+        fields[name] = (ann | None, None)
+    return create_model(f"{model.__name__}Patch", __base__=Wire, **fields)
+
+
+if TYPE_CHECKING:  # mypy sees the full models; at run time every field of a patch is optional
+    PosePatch = PoseModel
+    RoadwayPatch = RoadwayModel
+    VehiclePatch = VehicleModel
+    LimitsPatch = LimitsModel
+    RequirementsPatch = RequirementsModel
+    SlipPatch = SlipModel
+else:
+    PosePatch = _patch_model(PoseModel)
+    RoadwayPatch = _patch_model(RoadwayModel)
+    VehiclePatch = _patch_model(VehicleModel)
+    LimitsPatch = _patch_model(LimitsModel)
+    RequirementsPatch = _patch_model(RequirementsModel)
+    SlipPatch = _patch_model(SlipModel)
+
+
+class VariantModel(Wire):
+    """One row of a comparison: a planner and the parts of the base request it overrides."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64)]
+    planner: PlannerName = "optimal"
+    start: PosePatch | None = None
+    roadway: RoadwayPatch | None = None
+    vehicle: VehiclePatch | None = None
+    limits: LimitsPatch | None = None
+    requirements: RequirementsPatch | None = None
+    slip: SlipPatch | None = None
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
+
+    def overrides(self) -> dict[str, Any]:
+        """The fields this variant sets, as nested dicts (what it merges onto the base).
+
+        A null overrides nothing where the plan request cannot hold a null (``"limits": null``
+        or ``"limits": {"max_steps": null}`` keep the base's limits); where it can
+        (``requirements.final_along_min_m``) the null is the override.
+        """
+        data = self.model_dump(exclude_unset=True, exclude={"name", "planner"})
+        return _without_nulls(data, PlanRequestModel)
+
+
+def _nullable(annotation: Any) -> bool:
+    return annotation is None or type(None) in get_args(annotation)
+
+
+def _without_nulls(data: dict[str, Any], model: type[BaseModel]) -> dict[str, Any]:
+    """``data`` less the nulls of fields of ``model`` that cannot be null (nested too)."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        annotation = model.model_fields[key].annotation
+        if value is None and not _nullable(annotation):
+            continue
+        if (
+            isinstance(value, dict)
+            and isinstance(annotation, type)
+            and issubclass(annotation, BaseModel)
+        ):
+            value = _without_nulls(value, annotation)
+        out[key] = value
+    return out
+
+
+MAX_VARIANTS = 8
+"""Most variants one ``POST /v1/plans/compare`` may ask for."""
+
+
+class CompareRequestModel(Wire):
+    """Body of ``POST /v1/plans/compare``."""
+
+    base: PlanRequestModel
+    variants: Annotated[list[VariantModel], Field(min_length=1, max_length=MAX_VARIANTS)]
+
+
+def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override`` deep-merged onto ``base`` (dicts merge key by key, anything else replaces).
+
+    >>> merge({"limits": {"max_steps": 15, "max_step_m": 0.8}}, {"limits": {"max_steps": 20}})
+    {'limits': {'max_steps': 20, 'max_step_m': 0.8}}
+    """
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+class CompareRowOut(BaseModel):
+    name: str
+    planner: PlannerName
+    metrics: MetricsOut | None
+    plan: PlanOut | None
+    error: ProblemOut | None = Field(
+        default=None, description="Why this variant has no plan (plan-infeasible, solver-failed)."
+    )
+
+
+class CompareOut(BaseModel):
+    """200 answer of ``POST /v1/plans/compare``: one row per variant, in order."""
+
+    rows: list[CompareRowOut]
