@@ -372,7 +372,16 @@ class LazyApp:
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if self._app is None:  # one event loop: no await between the check and the build
-            self._app = app_from_env()
+            try:
+                self._app = app_from_env()
+            except Exception as exc:
+                if scope["type"] != "lifespan":
+                    raise
+                # Tell the server the start failed, so that it exits instead of serving 500s
+                # (uvicorn's "auto" lifespan would otherwise take a raise for "unsupported").
+                await receive()  # lifespan.startup
+                await send({"type": "lifespan.startup.failed", "message": repr(exc)})
+                return
         await self._app(scope, receive, send)
 
 
