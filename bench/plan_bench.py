@@ -41,6 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from bench._common import code_state, pct  # noqa: E402
+
 N_STEPS = 15
 """Step limit of every benchmarked request (the default Limits.max_steps)."""
 PEER_ROUNDS = 3
@@ -87,11 +89,6 @@ def _fmt(c: object) -> str:
             return f"{c:.1f}"
         return f"{c:.2f}"
     return str(c)
-
-
-def pct(values: list[float], q: float) -> float:
-    """Percentile with linear interpolation; nan for no values."""
-    return float(np.percentile(values, q)) if values else math.nan
 
 
 def median(values: list[float]) -> float:
@@ -337,26 +334,6 @@ def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.nd
     return _fit(gv, n, request.limits.max_step_m), _fit(sign * gw, n, 0.0)
 
 
-def code_state() -> str:
-    """git HEAD and the planner files that differ from it (the code that was measured)."""
-    import subprocess
-
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "planner"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-        ).stdout.split("\n")
-    except OSError:
-        return "unknown (no git)"
-    changed = [ln[3:] for ln in dirty if ln.strip()]
-    return f"git {head or '?'}" + (f" + uncommitted {', '.join(changed)}" if changed else "")
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
@@ -398,7 +375,7 @@ def main() -> int:
         f"casadi {cnlp.ca.__version__}  numpy {np.__version__}  shapely {shapely.__version__}  "
         f"load avg at start {load_start[0]:.2f}"
     )
-    print(f"code: {code_state()}")
+    print(f"code: {code_state('planner')}")
     print(
         f"args: --starts {args.starts} --seed {args.seed} --peer-starts {args.peer_starts} "
         f"--infeasible {args.infeasible}; N = {N_STEPS}"

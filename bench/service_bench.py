@@ -62,6 +62,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from api.schemas import PlanRequestModel, plan_out  # noqa: E402
+from bench._common import code_state, pct  # noqa: E402
 from planner import planning  # noqa: E402
 from planner.plant import NoiseModel, Plant  # noqa: E402
 from planner.problem import PlanRequest  # noqa: E402
@@ -107,29 +108,6 @@ def table(headers: list[str], rows: list[list[object]], title: str | None = None
     out += [line(headers), "  ".join("-" * w for w in widths)]
     out += [line(r) for r in cells]
     return "\n".join(out)
-
-
-def pct(values: list[float], q: float) -> float:
-    """The q-th percentile (linear interpolation), nan for no values."""
-    return float(np.percentile(values, q)) if values else math.nan
-
-
-def code_state() -> str:
-    """git HEAD and the planner/api files that differ from it (the code that was measured)."""
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "planner", "api"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-        ).stdout.split("\n")
-    except OSError:
-        return "unknown (no git)"
-    changed = [ln[3:] for ln in dirty if ln.strip()]
-    return f"git {head or '?'}" + (f" + uncommitted {', '.join(changed)}" if changed else "")
 
 
 def cpu_model() -> str:
@@ -565,7 +543,7 @@ def main() -> int:
         f"uvicorn {uvicorn.__version__}  fastapi {fastapi.__version__}  httpx {httpx.__version__}"
         f"  load avg at start {load_start[0]:.2f}"
     )
-    print(f"code: {code_state()}")
+    print(f"code: {code_state('planner', 'api')}")
     print(
         f"args: --plan-starts {args.plan_starts} --plan-rounds {args.plan_rounds} "
         f"--plan-rounds-8 {args.plan_rounds_8} --measurements-1 {args.measurements_1} "

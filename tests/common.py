@@ -77,3 +77,32 @@ def request_with_vehicle(base: PlanRequest, **vehicle_fields: float) -> PlanRequ
     from dataclasses import replace
 
     return replace(base, vehicle=replace(base.vehicle, **vehicle_fields))
+
+
+PLAN_STEP_KEYS = frozenset(
+    {
+        "index",
+        "section",
+        "v_m_per_step",
+        "turn_deg_per_step",
+        "pose",
+        "head",
+        "rear",
+        "wheel_speeds",
+    }
+)
+"""Fields of a step of the ``POST /v1/plans`` answer, fixed by the contract (issue 4)."""
+PLAN_METRIC_KEYS = frozenset(
+    {
+        "transition_steps",
+        "swept_area_m2",
+        "derived_area_m2",
+        "overcut_left_m2",
+        "overcut_right_m2",
+        "max_step_m",
+        "final_lateral_error_m",
+        "final_heading_error_deg",
+        "head_crossed_centre_line",
+    }
+)
+"""Fields of the plan's metrics, fixed by the contract."""

@@ -10,36 +10,15 @@ import pytest
 
 from api.cli import EXIT_INFEASIBLE, EXIT_INVALID, main
 from api.schemas import PlanOut
-
-STEP_KEYS = {
-    "index",
-    "section",
-    "v_m_per_step",
-    "turn_deg_per_step",
-    "pose",
-    "head",
-    "rear",
-    "wheel_speeds",
-}
-METRIC_KEYS = {
-    "transition_steps",
-    "swept_area_m2",
-    "derived_area_m2",
-    "overcut_left_m2",
-    "overcut_right_m2",
-    "max_step_m",
-    "final_lateral_error_m",
-    "final_heading_error_deg",
-    "head_crossed_centre_line",
-}
+from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
 
 
 def test_plan_json_has_the_contract_shape(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["plan", "--start", "0.8,0.0,95", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert {"plan_id", "steps", "metrics", "swept_region", "solver"} <= set(data)
-    assert set(data["steps"][0]) == STEP_KEYS
-    assert set(data["metrics"]) == METRIC_KEYS
+    assert set(data["steps"][0]) == PLAN_STEP_KEYS
+    assert set(data["metrics"]) == PLAN_METRIC_KEYS
     assert set(data["steps"][0]["wheel_speeds"]) == {
         "left_rad_s",
         "right_rad_s",

@@ -13,21 +13,9 @@ from api.problems import PROBLEM_BASE
 from api.schemas import PlannerName
 from planner.planning import PLANNER_NAMES
 from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
+from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
 
 pytestmark = pytest.mark.anyio
-
-STEP_KEYS = {"index", "section", "v_m_per_step", "turn_deg_per_step", "pose", "head", "rear"}
-METRIC_KEYS = {
-    "transition_steps",
-    "swept_area_m2",
-    "derived_area_m2",
-    "overcut_left_m2",
-    "overcut_right_m2",
-    "max_step_m",
-    "final_lateral_error_m",
-    "final_heading_error_deg",
-    "head_crossed_centre_line",
-}
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +36,7 @@ async def test_plan_of_the_worked_example_has_the_contract_shape(
     assert response.headers["content-type"] == "application/json"
     data = response.json()
     assert {"plan_id", "steps", "metrics", "swept_region", "solver"} <= set(data)
-    assert STEP_KEYS | {"wheel_speeds"} == set(data["steps"][0])
+    assert set(data["steps"][0]) == PLAN_STEP_KEYS
     assert set(data["steps"][0]["wheel_speeds"]) == {
         "left_rad_s",
         "right_rad_s",
@@ -56,7 +44,7 @@ async def test_plan_of_the_worked_example_has_the_contract_shape(
         "right_rpm",
     }
     assert set(data["steps"][0]["pose"]) == {"x_m", "y_m", "heading_deg"}
-    assert set(data["metrics"]) == METRIC_KEYS
+    assert set(data["metrics"]) == PLAN_METRIC_KEYS
     assert data["swept_region"]["type"] in {"Polygon", "MultiPolygon"}
     assert {"status", "iterations", "solve_time_ms", "candidates"} <= set(data["solver"])
     assert {s["section"] for s in data["steps"]} == {"transition", "follow_on"}
