@@ -318,3 +318,20 @@ def test_gains_reach_the_law(plan):
     assert abs(soft_out.command.omega_rad_per_step - plan.omega[0]) < abs(
         hard_out.command.omega_rad_per_step - plan.omega[0]
     )
+
+
+# --- a heading jump ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["none", "svd-ukf"])
+@pytest.mark.parametrize("jump_deg", [93.0, -93.0])
+def test_a_heading_jump_never_commands_counter_rotating_tracks(plan, kind, jump_deg):
+    # issue 8: a pose 93 deg off was answered with a turn on the spot (one wheel backwards),
+    # which the machine cannot do in rock. Replanning is off, so the law itself answers the jump.
+    config = replace(UKF, filter=FilterConfig(kind=kind), replan=replace(POLICY, enabled=False))
+    state, _ = start(config, plan)
+    state, _ = step(config, state, plan.poses[0])
+    _, out = step(config, state, offset(plan.poses[1], heading=math.radians(jump_deg)))
+    assert out.command.wheel_left_rad_per_step >= 0.0
+    assert out.command.wheel_right_rad_per_step >= 0.0
+    assert out.command.v_m_per_step >= 0.0
