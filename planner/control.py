@@ -72,7 +72,7 @@ class ControllerGains:
         in_range("controller.k_lateral_per_m", self.k_lateral, 0.0, 100.0)
         in_range("controller.turn_authority_floor", self.turn_authority_floor, 1e-3, 1.0)
         # Near s = 0 one step removes (k + eps/delta) s: above 1 it overshoots, and the
-        # discrete loop oscillates (docs/tracking.md, "Gains").
+        # discrete loop oscillates (docs/tracking.md, "Discrete steps").
         for i, (k, eps, delta) in enumerate(
             ((self.k1, self.eps1, self.delta1), (self.k2, self.eps2, self.delta2)), start=1
         ):
