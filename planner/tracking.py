@@ -4,10 +4,21 @@ One ``Tracker`` serves both the offline simulation and an HTTP tracking session.
 a plain ``TrackerState`` (the plan's controls, the filter belief, the reference index), so a
 session can be stored after every measurement and resumed exactly, filter included.
 
-Every step: the UWB pose arrives; the filter predicts with the wheel speeds commanded last step and
-updates with the measurement (or, with ``filter="none"``, the raw measurement is the estimate);
-the pose error against the plan's reference for this step decides whether to replan; the
-sliding-mode law gives the command, whose wheel speeds use the estimated slip.
+Every step: the UWB pose arrives; the filter predicts with the wheel speeds commanded last step;
+the pose is gated (``planner/gating.py``: corridor, step length, turn, innovation) and, if it
+passes, fused (or, with ``filter="none"``, the raw measurement is the estimate); a rejected pose
+leaves the prediction as the estimate. The pose error against the plan's reference for this step
+decides whether to replan; the sliding-mode law gives the command, whose wheel speeds use the
+estimated slip. What went wrong on the way is listed in ``TrackerOutput.faults``.
+
+Session states (docs/tracking.md, "The session state machine")::
+
+    executing --(plan run through, horizon reached)--> succeeded
+    executing --(max_consecutive_rejections rejected poses in a row, a pose outside the
+                 corridor plus the margin, or the plan used up and no new plan)--> holding
+    holding   --(relocalise: filter re-initialised at a given pose, new plan)--> executing
+
+While holding, every measurement is answered with zero wheel speeds and not fused.
 """
 
 from __future__ import annotations
@@ -23,15 +34,22 @@ from planner import estimation_model as em
 from planner._checks import in_range
 from planner.control import Command, CommandLimits, ControllerGains, clamp, pose_error, track
 from planner.errors import FilterDiverged, InvalidParameter, PlanInfeasible, PlannerError
+from planner.gating import ACCEPTED, GateConfig, MeasurementCheck, check_first, check_step
 from planner.plan import Plan
 from planner.planning import PlannerOptions, plan
 from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest, Pose
 from planner.roadway import wrap_angle
-from planner.ukf import UKFState, predict, update
+from planner.ukf import Innovation, UKFState, condition, innovation, predict, repair_floor
 from planner.vehicle import FloatArray, Slip, max_wheel_speed_rad_per_step
 
 FilterKind = Literal["svd-ukf", "none"]
-Status = Literal["executing", "succeeded", "aborted"]
+Status = Literal["executing", "holding", "succeeded", "aborted"]
+""""aborted" is no longer produced (a used-up plan without a new one holds); sessions stored
+with it stay readable."""
+OPEN_STATUSES = frozenset({"executing", "holding"})
+FaultKind = Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"]
+STOP = Command(0.0, 0.0, 0.0, 0.0, False)
+"""Zero wheel speeds: the command while holding."""
 
 
 @dataclass(frozen=True)
@@ -114,6 +132,8 @@ class TrackerConfig:
     step_policy: StepPolicy = field(default_factory=StepPolicy)
     known_slip: Slip | None = None
     """Slip to convert commands with when not estimating (default: the request's nominal slip)."""
+    gate: GateConfig = field(default_factory=GateConfig)
+    """How measurements are checked before they are fused, and when the session holds."""
     horizon_steps: int = 30
     """Steps the plan must cover (follow-on steps are added to reach it)."""
     step_margin: float = 0.9
@@ -166,7 +186,25 @@ class TrackerState:
     replans: int
     status: Status
     sequence: int
-    """Measurements accepted so far."""
+    """Measurements and relocalisations taken so far (the session's sequence counter)."""
+    symmetrisations: int = 0
+    """Covariance symmetrisations beyond round-off so far (``UKFState.symmetrisations``)."""
+    consecutive_rejections: int = 0
+    """Poses rejected in a row up to now."""
+    steps_held: int = 0
+    """Measurements answered without driving (holding, or no estimate yet); they do not count
+    toward the horizon."""
+    raw_pose: tuple[float, float, float] | None = None
+    """With ``filter="none"``: the last estimate (x, y, theta), for the physical gate."""
+    raw_pose_cov: tuple[tuple[float, ...], ...] | None = None
+    """With ``filter="none"``: its covariance (3, 3)."""
+    hold_reason: str | None = None
+    """Why the session holds (None unless holding)."""
+
+    @property
+    def steps_driven(self) -> int:
+        """Measurements answered with a command to drive."""
+        return self.sequence - self.steps_held
 
     @property
     def reference_poses(self) -> FloatArray:
@@ -193,6 +231,20 @@ class TrackerOutput:
     status: Status
     plan: Plan | None
     """The new plan when replanned."""
+    measurement: MeasurementCheck = ACCEPTED
+    """Whether the pose was fused, and why not."""
+    faults: tuple[Fault, ...] = ()
+    """What went wrong in this step (rejections, replan failures, covariance repairs, holding)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Something of one step the operator should know about."""
+
+    kind: FaultKind
+    """"measurement-rejected", "replan-failed", "covariance-repaired" or "holding"."""
+    detail: str
+    """What happened, with its numbers."""
 
 
 def follow_on_steps_for(covered: int) -> int:
@@ -220,31 +272,47 @@ def _plan_for(config: TrackerConfig, start: ArrayLike, covered: int) -> Plan:
 def start(config: TrackerConfig, initial_plan: Plan | None = None) -> tuple[TrackerState, Plan]:
     """A tracker for ``initial_plan`` (planned from the request if not given)."""
     p = initial_plan or _plan_for(config, config.request.start.as_tuple(), config.horizon_steps)
-    return _state_for_plan(p, None, 0, 0, None, 0), p
+    state = TrackerState(
+        plan_start=p.request.start.as_tuple(),
+        plan_v=(),
+        plan_omega=(),
+        plan_poses=(),
+        transition_steps=0,
+        index=0,
+        belief_x=None,
+        belief_cov=None,
+        repairs=0,
+        last_wheels=None,
+        replans=0,
+        status="executing",
+        sequence=0,
+    )
+    return _with_plan(state, p, 0), p
 
 
-def _state_for_plan(
-    p: Plan,
-    belief: UKFState | None,
-    repairs: int,
-    replans: int,
-    last_wheels: tuple[float, float] | None,
-    sequence: int,
-) -> TrackerState:
-    return TrackerState(
+def _with_plan(state: TrackerState, p: Plan, replans: int) -> TrackerState:
+    """``state`` tracking ``p`` from its first step (rolled out once, here)."""
+    return replace(
+        state,
         plan_start=p.request.start.as_tuple(),
         plan_poses=tuple((float(a), float(b), float(c)) for a, b, c in p.poses),
         plan_v=tuple(float(x) for x in p.v),
         plan_omega=tuple(float(x) for x in p.omega),
         transition_steps=p.metrics.transition_steps,
         index=0,
-        belief_x=None if belief is None else tuple(float(x) for x in belief.x),
-        belief_cov=None if belief is None else tuple(tuple(float(x) for x in r) for r in belief.P),
-        repairs=repairs,
-        last_wheels=last_wheels,
         replans=replans,
-        status="executing",
-        sequence=sequence,
+    )
+
+
+def _with_belief(state: TrackerState, belief: UKFState | None) -> TrackerState:
+    if belief is None:
+        return state
+    return replace(
+        state,
+        belief_x=tuple(float(x) for x in belief.x),
+        belief_cov=tuple(tuple(float(x) for x in r) for r in belief.P),
+        repairs=belief.repairs,
+        symmetrisations=belief.symmetrisations,
     )
 
 
@@ -258,50 +326,159 @@ def reference_error(pose: ArrayLike, reference: ArrayLike) -> FloatArray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(p[2] - r[2]))])
 
 
-def _estimate(
-    config: TrackerConfig, state: TrackerState, z: FloatArray
-) -> tuple[FloatArray, Slip, UKFState | None]:
-    """Filter the measurement: (pose estimate, slip for control, new belief)."""
+@dataclass(frozen=True)
+class _Prediction:
+    """The tracker's expectation of this step's pose, before the measurement is used."""
+
+    pose: FloatArray
+    """Predicted pose (3,)."""
+    cov: FloatArray
+    """Covariance (3, 3) of the measurement minus ``pose`` (prediction plus UWB noise)."""
+    prior: UKFState | None = None
+    """The filter's prior (SVD-UKF)."""
+    innovation: Innovation | None = None
+    """The filter's innovation of the measurement (SVD-UKF)."""
+    floor: FloatArray | None = None
+    """Per-state repair floor of this step (SVD-UKF)."""
+    pose_cov: FloatArray | None = None
+    """Covariance (3, 3) of the predicted pose alone (no filter)."""
+
+
+def _noise(
+    config: TrackerConfig, x: FloatArray, wheels: tuple[float, float]
+) -> tuple[FloatArray, FloatArray]:
     fc = config.filter
-    if fc.kind == "none":
-        return z.copy(), config.known_slip or config.request.slip, None
+    mid = (fc.slip_low + fc.slip_high) / 2.0
+    lo, hi = (fc.slip_low, fc.slip_high) if fc.slip_per_step_random else (mid, mid)
+    return em.default_noise(
+        x,
+        wheels[0],
+        wheels[1],
+        config.request.vehicle,
+        slip_low=lo,
+        slip_high=hi,
+        slip_walk_std=0.0 if config.known_slip else fc.slip_walk_std,
+        position_sigma_m=fc.position_sigma_m,
+        heading_sigma_rad=fc.heading_sigma_rad,
+    )
+
+
+def _fresh_belief(config: TrackerConfig, z: FloatArray, state: TrackerState) -> UKFState:
+    """The filter's first belief, at ``z`` (the counters of ``state`` carry on)."""
+    fc = config.filter
     known = config.known_slip
     prior_var = (
         (fc.slip_high - fc.slip_low) ** 2 / 12.0
         if fc.slip_prior_sigma is None
         else fc.slip_prior_sigma**2
     )
-    if state.belief_x is None or state.belief_cov is None or state.last_wheels is None:
-        belief = em.initial_belief(
-            z,
-            known or config.request.slip,
-            position_sigma_m=fc.position_sigma_m,
-            heading_sigma_rad=fc.heading_sigma_rad,
-            slip_variance=1e-12 if known else prior_var,
+    b = em.initial_belief(
+        z,
+        known or config.request.slip,
+        position_sigma_m=fc.position_sigma_m,
+        heading_sigma_rad=fc.heading_sigma_rad,
+        slip_variance=1e-12 if known else prior_var,
+    )
+    return UKFState(b.x, b.P, state.repairs, state.symmetrisations)
+
+
+def _predict(config: TrackerConfig, state: TrackerState, z: FloatArray) -> _Prediction | None:
+    """Where the machine should be now, from the last step's command; None before the first
+    accepted measurement."""
+    fc = config.filter
+    if state.last_wheels is None:
+        return None
+    R = em.measurement_noise(fc.position_sigma_m, fc.heading_sigma_rad)
+    if fc.kind == "none":
+        if state.raw_pose is None or state.raw_pose_cov is None:
+            return None
+        slip = config.known_slip or config.request.slip
+        x = np.array([*state.raw_pose, slip.left, slip.right])
+        pose = em.fx(x, *state.last_wheels, config.request.vehicle)[:3]
+        Q, _ = _noise(config, x, state.last_wheels)
+        pose_cov = np.array(state.raw_pose_cov) + Q[:3, :3]
+        return _Prediction(pose, pose_cov + R, pose_cov=pose_cov)
+    if state.belief_x is None or state.belief_cov is None:
+        return None
+    belief = UKFState(
+        np.array(state.belief_x), np.array(state.belief_cov), state.repairs, state.symmetrisations
+    )
+    Q, R = _noise(config, belief.x, state.last_wheels)
+    prior = predict(belief, em.fx, Q, em.ROADHEADER_UKF, *state.last_wheels, config.request.vehicle)
+    inn = innovation(prior, z, em.hx, R, em.ROADHEADER_UKF)
+    floor = repair_floor(Q, em.ROADHEADER_UKF)
+    return _Prediction(prior.x[:3].copy(), inn.S, prior, inn, floor)
+
+
+def _gate(
+    config: TrackerConfig, state: TrackerState, z: FloatArray, pred: _Prediction | None
+) -> MeasurementCheck:
+    road, lim = config.request.roadway, config.request.limits
+    if pred is None:
+        return check_first(z, state.plan_start, road, config.gate)
+    return check_step(
+        z,
+        pred.pose,
+        pred.cov,
+        lim.max_step_m,
+        lim.max_turn_rad_per_step,
+        road,
+        config.gate,
+        pred.innovation,
+    )
+
+
+def _fuse(
+    config: TrackerConfig,
+    state: TrackerState,
+    z: FloatArray,
+    pred: _Prediction | None,
+    accepted: bool,
+) -> tuple[FloatArray, Slip, UKFState | None, TrackerState]:
+    """(pose estimate, slip for control, new belief, state with the estimate stored).
+
+    An accepted pose is fused (or, without a filter, taken); a rejected one leaves the
+    prediction. ``pred`` is None only for an accepted first pose.
+    """
+    fc = config.filter
+    if fc.kind == "none":
+        slip = config.known_slip or config.request.slip
+        R = em.measurement_noise(fc.position_sigma_m, fc.heading_sigma_rad)
+        if accepted or pred is None or pred.pose_cov is None:
+            est, cov = z.copy(), R
+        else:
+            est, cov = pred.pose.copy(), pred.pose_cov
+        stored = replace(
+            state,
+            raw_pose=(float(est[0]), float(est[1]), float(est[2])),
+            raw_pose_cov=tuple(tuple(float(v) for v in row) for row in cov),
         )
+        return est, slip, None, stored
+    if pred is None or pred.prior is None or pred.innovation is None:
+        belief = _fresh_belief(config, z, state)
+    elif accepted:
+        belief = condition(pred.prior, pred.innovation, em.ROADHEADER_UKF, pred.floor)
     else:
-        belief = UKFState(np.array(state.belief_x), np.array(state.belief_cov), state.repairs)
-        wl, wr = state.last_wheels
-        mid = (fc.slip_low + fc.slip_high) / 2.0
-        lo, hi = (fc.slip_low, fc.slip_high) if fc.slip_per_step_random else (mid, mid)
-        Q, R = em.default_noise(
-            belief.x,
-            wl,
-            wr,
-            config.request.vehicle,
-            slip_low=lo,
-            slip_high=hi,
-            slip_walk_std=0.0 if known else fc.slip_walk_std,
-            position_sigma_m=fc.position_sigma_m,
-            heading_sigma_rad=fc.heading_sigma_rad,
-        )
-        belief = predict(belief, em.fx, Q, em.ROADHEADER_UKF, wl, wr, config.request.vehicle)
-        belief = update(belief, z, em.hx, R, em.ROADHEADER_UKF)
+        belief = pred.prior
     if not np.all(np.isfinite(belief.x)):
         raise FilterDiverged("the filter produced a non-finite estimate")
     x = belief.x
-    slip = known or Slip(float(np.clip(x[3], 0.0, 0.9)), float(np.clip(x[4], 0.0, 0.9)))
-    return x[:3].copy(), slip, belief
+    slip = config.known_slip or Slip(float(np.clip(x[3], 0.0, 0.9)), float(np.clip(x[4], 0.0, 0.9)))
+    return x[:3].copy(), slip, belief, _with_belief(state, belief)
+
+
+def _repair_faults(before: TrackerState, after: TrackerState) -> list[Fault]:
+    clips = after.repairs - before.repairs
+    sym = after.symmetrisations - before.symmetrisations
+    if clips <= 0 and sym <= 0:
+        return []
+    return [
+        Fault(
+            "covariance-repaired",
+            f"the filter covariance was repaired: {clips} eigenvalue clip(s) to the "
+            f"process-noise floor, {sym} symmetrisation(s) beyond round-off",
+        )
+    ]
 
 
 def _needs_replan(config: TrackerConfig, state: TrackerState, err: FloatArray) -> bool:
@@ -360,44 +537,173 @@ def _path_reference(
     return idx, np.array([*(a[:2] + frac * (b[:2] - a[:2])), heading])
 
 
-def step(
-    config: TrackerConfig, state: TrackerState, measurement: ArrayLike
-) -> tuple[TrackerState, TrackerOutput]:
-    """Take one UWB measurement (x, y, theta); return the new state and the next command."""
+def _checked_pose(measurement: ArrayLike) -> FloatArray:
     z = np.asarray(measurement, dtype=float)
     if z.shape != (3,) or not np.all(np.isfinite(z)):
         raise InvalidParameter("pose", "must be three finite numbers (x_m, y_m, heading)")
-    if state.status != "executing":
+    return z
+
+
+def _check_open(state: TrackerState) -> None:
+    if state.status not in OPEN_STATUSES:
         raise InvalidParameter("sequence", f"the session is {state.status}")
-    est, slip, belief = _estimate(config, state, z)
+
+
+def _standing(
+    config: TrackerConfig,
+    state: TrackerState,
+    status: Status,
+    check: MeasurementCheck,
+    faults: list[Fault],
+    rejections: int,
+    hold_reason: str | None,
+    estimate: FloatArray | None = None,
+) -> tuple[TrackerState, TrackerOutput]:
+    """An answer that does not drive: zero wheel speeds, nothing fused."""
+    if hold_reason is not None:
+        faults = [*faults, Fault("holding", hold_reason + "; relocalise to continue")]
+    if estimate is not None:
+        est = estimate
+    elif config.filter.kind != "none" and state.belief_x is not None:
+        est = np.array(state.belief_x[:3])
+    elif state.raw_pose is not None:
+        est = np.array(state.raw_pose)
+    else:
+        est = np.array(state.plan_start)
+    x = state.belief_x
+    slip = config.known_slip or (
+        Slip(float(np.clip(x[3], 0.0, 0.9)), float(np.clip(x[4], 0.0, 0.9)))
+        if config.filter.kind != "none" and x is not None
+        else config.request.slip
+    )
+    refs = state.reference_poses
+    idx = min(state.index, len(refs) - 1)
+    new_state = replace(
+        state,
+        status=status,
+        sequence=state.sequence + 1,
+        steps_held=state.steps_held + 1,
+        consecutive_rejections=rejections,
+        last_wheels=(0.0, 0.0),
+        hold_reason=hold_reason,
+    )
+    out = TrackerOutput(
+        new_state.sequence,
+        est,
+        slip,
+        reference_error(est, refs[idx]),
+        STOP,
+        idx,
+        refs[idx],
+        False,
+        status,
+        None,
+        check,
+        tuple(faults),
+    )
+    return new_state, out
+
+
+def step(
+    config: TrackerConfig, state: TrackerState, measurement: ArrayLike
+) -> tuple[TrackerState, TrackerOutput]:
+    """Take one UWB measurement (x, y, theta); return the new state and the next command.
+
+    The pose is gated first (``planner/gating.py``); a rejected pose is not fused and the
+    command follows the prediction; ``gate.max_consecutive_rejections`` rejections in a row, or
+    a pose outside the corridor plus its margin, hold the session (zero wheel speeds until
+    ``relocalise``).
+    """
+    z = _checked_pose(measurement)
+    _check_open(state)
+    if state.status == "holding":
+        check = MeasurementCheck(False, "holding", "the session is holding; nothing is fused")
+        return _standing(
+            config,
+            state,
+            "holding",
+            check,
+            [],
+            state.consecutive_rejections,
+            state.hold_reason or "holding",
+        )
+    pred = _predict(config, state, z)
+    check = _gate(config, state, z, pred)
+    faults: list[Fault] = []
+    rejections = 0
+    if not check.accepted:
+        rejections = state.consecutive_rejections + 1
+        faults.append(Fault("measurement-rejected", check.detail or str(check.reason)))
+    limit = config.gate.max_consecutive_rejections
+    if check.hold or rejections >= limit:
+        why = check.detail if check.hold else f"{rejections} rejected poses in a row"
+        est = None if pred is None else pred.pose
+        return _standing(config, state, "holding", check, faults, rejections, why, est)
+    if pred is None and not check.accepted:
+        # no estimate yet to drive on: stand still until a plausible first pose
+        return _standing(config, state, "executing", check, faults, rejections, None)
+    est, slip, belief, fused = _fuse(config, state, z, pred, check.accepted)
+    faults += _repair_faults(state, fused)
+    state = fused
+    return _drive(config, state, est, slip, belief, check, faults, rejections, force_replan=False)
+
+
+def relocalise(
+    config: TrackerConfig, state: TrackerState, pose: ArrayLike
+) -> tuple[TrackerState, TrackerOutput]:
+    """Re-initialise the filter at ``pose`` (x, y, theta), plan again from it, and answer the
+    first command of the new plan; the session is "executing" again.
+
+    The pose is taken as it is (an operator's fix, not gated). If no plan can be made from it,
+    the session holds with a "replan-failed" fault.
+    """
+    z = _checked_pose(pose)
+    _check_open(state)
+    state = replace(state, consecutive_rejections=0, hold_reason=None, last_wheels=None)
+    est, slip, belief, state = _fuse(config, state, z, None, True)
+    return _drive(config, state, est, slip, belief, ACCEPTED, [], 0, force_replan=True)
+
+
+def _drive(
+    config: TrackerConfig,
+    state: TrackerState,
+    est: FloatArray,
+    slip: Slip,
+    belief: UKFState | None,
+    check: MeasurementCheck,
+    faults: list[Fault],
+    rejections: int,
+    *,
+    force_replan: bool,
+) -> tuple[TrackerState, TrackerOutput]:
+    """Replan if needed, and the command that tracks the plan from ``est``."""
     refs = state.reference_poses
     idx = state.index
     replanned = False
     new_plan: Plan | None = None
     err = reference_error(est, refs[min(idx, len(refs) - 1)])
-    if idx >= len(state.plan_v) or _needs_replan(config, state, err):
+    if force_replan or idx >= len(state.plan_v) or _needs_replan(config, state, err):
         try:
-            remaining = max(config.horizon_steps - state.sequence, 1)
+            remaining = max(config.horizon_steps - state.steps_driven, 1)
             new_plan = _plan_for(config, est, remaining)
-            replanned = True
-        except PlannerError:
-            new_plan = None
+        except PlannerError as exc:
+            faults.append(Fault("replan-failed", f"{type(exc).__name__}: {exc}"))
         if new_plan is not None:
-            state = _state_for_plan(
-                new_plan,
-                belief,
-                state.repairs,
-                state.replans + 1,
-                state.last_wheels,
-                state.sequence,
-            )
+            replanned = True
+            state = _with_plan(state, new_plan, state.replans + 1)
             refs, idx = state.reference_poses, 0
             err = reference_error(est, refs[0])
-        elif idx >= len(state.plan_v):
-            out_state = replace(state, status="aborted", sequence=state.sequence + 1)
-            stop = Command(0.0, 0.0, 0.0, 0.0, False)
-            return out_state, TrackerOutput(
-                state.sequence + 1, est, slip, err, stop, idx, refs[-1], False, "aborted", None
+        elif force_replan or idx >= len(state.plan_v):
+            why = "no plan from the relocalised pose" if force_replan else "the plan is used up"
+            return _standing(
+                config,
+                state,
+                "holding",
+                check,
+                faults,
+                rejections,
+                why + " and replanning failed",
+                est,
             )
     veh, lim = config.request.vehicle, config.request.limits
     reference = refs[idx]
@@ -422,27 +728,42 @@ def step(
     )
     command = track(est, reference, v_r, w_r, vr_dot, config.gains, limits, veh, slip)
     status: Status = "executing"
-    if idx + 1 >= len(state.plan_v) and state.sequence + 1 >= config.horizon_steps:
+    if idx + 1 >= len(state.plan_v) and state.steps_driven + 1 >= config.horizon_steps:
         status = "succeeded"
     new_state = replace(
         state,
         # path following re-finds its place each step; the schedule moves on by one step
         index=idx if config.step_policy.adaptive else idx + 1,
-        belief_x=None if belief is None else tuple(float(x) for x in belief.x),
-        belief_cov=None if belief is None else tuple(tuple(float(x) for x in r) for r in belief.P),
-        repairs=state.repairs if belief is None else belief.repairs,
         last_wheels=(command.wheel_left_rad_per_step, command.wheel_right_rad_per_step),
         status=status,
         sequence=state.sequence + 1,
+        consecutive_rejections=rejections,
+        hold_reason=None,
     )
     out = TrackerOutput(
-        new_state.sequence, est, slip, err, command, idx, reference, replanned, status, new_plan
+        new_state.sequence,
+        est,
+        slip,
+        err,
+        command,
+        idx,
+        reference,
+        replanned,
+        status,
+        new_plan,
+        check,
+        tuple(faults),
     )
     return new_state, out
 
 
 __all__ = [
+    "OPEN_STATUSES",
+    "STOP",
+    "Fault",
+    "FaultKind",
     "FilterConfig",
+    "GateConfig",
     "ReplanPolicy",
     "StepPolicy",
     "TrackerConfig",
@@ -451,6 +772,7 @@ __all__ = [
     "clamp",
     "pose_error",
     "reference_error",
+    "relocalise",
     "start",
     "step",
 ]

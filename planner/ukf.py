@@ -9,9 +9,14 @@ with ``A.T @ A == (lambda + n) P``.
 
 The default square root is the SVD one, ``P = U S V^T -> (U sqrt(S))^T``: it exists for a singular
 ("morbid") covariance, where a Cholesky factor fails. A covariance that has lost positive
-semi-definiteness beyond round-off is repaired by clipping its eigenvalues to a small floor and the
-repair is counted in ``UKFState.repairs``; a non-finite mean or covariance raises
-``FilterDiverged``.
+semi-definiteness beyond round-off is repaired by clipping its eigenvalues up to a floor tied to the
+step's process noise (``repair_floor``) and the repair is counted in ``UKFState.repairs``; a
+covariance that is asymmetric beyond round-off is symmetrised and counted in
+``UKFState.symmetrisations``; a non-finite mean or covariance raises ``FilterDiverged``.
+
+``innovation`` is the one place the measurement is compared with the prior (residual, its
+covariance ``S`` and the cross-covariance); ``update`` is ``condition(prior, innovation(...))``, so
+a caller can gate the innovation (``mahalanobis``) before it is fused.
 
 Models are vectorised: ``fx`` and ``hx`` map a batch of states of shape ``(..., n)`` to shape
 ``(..., n)`` and ``(..., m)``, so that all sigma points go through the model in one call.
@@ -79,9 +84,14 @@ class UKFParams(NamedTuple):
     angle_measurements: tuple[int, ...] = ()
     """Indices of the measurement that are angles [rad]."""
     psd_rtol: float = 1e-9
-    """An eigenvalue below ``-psd_rtol * max|eigenvalue|`` is beyond round-off: repair."""
+    """An eigenvalue below ``-psd_rtol * max|eigenvalue|``, or an asymmetry above
+    ``psd_rtol * max|P|``, is beyond round-off: repair (and count)."""
     eig_floor: float = 1e-12
-    """Eigenvalue a repaired covariance is clipped up to [state units^2]."""
+    """Last-resort floor a repaired eigenvalue is clipped up to [state units^2], used only when
+    no process noise is known (``repair_floor`` of a zero Q, or ``update`` without a floor)."""
+    repair_floor_fraction: float = 0.1
+    """A repaired direction keeps at least this fraction of one step's process noise in it
+    (``repair_floor``), so a repair never makes the filter near-certain about it."""
 
 
 class UKFState(NamedTuple):
@@ -93,6 +103,19 @@ class UKFState(NamedTuple):
     """Covariance, shape (n, n), symmetric."""
     repairs: int = 0
     """How many times a covariance was repaired (eigenvalues clipped) so far."""
+    symmetrisations: int = 0
+    """How many times a covariance was asymmetric beyond round-off and symmetrised so far."""
+
+
+class Innovation(NamedTuple):
+    """The measurement against the prior's prediction of it (``innovation``)."""
+
+    y: FloatArray
+    """Residual ``z - h(x)``, shape (m,), angles wrapped."""
+    S: FloatArray
+    """Its covariance, shape (m, m): the unscented spread of ``h`` plus ``R``."""
+    Pxz: FloatArray
+    """State-measurement cross-covariance, shape (n, m)."""
 
 
 def scaling(n: int, params: UKFParams) -> float:
@@ -173,11 +196,34 @@ def unscented_transform(
     return mean, dev.T @ (Wc[:, None] * dev) + noise
 
 
-def repaired(state: UKFState, params: UKFParams) -> UKFState:
+def repair_floor(Q: ArrayLike, params: UKFParams) -> FloatArray:
+    """Per-state variance floor (n,) of a repair: ``repair_floor_fraction * Q_ii``.
+
+    A state without process noise of its own gets the fraction of the smallest positive
+    diagonal of ``Q`` (a numerical floor, not a belief); a ``Q`` without any positive diagonal
+    gives ``eig_floor`` everywhere.
+
+    >>> repair_floor(np.diag([4e-3, 1e-3, 0.0]), UKFParams()).tolist()
+    [0.0004, 0.0001, 0.0001]
+    """
+    d = np.diag(np.asarray(Q, dtype=float)).copy()
+    positive = d[d > 0.0]
+    if positive.size == 0:
+        return np.full(d.shape, params.eig_floor)
+    d[~(d > 0.0)] = positive.min()
+    floor: FloatArray = np.maximum(params.repair_floor_fraction * d, params.eig_floor)
+    return floor
+
+
+def repaired(state: UKFState, params: UKFParams, floor: ArrayLike | None = None) -> UKFState:
     """The state with a symmetric, positive semi-definite covariance.
 
-    Eigenvalues below ``-psd_rtol * max|eigenvalue|`` (lost definiteness beyond round-off) are
-    clipped up to ``eig_floor`` and ``repairs`` is incremented; signs are never flipped.
+    ``P`` is always symmetrised; an asymmetry beyond round-off (``psd_rtol * max|P|``) is
+    counted in ``symmetrisations``. Eigenvalues below ``-psd_rtol * max|eigenvalue|`` (lost
+    definiteness beyond round-off) are clipped up to the floor of their direction and
+    ``repairs`` is incremented; signs are never flipped. The floor of an eigenvector ``v`` is
+    ``v^T diag(floor) v`` for a per-state ``floor`` (n,) (``repair_floor`` of the step's Q),
+    else ``eig_floor``.
 
     Raises
     ------
@@ -189,12 +235,20 @@ def repaired(state: UKFState, params: UKFParams) -> UKFState:
         raise FilterDiverged(f"non-finite state mean {x.tolist()}")
     if not np.all(np.isfinite(P)):
         raise FilterDiverged("non-finite state covariance")
+    scale = float(np.max(np.abs(P))) if P.size else 0.0
+    symmetrisations = state.symmetrisations + int(
+        float(np.max(np.abs(P - P.T))) > params.psd_rtol * scale
+    )
     P = 0.5 * (P + P.T)
     eig, vec = np.linalg.eigh(P)
     if eig[0] >= -params.psd_rtol * max(abs(eig[0]), abs(eig[-1])):
-        return UKFState(x, P, state.repairs)
-    clipped = (vec * np.maximum(eig, params.eig_floor)) @ vec.T
-    return UKFState(x, 0.5 * (clipped + clipped.T), state.repairs + 1)
+        return UKFState(x, P, state.repairs, symmetrisations)
+    if floor is None:
+        lows = np.full(eig.shape, params.eig_floor)
+    else:
+        lows = (vec * vec).T @ np.asarray(floor, dtype=float)  # v_k^T diag(floor) v_k
+    clipped = (vec * np.maximum(eig, lows)) @ vec.T
+    return UKFState(x, 0.5 * (clipped + clipped.T), state.repairs + 1, symmetrisations)
 
 
 def _check_square(name: str, M: FloatArray, n: int) -> None:
@@ -226,12 +280,13 @@ def predict(
     -------
     UKFState
         Mean with circular mean on ``angle_states``; covariance from wrapped residuals plus
-        ``Q``, symmetric and positive semi-definite.
+        ``Q``, symmetric and positive semi-definite (repairs floored by ``repair_floor(Q)``).
     """
-    state = repaired(state, params)
-    n = state.x.shape[0]
+    n = np.asarray(state.x).shape[0]
     Q_arr = np.asarray(Q, dtype=float)
     _check_square("ukf.Q", Q_arr, n)
+    floor = repair_floor(Q_arr, params)
+    state = repaired(state, params, floor)
     Wm, Wc = sigma_weights(n, params)
     propagated = np.asarray(
         fx(sigma_points(state.x, state.P, params), *fx_args, **fx_kwargs), dtype=float
@@ -239,17 +294,17 @@ def predict(
     if propagated.shape != (2 * n + 1, n):
         raise InvalidParameter("ukf.fx", f"returned shape {propagated.shape}, not {(2 * n + 1, n)}")
     x, P = unscented_transform(propagated, Wm, Wc, Q_arr, params.angle_states)
-    return repaired(UKFState(x, P, state.repairs), params)
+    return repaired(UKFState(x, P, state.repairs, state.symmetrisations), params, floor)
 
 
-def update(
+def innovation(
     state: UKFState,
     z: ArrayLike,
     hx: Callable[[FloatArray], FloatArray],
     R: ArrayLike,
     params: UKFParams,
-) -> UKFState:
-    """Condition the prior on the measurement ``z``.
+) -> Innovation:
+    """The measurement ``z`` against the prior's prediction of it: residual, ``S`` and ``Pxz``.
 
     The sigma points are drawn afresh from the prior ``(x, P)`` (``P`` includes ``Q``) rather than
     reusing the propagated ones, so that they carry the process noise too.
@@ -257,7 +312,7 @@ def update(
     Parameters
     ----------
     state : UKFState
-        Prior, as returned by ``predict``.
+        Prior, as returned by ``predict`` (symmetric, positive semi-definite).
     z : array, shape (m,)
         Measurement.
     hx : callable ``hx(states)``
@@ -268,11 +323,10 @@ def update(
 
     Returns
     -------
-    UKFState
-        Posterior; angle states of the mean wrapped to (-pi, pi].
+    Innovation
+        ``y = z - h(x)`` (wrapped on ``angle_measurements``), ``S`` (m, m), ``Pxz`` (n, m).
     """
-    state = repaired(state, params)
-    x, P = state.x, state.P
+    x, P = np.asarray(state.x, dtype=float), np.asarray(state.P, dtype=float)
     n = x.shape[0]
     z_arr = np.asarray(z, dtype=float)
     m = z_arr.shape[0]
@@ -287,9 +341,66 @@ def update(
     dx = residual(points, x, params.angle_states)
     dz = residual(measured, z_pred, params.angle_measurements)
     Pxz = dx.T @ (Wc[:, None] * dz)  # (n, m)
-    K = np.linalg.solve(S, Pxz.T).T  # Pxz S^-1, S symmetric
-    x_post = x + K @ residual(z_arr, z_pred, params.angle_measurements)
+    return Innovation(residual(z_arr, z_pred, params.angle_measurements), S, Pxz)
+
+
+def mahalanobis(inn: Innovation) -> float:
+    """The innovation's Mahalanobis distance ``sqrt(y^T S^-1 y)`` [1].
+
+    >>> y, S = np.array([3.0, 0.0]), np.diag([4.0, 1.0])
+    >>> mahalanobis(Innovation(y, S, np.zeros((2, 2))))
+    1.5
+    """
+    d2 = float(inn.y @ np.linalg.solve(inn.S, inn.y))
+    return float(np.sqrt(max(d2, 0.0)))
+
+
+def condition(
+    state: UKFState, inn: Innovation, params: UKFParams, floor: ArrayLike | None = None
+) -> UKFState:
+    """Fuse an innovation of ``state`` (``innovation(state, ...)``) into it: the posterior.
+
+    ``floor`` is the per-state repair floor (``repair_floor`` of the step's Q); angle states
+    of the mean are wrapped to (-pi, pi].
+    """
+    x, P = np.asarray(state.x, dtype=float), np.asarray(state.P, dtype=float)
+    K = np.linalg.solve(inn.S, inn.Pxz.T).T  # Pxz S^-1, S symmetric
+    x_post = x + K @ inn.y
     if params.angle_states:
         idx = list(params.angle_states)
         x_post[idx] = wrap_angle(x_post[idx])
-    return repaired(UKFState(x_post, P - K @ S @ K.T, state.repairs), params)
+    post = UKFState(x_post, P - K @ inn.S @ K.T, state.repairs, state.symmetrisations)
+    return repaired(post, params, floor)
+
+
+def update(
+    state: UKFState,
+    z: ArrayLike,
+    hx: Callable[[FloatArray], FloatArray],
+    R: ArrayLike,
+    params: UKFParams,
+    floor: ArrayLike | None = None,
+) -> UKFState:
+    """Condition the prior on the measurement ``z``: ``condition(prior, innovation(prior, ...))``.
+
+    Parameters
+    ----------
+    state : UKFState
+        Prior, as returned by ``predict``; an indefinite covariance is repaired first.
+    z : array, shape (m,)
+        Measurement.
+    hx : callable ``hx(states)``
+        Measurement model, vectorised: shape (..., n) to (..., m).
+    R : array, shape (m, m)
+        Measurement noise covariance.
+    params : UKFParams
+    floor : array, shape (n,), optional
+        Per-state repair floor (``repair_floor`` of the step's Q); ``eig_floor`` if not given.
+
+    Returns
+    -------
+    UKFState
+        Posterior; angle states of the mean wrapped to (-pi, pi].
+    """
+    state = repaired(state, params, floor)
+    return condition(state, innovation(state, z, hx, R, params), params, floor)

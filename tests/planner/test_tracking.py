@@ -12,6 +12,7 @@ import pytest
 
 from planner.control import CommandLimits, ControllerGains, clamp, pose_error, sliding_mode
 from planner.errors import InvalidParameter
+from planner.gating import GateConfig
 from planner.plan import Plan
 from planner.plant import NoiseModel, Plant
 from planner.problem import Limits
@@ -202,11 +203,15 @@ def test_error_past_a_threshold_replans_from_the_estimate(plan, move):
 
 
 def test_filtered_estimate_far_off_replans_from_the_estimate(plan):
-    state, _ = start(UKF, plan)
-    state, first = step(UKF, state, plan.poses[0])
+    # one accepted pose moves the filtered heading past the 6 deg threshold only with the
+    # innovation gate off (with it, the 12 deg jump is rejected: see test_gating.py)
+    config = replace(UKF, gate=GateConfig(innovation_gate=False))
+    state, _ = start(config, plan)
+    state, first = step(config, state, plan.poses[0])
     assert not first.replanned
-    state, out = step(UKF, state, offset(plan.poses[1], lateral=-2.0))
-    assert abs(reference_error(out.estimate, plan.poses[1])[1]) > POLICY.lateral_threshold_m
+    state, out = step(config, state, offset(plan.poses[1], heading=math.radians(12.0)))
+    assert out.measurement.accepted
+    assert abs(reference_error(out.estimate, plan.poses[1])[2]) > POLICY.heading_threshold_rad
     assert out.replanned
     assert out.plan is not None
     np.testing.assert_allclose(out.plan.request.start.as_tuple(), out.estimate, atol=1e-12)
