@@ -37,6 +37,7 @@ from api.schemas import (
     ProblemOut,
     ReadyzOut,
     RelaxationOut,
+    RelocaliseModel,
     SessionCreatedOut,
     SessionCreateModel,
     SessionOut,
@@ -169,6 +170,18 @@ class _Ops:
         return _Op("POST", f"/v1/sessions/{session_id}/measurements", MeasurementOut, body)
 
     @staticmethod
+    def relocalise(
+        session_id: str,
+        sequence: int | RelocaliseModel | Mapping[str, Any],
+        pose: PoseModel | Mapping[str, float] | None,
+    ) -> _Op:
+        if isinstance(sequence, int):
+            body: Any = {"sequence": sequence, "pose": None if pose is None else _pose(pose)}
+        else:
+            body = _json(sequence)
+        return _Op("POST", f"/v1/sessions/{session_id}/relocalise", MeasurementOut, body)
+
+    @staticmethod
     def simulate(body: SimulationRequestModel | Mapping[str, Any]) -> _Op:
         return _Op("POST", "/v1/simulations", SimulationOut, _json(body))
 
@@ -266,6 +279,16 @@ class RoadheaderClient:
         )
         return out
 
+    def relocalise(
+        self,
+        session_id: str,
+        sequence: int | RelocaliseModel | Mapping[str, Any],
+        pose: PoseModel | Mapping[str, float] | None = None,
+    ) -> MeasurementOut:
+        """``POST /v1/sessions/{id}/relocalise`` (a sequence and a pose, or a whole body)."""
+        out: MeasurementOut = self._call(_Ops.relocalise(session_id, sequence, pose))
+        return out
+
     def simulate(self, body: SimulationRequestModel | Mapping[str, Any]) -> SimulationOut:
         """``POST /v1/simulations``."""
         out: SimulationOut = self._call(_Ops.simulate(body))
@@ -359,6 +382,15 @@ class AsyncRoadheaderClient:
         out: MeasurementOut = await self._call(
             _Ops.send_measurement(session_id, sequence, pose, measured_at)
         )
+        return out
+
+    async def relocalise(
+        self,
+        session_id: str,
+        sequence: int | RelocaliseModel | Mapping[str, Any],
+        pose: PoseModel | Mapping[str, float] | None = None,
+    ) -> MeasurementOut:
+        out: MeasurementOut = await self._call(_Ops.relocalise(session_id, sequence, pose))
         return out
 
     async def simulate(self, body: SimulationRequestModel | Mapping[str, Any]) -> SimulationOut:

@@ -1,5 +1,5 @@
-"""Tracking sessions: ``POST /v1/sessions``, ``GET``/``DELETE /v1/sessions/{id}`` and
-``POST /v1/sessions/{id}/measurements``."""
+"""Tracking sessions: ``POST /v1/sessions``, ``GET``/``DELETE /v1/sessions/{id}``,
+``POST /v1/sessions/{id}/measurements`` and ``POST /v1/sessions/{id}/relocalise``."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from api.problems import responses
 from api.schemas import (
     MeasurementModel,
     MeasurementOut,
+    RelocaliseModel,
     SessionCreatedOut,
     SessionCreateModel,
     SessionOut,
@@ -49,8 +50,9 @@ def build(service: SessionService) -> APIRouter:
         summary="A session's status, plan and history",
     )
     async def get_session(session_id: str) -> Response:
-        """Status ("executing", "succeeded", "aborted" or "cancelled"), the current plan, and
-        every accepted measurement with the answer it got, in sequence order."""
+        """Status ("executing", "holding", "succeeded", "aborted" or "cancelled"), the current
+        plan, and every accepted measurement and relocalisation (``kind``) with the answer it
+        got, in sequence order."""
         return Response(await service.get(session_id), media_type=JSON)
 
     @router.delete(
@@ -72,11 +74,27 @@ def build(service: SessionService) -> APIRouter:
         summary="Send one UWB pose, get the next command",
     )
     async def send_measurement(session_id: str, body: MeasurementModel) -> Response:
-        """Filter the pose, compare it with the plan's reference, replan if needed, and answer
-        the command for the next step. The answer is stored before it is sent; retrying the
-        same sequence with the same body returns it again without advancing the session. Any
-        other sequence than the next one (or a retry with another body) is 409
-        sequence-conflict with ``expected`` and ``got``."""
+        """Gate the pose (corridor, step length, turn, the filter's innovation), fuse it if it
+        passes, compare the estimate with the plan's reference, replan if needed, and answer
+        the command for the next step; ``measurement`` says whether the pose was fused and
+        ``faults`` what went wrong. A holding session answers zero wheel speeds. The answer is
+        stored before it is sent; retrying the same sequence with the same body returns it
+        again without advancing the session. Any other sequence than the next one (or a retry
+        with another body) is 409 sequence-conflict with ``expected`` and ``got``."""
         return Response(await service.measure(session_id, body), media_type=JSON)
+
+    @router.post(
+        "/{session_id}/relocalise",
+        response_model=MeasurementOut,
+        responses=responses(404, 409),
+        summary="Re-initialise the filter at a known pose and plan again from it",
+    )
+    async def relocalise_session(session_id: str, body: RelocaliseModel) -> Response:
+        """Take ``pose`` as the machine's pose (a survey fix, not gated), re-initialise the
+        filter there, plan again from it and answer the first command of the new plan: a
+        holding session is "executing" again. It takes the session's next sequence, shared
+        with measurements, and is idempotent like them (the same sequence and body: the stored
+        answer; another body: 409 sequence-conflict)."""
+        return Response(await service.relocalise(session_id, body), media_type=JSON)
 
     return router

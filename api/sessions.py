@@ -8,8 +8,9 @@ What is stored per session (``api/store.py`` keeps it as opaque JSON text):
 - ``state_json``: the whole ``TrackerState`` (plan controls, filter mean and covariance,
   reference index, counters). JSON floats round-trip exactly (``repr``), so a restarted server
   continues a session bit for bit;
-- per measurement: the request as validated and the exact response JSON, which is what an
-  idempotent retry gets back.
+- per measurement or relocalisation (one sequence counter for both; the entry's ``kind`` says
+  which): the request as validated and the exact response JSON, which is what an idempotent
+  retry gets back.
 
 A measurement is answered only after ``record_measurement`` has committed it.
 Concurrent measurements of one session are serialised by a per-session lock in this process;
@@ -25,12 +26,14 @@ import math
 import time
 import uuid
 import weakref
+from collections.abc import Callable
 from datetime import UTC, datetime
 from functools import lru_cache
 from typing import Any
 
 from api.schemas import (
     MeasurementModel,
+    RelocaliseModel,
     SessionCreateModel,
     measurement_out,
     plan_out,
@@ -38,6 +41,8 @@ from api.schemas import (
 )
 from api.store import (
     CLOSED_STATUSES,
+    MEASUREMENT,
+    RELOCALISE,
     SequenceConflict,
     SessionClosed,
     SessionNotFound,
@@ -46,7 +51,7 @@ from api.store import (
 )
 from api.workers import WorkerPool
 from planner.plan import Plan
-from planner.tracking import TrackerConfig, TrackerState, start, step
+from planner.tracking import TrackerConfig, TrackerOutput, TrackerState, relocalise, start, step
 
 # --- TrackerState <-> JSON ---------------------------------------------------------------------
 
@@ -99,6 +104,15 @@ def start_job(config_json: str, session_id: str) -> tuple[str, str]:
     return state_to_json(state), _plan_json(plan, plan_id(session_id, 0))
 
 
+def _answer(
+    config: TrackerConfig, state: TrackerState, out: TrackerOutput, session_id: str
+) -> tuple[str, str, str | None, str]:
+    new_plan = None if out.plan is None else plan_out(out.plan, plan_id(session_id, state.replans))
+    response = measurement_out(out, config.request.limits.step_duration_s, new_plan)
+    plan_json = None if new_plan is None else new_plan.model_dump_json()
+    return state_to_json(state), response.model_dump_json(), plan_json, state.status
+
+
 def measurement_job(
     config_json: str, state_json: str, pose: tuple[float, float, float], session_id: str
 ) -> tuple[str, str, str | None, str]:
@@ -108,10 +122,16 @@ def measurement_job(
     """
     config = tracker_config(config_json)
     state, out = step(config, state_from_json(state_json), pose)
-    new_plan = None if out.plan is None else plan_out(out.plan, plan_id(session_id, state.replans))
-    response = measurement_out(out, config.request.limits.step_duration_s, new_plan)
-    plan_json = None if new_plan is None else new_plan.model_dump_json()
-    return state_to_json(state), response.model_dump_json(), plan_json, state.status
+    return _answer(config, state, out, session_id)
+
+
+def relocalise_job(
+    config_json: str, state_json: str, pose: tuple[float, float, float], session_id: str
+) -> tuple[str, str, str | None, str]:
+    """Re-initialise the filter at ``pose`` and replan from it: as ``measurement_job``."""
+    config = tracker_config(config_json)
+    state, out = relocalise(config, state_from_json(state_json), pose)
+    return _answer(config, state, out, session_id)
 
 
 # --- the service (event-loop side) -------------------------------------------------------------
@@ -133,7 +153,7 @@ def _session_json(record: SessionRecord, history: list[Any] | None) -> str:
     parts = [json.dumps(head)[:-1], ',"plan":', record.plan_json]
     if history is not None:
         rows = [
-            f'{{"sequence":{m.sequence},"request":{m.request_json},'
+            f'{{"sequence":{m.sequence},"kind":{json.dumps(m.kind)},"request":{m.request_json},'
             f'"response":{m.response_json},"recorded_at":{json.dumps(_iso(m.created_at))}}}'
             for m in history
         ]
@@ -195,25 +215,40 @@ class SessionService:
         history = await asyncio.to_thread(self.store.history, session_id)
         return _session_json(record, history)
 
+    async def _track(
+        self, label: str, job: Callable[..., tuple[str, str, str | None, str]], *args: Any
+    ) -> tuple[str, str, str | None, str]:
+        """Run one tracking job (measurement or relocalisation) off the event loop; the one
+        place that says which pool tracking uses."""
+        return await self.pool.run(label, self.timeout_s, job, *args)
+
     async def measure(self, session_id: str, body: MeasurementModel) -> str:
         """Accept one measurement (or answer a retry) and return the MeasurementOut JSON."""
+        return await self._entry(session_id, body, MEASUREMENT, measurement_job)
+
+    async def relocalise(self, session_id: str, body: RelocaliseModel) -> str:
+        """Re-initialise the session's filter at a known pose and replan from it (or answer a
+        retry); the answer is a MeasurementOut JSON."""
+        return await self._entry(session_id, body, RELOCALISE, relocalise_job)
+
+    async def _entry(
+        self,
+        session_id: str,
+        body: MeasurementModel | RelocaliseModel,
+        kind: str,
+        job: Callable[..., tuple[str, str, str | None, str]],
+    ) -> str:
         request_json = body.model_dump_json()
         async with self._lock(session_id):
             record = await self._record(session_id)
             if body.sequence != record.next_sequence:
-                return await self._replay(record, body.sequence, request_json)
+                return await self._replay(record, body.sequence, request_json, kind)
             if record.status in CLOSED_STATUSES:
                 raise SessionClosed(session_id, record.status)
             p = body.pose
             pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
-            state_json, response_json, plan_json, status = await self.pool.run(
-                "measurement",
-                self.timeout_s,
-                measurement_job,
-                record.config_json,
-                record.state_json,
-                pose,
-                session_id,
+            state_json, response_json, plan_json, status = await self._track(
+                kind, job, record.config_json, record.state_json, pose, session_id
             )
             try:
                 await asyncio.to_thread(
@@ -226,19 +261,23 @@ class SessionService:
                     plan_json,
                     status,
                     time.time(),
+                    kind,
                 )
             except SequenceConflict:
                 # another server process took this sequence first: answer as a retry would be
                 record = await self._record(session_id)
-                return await self._replay(record, body.sequence, request_json)
+                return await self._replay(record, body.sequence, request_json, kind)
             return response_json
 
-    async def _replay(self, record: SessionRecord, sequence: int, request_json: str) -> str:
-        """The stored answer of an identical retry; otherwise a 409 naming the next sequence."""
+    async def _replay(
+        self, record: SessionRecord, sequence: int, request_json: str, kind: str
+    ) -> str:
+        """The stored answer of an identical retry (same kind, same body); otherwise a 409
+        naming the next sequence."""
         if sequence < record.next_sequence:
             stored = await asyncio.to_thread(
                 self.store.get_measurement, record.session_id, sequence
             )
-            if stored is not None and stored.request_json == request_json:
+            if stored is not None and stored.kind == kind and stored.request_json == request_json:
                 return stored.response_json
         raise SequenceConflict(record.session_id, record.next_sequence, sequence)

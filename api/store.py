@@ -37,7 +37,8 @@ from types import TracebackType
 from typing import Protocol, runtime_checkable
 
 # Session statuses after which no measurement is accepted ("succeeded" and "aborted" are the
-# tracker's own terminal statuses, "cancelled" is set by DELETE).
+# tracker's own terminal statuses, "cancelled" is set by DELETE). "holding" is open: it takes
+# measurements (answered with zero wheel speeds) and a relocalisation.
 CLOSED_STATUSES = frozenset({"succeeded", "aborted", "cancelled"})
 CANCELLED = "cancelled"
 FIRST_SEQUENCE = 1  # the first measurement of a session is the pose the machine starts from
@@ -115,15 +116,23 @@ class SessionRecord:
     updated_at: float  # [s]
 
 
+MEASUREMENT = "measurement"
+RELOCALISE = "relocalise"
+ENTRY_KINDS = frozenset({MEASUREMENT, RELOCALISE})
+"""Kinds of ledger entry; both share the session's sequence counter."""
+
+
 @dataclass(frozen=True, slots=True)
 class MeasurementRecord:
-    """One accepted measurement with the response the service returned for it."""
+    """One accepted ledger entry (a measurement or a relocalisation) with its response."""
 
     session_id: str
     sequence: int
     request_json: str
     response_json: str
     created_at: float  # [s]
+    kind: str = MEASUREMENT
+    """"measurement" or "relocalise" (entries written before the kind existed: "measurement")."""
 
 
 # --- the interface ----------------------------------------------------------------------------
@@ -159,11 +168,12 @@ class SessionStore(Protocol):
         plan_json: str | None,
         status: str,
         at: float,
+        kind: str = MEASUREMENT,
     ) -> None:
         """Append a measurement and advance the session atomically; durable once it returns.
 
         Raises SessionNotFound, SessionClosed or SequenceConflict (nothing is written then).
-        ``plan_json`` None keeps the stored plan.
+        ``plan_json`` None keeps the stored plan; ``kind`` is "measurement" or "relocalise".
         """
         ...
 
@@ -225,13 +235,14 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         """,
         "CREATE INDEX sessions_by_created_at ON sessions(created_at)",
     ),
+    ("ALTER TABLE measurements ADD COLUMN kind TEXT NOT NULL DEFAULT 'measurement'",),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
 _SESSION_COLUMNS = (
     "session_id, created_at, config_json, plan_json, state_json, status, next_sequence, updated_at"
 )
-_MEASUREMENT_COLUMNS = "session_id, sequence, request_json, response_json, created_at"
+_MEASUREMENT_COLUMNS = "session_id, sequence, request_json, response_json, created_at, kind"
 
 
 class SQLiteSessionStore:
@@ -350,10 +361,11 @@ class SQLiteSessionStore:
         request_json: str,
         response_json: str,
         at: float,
+        kind: str,
     ) -> None:
         conn.execute(
-            f"INSERT INTO measurements ({_MEASUREMENT_COLUMNS}) VALUES (?, ?, ?, ?, ?)",
-            (session_id, sequence, request_json, response_json, at),
+            f"INSERT INTO measurements ({_MEASUREMENT_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?)",
+            (session_id, sequence, request_json, response_json, at, kind),
         )
 
     @staticmethod
@@ -415,12 +427,16 @@ class SQLiteSessionStore:
         plan_json: str | None,
         status: str,
         at: float,
+        kind: str = MEASUREMENT,
     ) -> None:
         """Append a measurement and advance the session in one transaction, committed on return.
 
         Raises SessionNotFound, SessionClosed or SequenceConflict, and then writes nothing.
-        ``plan_json`` None keeps the stored plan (the tracker did not replan).
+        ``plan_json`` None keeps the stored plan (the tracker did not replan); ``kind`` is
+        "measurement" or "relocalise" (ValueError otherwise).
         """
+        if kind not in ENTRY_KINDS:
+            raise ValueError(f"kind: must be one of {sorted(ENTRY_KINDS)}, got {kind!r}")
         with self._transaction() as conn:
             session = self._session(conn, session_id)
             if session is None:
@@ -429,7 +445,9 @@ class SQLiteSessionStore:
                 raise SessionClosed(session_id, session.status)
             if sequence != session.next_sequence:
                 raise SequenceConflict(session_id, session.next_sequence, sequence)
-            self._insert_measurement(conn, session_id, sequence, request_json, response_json, at)
+            self._insert_measurement(
+                conn, session_id, sequence, request_json, response_json, at, kind
+            )
             self._advance_session(conn, session_id, state_json, plan_json, status, at)
 
     def get_measurement(self, session_id: str, sequence: int) -> MeasurementRecord | None:

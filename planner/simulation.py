@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planner.control import ControllerGains
+from planner.gating import GateConfig
 from planner.geometry import score
 from planner.plan import Plan
 from planner.plant import CLEAN, NoiseModel, Plant
@@ -58,6 +59,8 @@ class SimulationConfig:
     noise: NoiseModel = field(default_factory=NoiseModel)
     replan: ReplanPolicy = field(default_factory=ReplanPolicy)
     step_policy: StepPolicy = field(default_factory=StepPolicy)
+    gate: GateConfig = field(default_factory=GateConfig)
+    """How the tracker checks each measurement before it is fused."""
     steps: int = 30
     """Length of the run [steps]."""
     start_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -191,6 +194,7 @@ def tracker_config(config: SimulationConfig) -> TrackerConfig:
         filter=replace(config.filter, kind="none") if config.oracle else config.filter,
         replan=config.replan,
         step_policy=config.step_policy,
+        gate=config.gate,
         horizon_steps=config.steps,
     )
 

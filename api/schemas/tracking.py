@@ -25,9 +25,17 @@ from api.schemas.base import (
 from api.schemas.plans import PlanOut, PlanRequestModel, plan_out
 from planner.control import Command, ControllerGains
 from planner.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
+from planner.gating import GateConfig, MeasurementCheck
 from planner.plant import NoiseModel
 from planner.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
-from planner.tracking import FilterConfig, ReplanPolicy, StepPolicy, TrackerConfig, TrackerOutput
+from planner.tracking import (
+    Fault,
+    FilterConfig,
+    ReplanPolicy,
+    StepPolicy,
+    TrackerConfig,
+    TrackerOutput,
+)
 from planner.vehicle import WheelSpeeds
 
 # --- tracking sessions and simulations: requests -----------------------------------------------
@@ -37,6 +45,7 @@ _DEFAULT_GAINS = ControllerGains()
 _DEFAULT_FILTER = FilterConfig()
 _DEFAULT_REPLAN = ReplanPolicy()
 _DEFAULT_STEP_POLICY = StepPolicy()
+_DEFAULT_GATE = GateConfig()
 _DEFAULT_NOISE = NoiseModel()
 
 
@@ -147,6 +156,58 @@ class StepPolicyModel(Wire):
         return StepPolicy(self.adaptive, self.target_lateral_m, self.min_step_m)
 
 
+class GateModel(Wire):
+    """How each measurement is checked before it is fused (``planner.gating.GateConfig``)."""
+
+    innovation_gate: bool = Field(
+        default=_DEFAULT_GATE.innovation_gate,
+        description="Gate the SVD-UKF's innovation (the physical gates always apply).",
+    )
+    innovation_probability: Annotated[float, Field(allow_inf_nan=False, ge=0.5, le=1.0 - 1e-12)] = (
+        Field(
+            default=_DEFAULT_GATE.innovation_probability,
+            description="Chi-square (3 dof) probability the squared Mahalanobis distance of the "
+            "innovation is checked against.",
+        )
+    )
+    noise_sigmas: Annotated[float, Field(allow_inf_nan=False, ge=1.0, le=100.0)] = Field(
+        default=_DEFAULT_GATE.noise_sigmas,
+        description="Standard deviations of noise the physical gate allows beyond one step "
+        "length and one turn limit.",
+    )
+    corridor_margin_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] = Field(
+        default=_DEFAULT_GATE.corridor_margin_m,
+        description="A pose farther than this beyond the corridor's edge holds the session.",
+    )
+    start_radius_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10000.0)] = Field(
+        default=_DEFAULT_GATE.start_radius_m,
+        description="The first pose must lie within this distance of the plan's start.",
+    )
+    start_heading_tolerance_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=180.0)] = (
+        Field(
+            default=math.degrees(_DEFAULT_GATE.start_heading_tolerance_rad),
+            description="... and its heading within this angle of the start heading.",
+        )
+    )
+    max_consecutive_rejections: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = Field(
+        default=_DEFAULT_GATE.max_consecutive_rejections,
+        description="Rejected poses in a row after which the session holds.",
+    )
+
+    def to_planner(self) -> GateConfig:
+        return GateConfig(
+            innovation_gate=self.innovation_gate,
+            innovation_probability=self.innovation_probability,
+            noise_sigmas=self.noise_sigmas,
+            corridor_margin_m=self.corridor_margin_m,
+            start_radius_m=self.start_radius_m,
+            start_heading_tolerance_rad=min(
+                math.radians(self.start_heading_tolerance_deg), math.pi
+            ),
+            max_consecutive_rejections=self.max_consecutive_rejections,
+        )
+
+
 class SessionCreateModel(Wire):
     """Body of ``POST /v1/sessions``."""
 
@@ -155,6 +216,7 @@ class SessionCreateModel(Wire):
     filter: FilterModel = FilterModel()
     replan: ReplanModel = ReplanModel()
     step_policy: StepPolicyModel = StepPolicyModel()
+    gate: GateModel = GateModel()
     horizon_steps: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = 30
     """Measurements after which a session that has run through its plan has succeeded."""
 
@@ -166,6 +228,7 @@ class SessionCreateModel(Wire):
             filter=self.filter.to_planner(),
             replan=self.replan.to_planner(),
             step_policy=self.step_policy.to_planner(),
+            gate=self.gate.to_planner(),
             horizon_steps=self.horizon_steps,
         )
 
@@ -196,6 +259,21 @@ class MeasurementModel(Wire):
     pose: PoseModel
     measured_at: Annotated[AwareDatetime, Field(strict=False), RFC3339] | None = Field(
         default=None, description="When the pose was measured (RFC 3339 with a zone); stored."
+    )
+
+
+class RelocaliseModel(Wire):
+    """Body of ``POST /v1/sessions/{id}/relocalise``: a pose known to be right (a survey fix).
+
+    It takes the session's next sequence, as a measurement would.
+    """
+
+    sequence: Annotated[int, Field(ge=1, le=10**9), INTEGRAL] = Field(
+        description="The session's next sequence (measurements and relocalisations share it)."
+    )
+    pose: PoseModel
+    measured_at: Annotated[AwareDatetime, Field(strict=False), RFC3339] | None = Field(
+        default=None, description="When the pose was fixed (RFC 3339 with a zone); stored."
     )
 
 
@@ -245,6 +323,7 @@ class SimulationRequestModel(Wire):
     noise: NoiseModelIn = NoiseModelIn()
     replan: ReplanModel = ReplanModel()
     step_policy: StepPolicyModel = StepPolicyModel()
+    gate: GateModel = GateModel()
     start_offset: StartOffsetModel = StartOffsetModel()
     seed: Annotated[int, Field(ge=0, le=2**32 - 1), INTEGRAL] = 0
     max_steps: Annotated[int, Field(ge=1, le=MAX_SIMULATION_STEPS), INTEGRAL] = 30
@@ -259,6 +338,7 @@ class SimulationRequestModel(Wire):
             noise=self.noise.to_planner(),
             replan=self.replan.to_planner(),
             step_policy=self.step_policy.to_planner(),
+            gate=self.gate.to_planner(),
             steps=self.max_steps,
             start_offset=(o.lateral_m, o.along_m, math.radians(o.heading_deg)),
             band=NOISY_BAND if self.noise.measurement_noise else CLEAN_BAND,
@@ -294,7 +374,8 @@ def prefixed_errors(prefix: str) -> Iterator[None]:
 
 # --- tracking sessions and simulations: responses ----------------------------------------------
 
-SessionStatus = Literal["executing", "succeeded", "aborted", "cancelled"]
+SessionStatus = Literal["executing", "holding", "succeeded", "aborted", "cancelled"]
+TrackerStatus = Literal["executing", "holding", "succeeded", "aborted"]
 
 
 class EstimateOut(BaseModel):
@@ -318,8 +399,31 @@ class CommandOut(BaseModel):
     saturated: bool = Field(description="A limit cut the control law's command.")
 
 
+class MeasurementCheckOut(BaseModel):
+    """Whether the pose was fused, and why not."""
+
+    accepted: bool = True
+    reason: (
+        Literal[
+            "outside-corridor", "far-from-start", "step-length", "turn", "innovation", "holding"
+        ]
+        | None
+    ) = Field(default=None, description="Why the pose was not fused; null when accepted.")
+    innovation_mahalanobis: float | None = Field(
+        default=None,
+        description="Mahalanobis distance of the SVD-UKF's innovation; null without one.",
+    )
+
+
+class FaultOut(BaseModel):
+    """Something of this step the operator should know about."""
+
+    kind: Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"]
+    detail: str
+
+
 class MeasurementOut(BaseModel):
-    """200 answer of ``POST /v1/sessions/{id}/measurements``."""
+    """200 answer of ``POST /v1/sessions/{id}/measurements`` (and ``/relocalise``)."""
 
     sequence: int
     estimate: EstimateOut
@@ -330,8 +434,16 @@ class MeasurementOut(BaseModel):
         default=None, description="The plan's reference pose the command tracks."
     )
     replanned: bool
-    status: Literal["executing", "succeeded", "aborted"]
+    status: TrackerStatus
     plan: PlanOut | None = Field(default=None, description="The new plan when replanned.")
+    measurement: MeasurementCheckOut = Field(
+        default_factory=MeasurementCheckOut,
+        description="Whether the pose was fused (gated first), and why not.",
+    )
+    faults: list[FaultOut] = Field(
+        default_factory=list,
+        description="Rejections, replan failures, covariance repairs and holding of this step.",
+    )
 
 
 class SessionCreatedOut(BaseModel):
@@ -345,6 +457,7 @@ class SessionCreatedOut(BaseModel):
 
 class MeasurementRecordOut(BaseModel):
     sequence: int
+    kind: Literal["measurement", "relocalise"] = "measurement"
     request: MeasurementModel
     response: MeasurementOut
     recorded_at: datetime
@@ -372,9 +485,11 @@ class SimulationStepOut(BaseModel):
     command: CommandOut
     reference_index: int
     replanned: bool
-    status: Literal["executing", "succeeded", "aborted"]
+    status: TrackerStatus
     true_slip_left: float
     true_slip_right: float
+    measurement: MeasurementCheckOut = Field(default_factory=MeasurementCheckOut)
+    faults: list[FaultOut] = Field(default_factory=list)
 
 
 class SimulationMetricsOut(BaseModel):
@@ -426,6 +541,18 @@ def _error(e: Any) -> PoseErrorOut:
     return PoseErrorOut(along_m=float(e[0]), lateral_m=float(e[1]), heading_deg=math.degrees(e[2]))
 
 
+def check_out(check: MeasurementCheck) -> MeasurementCheckOut:
+    return MeasurementCheckOut(
+        accepted=check.accepted,
+        reason=check.reason,
+        innovation_mahalanobis=check.mahalanobis,
+    )
+
+
+def faults_out(faults: tuple[Fault, ...]) -> list[FaultOut]:
+    return [FaultOut(kind=f.kind, detail=f.detail) for f in faults]
+
+
 def measurement_out(out: TrackerOutput, step_s: float, plan: PlanOut | None) -> MeasurementOut:
     """The wire answer of one tracking step (``plan``: the new plan's wire form if replanned)."""
     return MeasurementOut(
@@ -440,6 +567,8 @@ def measurement_out(out: TrackerOutput, step_s: float, plan: PlanOut | None) -> 
         replanned=out.replanned,
         status=out.status,
         plan=plan,
+        measurement=check_out(out.measurement),
+        faults=faults_out(out.faults),
     )
 
 
@@ -467,6 +596,8 @@ def simulation_out(result: SimulationResult, plan_id: str) -> SimulationOut:
                 status=s.output.status,
                 true_slip_left=s.true_slip.left,
                 true_slip_right=s.true_slip.right,
+                measurement=check_out(s.output.measurement),
+                faults=faults_out(s.output.faults),
             )
             for s in result.steps
         ],
