@@ -637,8 +637,9 @@ def step(
     limit = config.gate.max_consecutive_rejections
     if check.hold or rejections >= limit:
         why = check.detail if check.hold else f"{rejections} rejected poses in a row"
-        est = None if pred is None else pred.pose
-        return _standing(config, state, "holding", check, faults, rejections, why, est)
+        if pred is not None:  # hold on the prediction: where the machine stops
+            _, _, _, state = _fuse(config, state, z, pred, False)
+        return _standing(config, state, "holding", check, faults, rejections, why)
     if pred is None and not check.accepted:
         # no estimate yet to drive on: stand still until a plausible first pose
         return _standing(config, state, "executing", check, faults, rejections, None)

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from api.store import (
+    MIGRATIONS,
     SCHEMA_VERSION,
     MeasurementRecord,
     SchemaTooNew,
@@ -258,7 +259,47 @@ def test_schema_columns(store: SQLiteSessionStore) -> None:
         ("request_json", "TEXT"),
         ("response_json", "TEXT"),
         ("created_at", "REAL"),
+        ("kind", "TEXT"),
     ]
+
+
+def test_entries_record_their_kind(store: SQLiteSessionStore) -> None:
+    _new_session(store)
+    _record(store, "s1", 1)
+    store.record_measurement(
+        "s1",
+        2,
+        '{"sequence": 2}',
+        '{"sequence": 2}',
+        '{"state": 2}',
+        None,
+        "executing",
+        T0,
+        "relocalise",
+    )
+    assert [m.kind for m in store.history("s1")] == ["measurement", "relocalise"]
+    assert store.get_measurement("s1", 2) is not None
+    assert store.get_measurement("s1", 2).kind == "relocalise"
+    with pytest.raises(ValueError, match="kind"):
+        store.record_measurement("s1", 3, "{}", "{}", "{}", None, "executing", T0, "teleport")
+    assert _session(store, "s1").next_sequence == 3
+
+
+def test_a_version_1_ledger_is_migrated_and_keeps_its_entries(tmp_path: Path) -> None:
+    path = tmp_path / "ledger.sqlite3"
+    raw = sqlite3.connect(path)
+    for statement in MIGRATIONS[0]:
+        raw.execute(statement)
+    raw.execute("PRAGMA user_version = 1")
+    raw.execute("INSERT INTO sessions VALUES ('s1', 1.0, '{}', '{}', '{}', 'executing', 2, 1.0)")
+    raw.execute("INSERT INTO measurements VALUES ('s1', 1, '{\"a\": 1}', '{}', 1.0)")
+    raw.commit()
+    raw.close()
+    with SQLiteSessionStore(path) as store:
+        (entry,) = store.history("s1")
+        assert (entry.sequence, entry.request_json, entry.kind) == (1, '{"a": 1}', "measurement")
+        conn = store._connection()
+        assert conn.execute("PRAGMA user_version").fetchone() == (SCHEMA_VERSION,)
 
 
 def test_newer_schema_is_refused(tmp_path: Path) -> None:

@@ -350,3 +350,17 @@ def test_old_stored_states_without_the_new_fields_still_load(plan) -> None:
     old = {name: getattr(state, name) for name in names}
     restored = TrackerState(**old)
     assert restored == state
+
+
+def test_an_infeasible_replan_from_a_real_pose_is_a_fault(plan) -> None:
+    # 35 deg off the start heading and 0.5 m further out: inside the start gate, but no plan
+    # from there meets the terminal tolerance within 20 steps (no monkeypatching)
+    state, _ = start(RAW, plan)
+    state, out = step(RAW, state, [0.3, 0.0, math.radians(130.0)])
+    assert out.measurement.accepted
+    assert (out.status, out.replanned) == ("executing", False)
+    (fault,) = out.faults
+    assert fault.kind == "replan-failed"
+    assert fault.detail.startswith("PlanInfeasible: ")
+    assert state.replans == 0
+    assert state.plan_start == plan.request.start.as_tuple()  # the current plan is kept
