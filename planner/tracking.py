@@ -34,7 +34,14 @@ from planner import estimation_model as em
 from planner._checks import in_range
 from planner.control import Command, CommandLimits, ControllerGains, clamp, pose_error, track
 from planner.errors import FilterDiverged, InvalidParameter, PlanInfeasible, PlannerError
-from planner.gating import ACCEPTED, GateConfig, MeasurementCheck, check_first, check_step
+from planner.gating import (
+    ACCEPTED,
+    GateConfig,
+    MeasurementCheck,
+    check_first,
+    check_step,
+    corridor_excess_m,
+)
 from planner.plan import Plan
 from planner.planning import PlannerOptions, plan
 from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest, Pose
@@ -655,11 +662,20 @@ def relocalise(
     """Re-initialise the filter at ``pose`` (x, y, theta), plan again from it, and answer the
     first command of the new plan; the session is "executing" again.
 
-    The pose is taken as it is (an operator's fix, not gated). If no plan can be made from it,
+    The pose is taken as it is (an operator's fix, not gated), except that it must lie inside
+    the corridor plus ``gate.corridor_margin_m`` (InvalidParameter "pose" otherwise: the
+    machine cannot be there, and nothing is planned from it). If no plan can be made from it,
     the session holds with a "replan-failed" fault.
     """
     z = _checked_pose(pose)
     _check_open(state)
+    excess = corridor_excess_m(z, config.request.roadway)
+    if excess > config.gate.corridor_margin_m:
+        raise InvalidParameter(
+            "pose",
+            f"{excess:.2f} m beyond the corridor's edge (margin "
+            f"{config.gate.corridor_margin_m:.2f} m): the machine cannot be there",
+        )
     state = replace(state, consecutive_rejections=0, hold_reason=None, last_wheels=None)
     est, slip, belief, state = _fuse(config, state, z, None, True)
     return _drive(config, state, est, slip, belief, ACCEPTED, [], 0, force_replan=True)

@@ -237,6 +237,17 @@ async def test_relocalise_shares_the_sequence_counter_and_checks_it(
     assert missing.value.status == 404
 
 
+async def test_a_relocalisation_off_the_corridor_is_422_and_keeps_the_sequence(
+    client: AsyncRoadheaderClient,
+) -> None:
+    sid = (await client.create_session(SESSION_BODY)).session_id
+    with pytest.raises(ProblemError) as info:
+        await client.relocalise(sid, 1, {"x_m": 40.0, "y_m": 0.0, "heading_deg": 90.0})
+    assert (info.value.status, info.value.kind) == (422, "invalid-input")
+    assert "pose" in info.value.fields
+    assert (await client.get_session(sid)).next_sequence == 1
+
+
 async def test_gate_parameters_are_validated_naming_the_field(
     client: AsyncRoadheaderClient,
 ) -> None:

@@ -336,6 +336,15 @@ def test_a_failed_replan_of_a_relocalisation_keeps_holding(plan, monkeypatch) ->
     assert "replan-failed" in {f.kind for f in out.faults}
 
 
+def test_a_relocalisation_outside_the_corridor_is_refused(plan) -> None:
+    state, _ = start(UKF, plan)
+    state, _ = step(UKF, state, [31.0, 0.0, 1.6])
+    with pytest.raises(InvalidParameter) as info:
+        relocalise(UKF, state, [31.0, 0.0, 1.6])
+    assert info.value.field == "pose"
+    assert "corridor" in info.value.message
+
+
 def test_closed_sessions_refuse_relocalisation(plan) -> None:
     state, _ = start(UKF, plan)
     for status in ("succeeded", "aborted"):
