@@ -106,7 +106,7 @@ async def test_the_issues_outlier_holds_and_relocalise_resumes(
     first = await raw(client).post(url, json={"sequence": 6, "pose": fix})
     assert first.status_code == 200, first.text
     back = MeasurementOut.model_validate_json(first.content)
-    assert back.status == "executing"
+    assert back.status == "executing", back.faults
     assert back.replanned and back.plan is not None
     assert back.plan.plan_id.endswith("-plan-1")
     assert back.sequence == 6
