@@ -551,7 +551,7 @@ def _checked_pose(measurement: ArrayLike) -> FloatArray:
     return z
 
 
-def _check_open(state: TrackerState) -> None:
+def _require_open_session(state: TrackerState) -> None:
     if state.status not in OPEN_STATUSES:
         raise InvalidParameter("sequence", f"the session is {state.status}")
 
@@ -622,7 +622,7 @@ def step(
     ``relocalise``).
     """
     z = _checked_pose(measurement)
-    _check_open(state)
+    _require_open_session(state)
     if state.status == "holding":
         check = MeasurementCheck(False, "holding", "the session is holding; nothing is fused")
         return _standing(
@@ -668,7 +668,7 @@ def relocalise(
     the session holds with a "replan-failed" fault.
     """
     z = _checked_pose(pose)
-    _check_open(state)
+    _require_open_session(state)
     excess = corridor_excess_m(z, config.request.roadway)
     if excess > config.gate.corridor_margin_m:
         raise InvalidParameter(
