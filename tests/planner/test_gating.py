@@ -19,6 +19,7 @@ from planner.plan import Plan
 from planner.plant import NoiseModel, Plant
 from planner.problem import Limits
 from planner.roadway import Roadway
+from planner.simulation import run_seeds, scenario
 from planner.tracking import (
     FilterConfig,
     TrackerConfig,
@@ -373,3 +374,20 @@ def test_an_infeasible_replan_from_a_real_pose_is_a_fault(plan) -> None:
     assert fault.detail.startswith("PlanInfeasible: ")
     assert state.replans == 0
     assert state.plan_start == plan.request.start.as_tuple()  # the current plan is kept
+
+
+@pytest.mark.parametrize("name", ["traj1-noisy-svdukf", "traj1-noisy-raw", "slip-bias"])
+def test_the_noisy_scenarios_reject_no_good_measurement(name: str) -> None:
+    """Good poses pass the gates (docs/tracking.md: 0 of 3000 over 100 seeds); the filter's
+    distances look like a chi-square with 3 dof (median 1.54), well under the 4.59 threshold."""
+    results = run_seeds(scenario(name), range(8))
+    checks = [s.output.measurement for r in results for s in r.steps]
+    assert len(checks) == 8 * 30
+    assert all(c.accepted for c in checks)
+    assert all(r.steps[-1].output.status == "executing" for r in results)
+    distances = [c.mahalanobis for c in checks if c.mahalanobis is not None]
+    if name == "traj1-noisy-raw":
+        assert distances == []
+    else:
+        assert 1.2 < float(np.median(distances)) < 1.9
+        assert max(distances) < math.sqrt(GateConfig().innovation_threshold)
