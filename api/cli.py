@@ -14,8 +14,13 @@ controller gains by simulation (see ``tuning.SCORE_HELP``).
 every variant of a scenario file, prints the comparison table, and writes the table, the figures
 and an HTML report to DIR (``api.compare``, ``api.report``; docs/comparing-trajectories.md).
 
-Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure.
-Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
+``plan``, ``simulate``, ``tune`` and ``compare`` take ``--time-budget-s SECONDS`` (default: none,
+wait for the answer): the solvers the command needs are built first, then the clock starts, and
+when it runs out the command says so and exits 5 (``api.deadline``). The answer never depends on
+the budget: it is the same answer in time, or exit 5.
+
+Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure, 5 out
+of time. Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
 """
 
 from __future__ import annotations
@@ -26,14 +31,15 @@ import math
 import os
 import shlex
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pydantic import ValidationError
 from tqdm import tqdm
 
+from api.deadline import Deadline, OutOfTime
 from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
 from api.sim_wire import simulation_json
 from planner import tuning
@@ -44,7 +50,7 @@ from planner.errors import (
     PlanInfeasible,
     SolverFailed,
 )
-from planner.planning import PLANNER_NAMES, plan_with
+from planner.planning import PLANNER_NAMES, plan_with, warm_up
 from planner.simulation import (
     RUN_METRICS,
     SCENARIOS,
@@ -57,7 +63,12 @@ from planner.simulation import (
 )
 from planner.tuning import Trial
 
-EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER = 2, 3, 4
+EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = 2, 3, 4, 5
+EXIT_CODES = (
+    "exit codes: 0 success, 2 invalid input, 3 infeasible (no plan meets the requirements), "
+    "4 solver or filter failure, 5 out of time (--time-budget-s ran out)"
+)
+T = TypeVar("T")
 
 
 class CliError(Exception):
@@ -114,6 +125,40 @@ def build_request(start: str | None, config: str | None) -> PlanRequestModel:
         raise CliError(_validation_message(exc)) from exc
 
 
+# --- the time budget ---------------------------------------------------------------------------
+
+
+def deadline_of(args: argparse.Namespace) -> Deadline:
+    """The ``--time-budget-s`` of a command (none: no deadline)."""
+    try:
+        return Deadline(args.time_budget_s)
+    except ValueError as exc:
+        raise CliError(f"--time-budget-s: {exc}") from exc
+
+
+def build_solvers(deadline: Deadline, step_limits: Iterable[int]) -> None:
+    """Build the solvers of these step limits before the clock starts (only when there is one:
+    without a deadline they are built at first use, which changes no answer)."""
+    if deadline.budget_s is not None:
+        for n in sorted(set(step_limits)):
+            warm_up(n)
+
+
+def within(deadline: Deadline, what: str, work: Callable[[], T]) -> T:
+    """``work()`` within the deadline; out of time is CliError with exit code 5."""
+    try:
+        return deadline.run(work)
+    except OutOfTime as exc:
+        raise CliError(
+            f"out of time: {what} {exc}; give it more time with a larger --time-budget-s, "
+            "or leave --time-budget-s out to wait for the answer",
+            EXIT_OUT_OF_TIME,
+        ) from exc
+
+
+# --- plan --------------------------------------------------------------------------------------
+
+
 def run_plan(body: PlanRequestModel, planner: str) -> PlanOut:
     """Plan a validated body; planner errors become CliError with their exit code."""
     try:
@@ -158,7 +203,10 @@ def format_plan(out: PlanOut) -> str:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     body = build_request(args.start, args.config)
-    out = run_plan(body, args.planner)
+    deadline = deadline_of(args)
+    if args.planner == "optimal":  # the baselines need no solver
+        build_solvers(deadline, [body.limits.max_steps])
+    out = within(deadline, "the plan", lambda: run_plan(body, args.planner))
     if args.json:
         print(out.model_dump_json(indent=2))
     else:
@@ -250,13 +298,28 @@ def format_summary(name: str, config: SimulationConfig, summary: dict[str, Summa
 
 
 def run_simulation(
-    name: str, seeds: Sequence[int], steps: int | None = None, quiet: bool = False
+    name: str,
+    seeds: Sequence[int],
+    steps: int | None = None,
+    quiet: bool = False,
+    deadline: Deadline | None = None,
 ) -> tuple[SimulationConfig, list[SimulationResult]]:
-    """Run scenario ``name`` once per seed, with a progress bar unless ``quiet``."""
+    """Run scenario ``name`` once per seed, with a progress bar unless ``quiet``, within the
+    deadline (none: wait)."""
     config = scenario_config(name, steps)
-    with _progress(len(seeds), f"simulate {name}", quiet) as bar, _planner_errors():
-        results = run_seeds(config, seeds, on_result=lambda _: bar.update())
-    return config, results
+    deadline = deadline or Deadline(None)
+    build_solvers(deadline, [config.request.limits.max_steps])
+
+    def work() -> list[SimulationResult]:
+        with _progress(len(seeds), f"simulate {name}", quiet) as bar, _planner_errors():
+
+            def done(_: SimulationResult) -> None:
+                deadline.checkpoint()
+                bar.update()
+
+            return run_seeds(config, seeds, on_result=done)
+
+    return config, within(deadline, "the simulation", work)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -268,7 +331,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             check_plot_path(args.plot)
         except ValueError as exc:
             raise CliError(f"--plot: {exc}") from exc
-    config, results = run_simulation(args.scenario, seeds, args.steps, quiet=args.json)
+    deadline = deadline_of(args)
+    config, results = run_simulation(args.scenario, seeds, args.steps, args.json, deadline)
     if args.plot is not None:
         from api.plots import plot_simulation
 
@@ -293,10 +357,23 @@ def tune(
     trials: int,
     seed: int,
     quiet: bool = False,
+    deadline: Deadline | None = None,
 ) -> list[Trial]:
-    """The gain search of planner.tuning with a progress bar and CLI error mapping."""
-    with _planner_errors(), _progress(trials * len(seeds), "tune", quiet) as bar:
-        return tuning.tune(config, seeds, trials, seed, on_run=bar.update)
+    """The gain search of planner.tuning with a progress bar and CLI error mapping, within the
+    deadline (none: wait)."""
+    deadline = deadline or Deadline(None)
+    build_solvers(deadline, [config.request.limits.max_steps])
+
+    def work() -> list[Trial]:
+        with _planner_errors(), _progress(trials * len(seeds), "tune", quiet) as bar:
+
+            def done() -> None:
+                deadline.checkpoint()
+                bar.update()
+
+            return tuning.tune(config, seeds, trials, seed, on_run=done)
+
+    return within(deadline, "the gain search", work)
 
 
 def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: int) -> str:
@@ -342,8 +419,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.trials < 1:
         raise CliError(f"--trials: must be at least 1, got {args.trials}")
     seeds = _seed_range(0, args.seeds)
+    deadline = deadline_of(args)
     config = scenario_config(args.scenario)
-    trials = tune(config, seeds, args.trials, args.seed)
+    trials = tune(config, seeds, args.trials, args.seed, deadline=deadline)
     print(format_trials(args.scenario, seeds, trials, args.seed))
     return 0
 
@@ -380,11 +458,23 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     count = 0 if args.no_sim else args.seeds or scenario.seeds or DEFAULT_COMPARE_SEEDS
     seeds = list(range(count))
     variants = scenario.variants
-    with _progress(len(variants), "plan", False, unit="variant") as bar:
-        outcomes = compare.plan_variants(variants, on_plan=lambda _: bar.update())
-    runs = sum(o.plan is not None for o in outcomes) * len(seeds)
-    with _progress(runs, "simulate", False) as bar:
-        outcomes = compare.simulate_outcomes(outcomes, seeds, on_run=lambda _: bar.update())
+    deadline = deadline_of(args)
+    build_solvers(
+        deadline, [v.request.limits.max_steps for v in variants if v.planner == "optimal"]
+    )
+
+    def work() -> list[compare.Outcome]:
+        def done(_: object) -> None:
+            deadline.checkpoint()
+            bar.update()
+
+        with _progress(len(variants), "plan", False, unit="variant") as bar:
+            planned = compare.plan_variants(variants, on_plan=done)
+        runs = sum(o.plan is not None for o in planned) * len(seeds)
+        with _progress(runs, "simulate", False) as bar:
+            return compare.simulate_outcomes(planned, seeds, on_run=done)
+
+    outcomes = within(deadline, "the comparison", work)
     print(f"{scenario.title}\n")
     print(compare.format_table([o.table for o in outcomes]))
     from api.report import write_report
@@ -398,20 +488,34 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_time_budget(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument(
+        "--time-budget-s",
+        type=float,
+        metavar="SECONDS",
+        help=f"wall-time budget of {what}, counted after the solvers are built; when it runs "
+        "out the command exits 5 (default: none, wait for the answer)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="roadheader", description="Path-correction planning for boom roadheaders."
+        prog="roadheader",
+        description="Path-correction planning for boom roadheaders.",
+        epilog=EXIT_CODES,
     )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser(
         "plan",
         help="plan a correction back onto the centre line",
         description="Plan a correction. Negative numbers: write --start=-1.0,0,90.",
+        epilog=EXIT_CODES,
     )
     p.add_argument("--start", help="start pose X_M,Y_M,HEADING_DEG (mine frame)")
     p.add_argument("--config", help="JSON file with a POST /v1/plans body")
     p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
     p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
+    _add_time_budget(p, "the plan")
     p.set_defaults(func=_cmd_plan)
 
     names = ", ".join(sorted(SCENARIOS))
@@ -423,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
             "plan is shared) and print mean, std and worst of every run metric. Scenarios: "
             f"{names}."
         ),
+        epilog=EXIT_CODES,
     )
     sim.add_argument("--scenario", required=True, metavar="NAME", help=f"one of: {names}")
     sim.add_argument("--seeds", type=int, default=20, metavar="N", help="runs (default 20)")
@@ -436,6 +541,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--plot", metavar="FILE", help="draw the first seed's run (.png, .svg, ... by extension)"
     )
     sim.add_argument("--json", action="store_true", help="print the runs and summary as JSON")
+    _add_time_budget(sim, "all the runs")
     sim.set_defaults(func=_cmd_simulate)
 
     tn = sub.add_parser(
@@ -448,6 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
             f"runs the scenario on seeds 0..N-1 from one shared initial plan. {tuning.SCORE_HELP}. "
             "Prints the top 5 candidates and the default's score."
         ),
+        epilog=EXIT_CODES,
     )
     tn.add_argument(
         "--scenario",
@@ -460,6 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--trials", type=int, default=30, metavar="T", help="candidates, default included (30)"
     )
     tn.add_argument("--seed", type=int, default=0, metavar="S", help="random-search seed (0)")
+    _add_time_budget(tn, "the whole search")
     tn.set_defaults(func=_cmd_tune)
 
     sv = sub.add_parser(
@@ -481,6 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
             "table.json, the figures (PNG and SVG) and report.html to --out. A variant without "
             "a plan gets a row with its error. docs/comparing-trajectories.md has the format."
         ),
+        epilog=EXIT_CODES,
     )
     cp.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
     cp.add_argument(
@@ -494,6 +603,7 @@ def build_parser() -> argparse.ArgumentParser:
         f"{DEFAULT_COMPARE_SEEDS})",
     )
     cp.add_argument("--no-sim", action="store_true", help="plan only, no closed-loop runs")
+    _add_time_budget(cp, "planning and simulating every variant (writing the report excluded)")
     cp.set_defaults(func=_cmd_compare)
     return parser
 

@@ -146,10 +146,10 @@ def plan_variant(variant: Variant) -> Plan:
     return plan_with(variant.request, variant.planner)
 
 
-def row(variant: Variant, outcome: PlanOut | PlannerError, retry_after_s: int = 1) -> CompareRowOut:
+def row(variant: Variant, outcome: PlanOut | PlannerError) -> CompareRowOut:
     """The answer's row of a variant: its plan, or the problem that explains why it has none."""
     if isinstance(outcome, PlannerError):
-        problem, _ = planner_problem(None, outcome, retry_after_s)
+        problem = planner_problem(None, outcome)
         return CompareRowOut(
             name=variant.name, planner=variant.planner, metrics=None, plan=None, error=problem
         )

@@ -11,8 +11,7 @@ The mapping::
     RequestValidationError, malformed or non-UTF-8 JSON      422 invalid-input
     InvalidParameter, InvalidGeometry (planner)              422 invalid-input (the field)
     PlanInfeasible                                           422 plan-infeasible (+ blocking)
-    SolverFailed, budget exhausted                           503 solver-failed + Retry-After
-    SolverFailed, numerics (retrying will not help)          422 solver-failed
+    SolverFailed (numerics, deterministic: retrying will not help) 422 solver-failed
     FilterDiverged                                           422 filter-diverged
     SessionNotFound                                          404 session-not-found
     SequenceConflict                                         409 sequence-conflict
@@ -205,25 +204,24 @@ def relaxation_out(r: Relaxation) -> RelaxationOut:
     )
 
 
-def planner_problem(
-    request: Request | None, exc: PlannerError, retry_after_s: int
-) -> tuple[ProblemOut, dict[str, str] | None]:
-    """The problem of a planner error, and its headers."""
+def planner_problem(request: Request | None, exc: PlannerError) -> ProblemOut:
+    """The problem of a planner error.
+
+    Planner errors are deterministic (the planner reads no clock), so none is worth a retry: a
+    deadline is the edge's ``WorkerTimeout`` (503 solver-timeout), never a planner error.
+    """
     if isinstance(exc, InvalidParameter | InvalidGeometry):
         err = FieldErrorOut(field=exc.field, message=exc.message, type=type(exc).__name__)
-        return problem(request, "invalid-input", f"{exc.field}: {exc.message}", errors=[err]), None
+        return problem(request, "invalid-input", f"{exc.field}: {exc.message}", errors=[err])
     if isinstance(exc, PlanInfeasible):
         blocking = [relaxation_out(r) for r in exc.blocking]
-        return problem(request, "plan-infeasible", exc.message, blocking=blocking), None
+        return problem(request, "plan-infeasible", exc.message, blocking=blocking)
     if isinstance(exc, SolverFailed):
-        if exc.budget_exhausted:
-            headers = {"Retry-After": str(retry_after_s)}
-            return problem(request, "solver-failed", exc.message, status=503), headers
-        return problem(request, "solver-failed", exc.message), None
+        return problem(request, "solver-failed", exc.message)
     if isinstance(exc, FilterDiverged):
-        return problem(request, "filter-diverged", str(exc)), None
+        return problem(request, "filter-diverged", str(exc))
     log.error("unexpected planner error: %r", exc)
-    return problem(request, "internal-error", "unexpected planner error", status=500), None
+    return problem(request, "internal-error", "unexpected planner error", status=500)
 
 
 def _store_problem(request: Request, exc: StoreError) -> ProblemOut:
@@ -293,8 +291,7 @@ def install(app: FastAPI, retry_after_s: int) -> None:
 
     async def on_planner(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, PlannerError)
-        body, headers = planner_problem(request, exc, retry_after_s)
-        return problem_response(body, headers)
+        return problem_response(planner_problem(request, exc))
 
     async def on_store(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, StoreError)

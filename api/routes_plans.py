@@ -83,7 +83,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
             if isinstance(result, WorkerError):
                 raise result
             if isinstance(result, PlannerError):
-                rows.append(compare.row(variant, result, settings.retry_after_s))
+                rows.append(compare.row(variant, result))
                 continue
             if isinstance(result, BaseException):
                 raise result

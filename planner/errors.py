@@ -7,6 +7,7 @@ The hierarchy::
     ├── InvalidGeometry    the scene cannot be built (e.g. corridor narrower than the machine)
     ├── PlanInfeasible     no plan satisfies the requirements; names them and a relaxation
     ├── SolverFailed       IPOPT did not converge for a reason other than infeasibility
+    │                      (deterministic: solves are bounded by iterations, not time)
     └── FilterDiverged     the state estimator produced a non-finite state
 
 ``api/`` is the one place that turns these into HTTP problem details.
@@ -66,13 +67,12 @@ class PlanInfeasible(PlannerError):
 
 
 class SolverFailed(PlannerError):
-    """IPOPT stopped without a converged, verified plan (time or iteration budget, numerics)."""
+    """IPOPT gave no converged, verified plan: numerics or the iteration cap, never time."""
 
-    def __init__(self, message: str, status: str, budget_exhausted: bool = False) -> None:
+    def __init__(self, message: str, status: str) -> None:
         super().__init__(message)
         self.message = message
         self.status = status
-        self.budget_exhausted = budget_exhausted
 
 
 class FilterDiverged(PlannerError):

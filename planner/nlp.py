@@ -40,7 +40,9 @@ SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-c
 PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step (per 0.8 m): long steps when area ties
 HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
 TOL_MARGIN = 1e-6  # [m or rad] tolerances are tightened by this so re-simulation verifies them
-SOLVE_WALL_TIME_S = 0.5  # [s] hard cap of one IPOPT solve
+MAX_ITERATIONS = 300
+"""IPOPT iteration cap of one solve: the only bound on a solve, so the same request gives the
+same answer at any load (a wall-time cap would not; deadlines belong to the caller's edge)."""
 SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "along": 0.1}
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
 
@@ -253,14 +255,11 @@ class CorrectionNLP:
             "print_time": 0,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
-            "ipopt.max_iter": 300,
+            "ipopt.max_iter": MAX_ITERATIONS,
             "ipopt.tol": 1e-6,  # optimality; feasibility is held much tighter:
             "ipopt.constr_viol_tol": 1e-8,  # plans are re-simulated and verified to 1e-7
             "ipopt.acceptable_iter": 0,  # never accept a merely "acceptable" point as a plan
             "ipopt.mu_strategy": "adaptive",
-            # A compiled nlpsol's options are fixed, so every solve has this hard wall-time cap;
-            # planning.py spends the request's budget across candidates within it.
-            "ipopt.max_wall_time": SOLVE_WALL_TIME_S,
         }
         self._solver = ca.nlpsol(
             f"correction_{variant}_{n}", "ipopt", {"x": x, "p": p, "f": f, "g": g_all}, opts

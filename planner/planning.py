@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from planner.assemble import follow_on_controls, head_clearance_m, make_plan, transition_errors
 from planner.baselines import BASELINES, arc_policy, controls
 from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverFailed
-from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, get_nlp
+from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, Variant, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
 from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
@@ -32,10 +33,9 @@ SLACK_FEASIBLE = 1e-6
 
 @dataclass(frozen=True)
 class PlannerOptions:
-    """How hard the planner tries."""
+    """How hard the planner tries: counts of solves, never wall time (docs/model.md,
+    "Deterministic by construction"); a deadline is the caller's, at the edge."""
 
-    time_budget_s: float = 2.0
-    """Wall-time budget of one plan request, all candidate solves included [s]."""
     diagnosis_bisections: int = 1
     """Bisection steps of the step-count search that explains an infeasible request (each one
     elastic solve of about 30 ms); fewer give a coarser, still valid, upper bound."""
@@ -153,42 +153,45 @@ def _fit(values: FloatArray, n: int, fill: float) -> FloatArray:
 
 
 class _Search:
-    """One request's candidate solves, within its time budget."""
+    """One request's candidate solves. Which solves run depends only on the request and the
+    options (never on the clock), so the same request always takes the same path."""
 
     def __init__(self, request: PlanRequest, options: PlannerOptions) -> None:
         self.request = request
         self.options = options
         self.frame = nlp_frame(request)
-        self.t0 = time.perf_counter()
+        self.t0 = time.perf_counter()  # for the reported solve time only
         self.candidates: list[Candidate] = []
         self.results: list[tuple[Plan, NLPResult]] = []
-        self.budget_hit = False
+        self.rejected: list[str] = []
+        """Why each main solve that gave no plan did not: its status, or what it violated."""
         sign = -1.0 if self.frame.mirror else 1.0
         self.sign = sign
         self.guess_v, guess_w = controls(request, arc_policy(request))
         self.guess_w = sign * guess_w
 
-    def time_left(self) -> float:
-        return self.options.time_budget_s - (time.perf_counter() - self.t0)
-
-    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult | None:
+    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult:
         """Solve the main NLP for n steps; keep the plan if it verifies."""
-        if self.time_left() <= 0:
-            self.budget_hit = True
-            return None
         res = get_nlp(n).solve(self.frame.params, self.frame.bounds, gv, gw)
-        if res.status == "Maximum_WallTime_Exceeded":
-            self.budget_hit = True
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
         w = self.sign * np.clip(res.omega, -b.turn_max, b.turn_max)
-        ok = res.success and not violations(self.request, v, w)
+        broken = violations(self.request, v, w) if res.success else []
+        ok = res.success and not broken
         area: float | None = None
         if ok:
             plan = make_plan(self.request, v, w, "optimal", _EMPTY_INFO)
             area = plan.metrics.derived_area_m2
             self.results.append((plan, res))
+        elif res.success:
+            self.rejected.append(
+                f"{n} steps from the {guess} guess: {res.status} but not verified ({broken[0]})"
+            )
+        else:
+            self.rejected.append(
+                f"{n} steps from the {guess} guess: {res.status} after {res.iterations} iterations"
+            )
         self.candidates.append(
             Candidate(n, guess, res.status, ok, area, res.iterations, res.solve_time_ms)
         )
@@ -229,12 +232,16 @@ def _feasible(res: NLPResult) -> bool:
 def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     """The plan with the least exact derived area that meets every limit and requirement.
 
+    Deterministic: every solve is bounded by its iteration count (``nlp.MAX_ITERATIONS``), not
+    by time, so the same request gives the same plan, or the same error, at any load.
+
     Raises
     ------
     PlanInfeasible
         No plan meets the requirements; ``blocking`` names them with the relaxation found.
     SolverFailed
-        The solver did not converge within the time budget or for numerical reasons.
+        No candidate converged to a verified plan (numerics, e.g. the iteration cap); the
+        message names each candidate's outcome.
     """
     options = options or PlannerOptions()
     req = request.requirements
@@ -259,40 +266,38 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     arc_valid = 0 < m <= n_max and not violations(
         request, search.guess_v, search.sign * search.guess_w
     )
-    res: NLPResult | None = None
     # Fewer steps win a tie (nothing cut). When the heuristic made it within the tie-breaking
     # step count, that candidate goes first; if it cuts nothing (the best possible tie bucket)
     # no N-step plan can beat it and the N-step solve is skipped.
     few = fewer_steps(n_max, options)
     if arc_valid and m <= few < n_max:
-        res = search.solve(
-            few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0)
-        )
+        search.solve(few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0))
         early = search.best()
         if early is not None and early[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
             return _finish(search, early)
     if arc_valid:
-        res = search.solve(
+        search.solve(
             n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
         )
-    if not search.results and not search.budget_hit:
+    if not search.results:
         elastic = search.elastic(n_max)
         if not elastic.success:
             if elastic.status == "Infeasible_Problem_Detected":
                 raise limits_conflict(request)
             raise SolverFailed(
-                f"the feasibility check did not converge ({elastic.status})", elastic.status
+                f"the feasibility check ({n_max}-step elastic NLP) did not converge: "
+                f"{elastic.status} after {elastic.iterations} iterations",
+                elastic.status,
             )
         if not _feasible(elastic):
             raise explain_infeasible(search, elastic)
-        res = search.solve(n_max, "elastic", elastic.v, elastic.omega)
+        search.solve(n_max, "elastic", elastic.v, elastic.omega)
     best = search.best()
-    if best is None:
-        status = res.status if res is not None else "not_started"
+    if best is None:  # feasible (the elastic NLP needs no slack), yet nothing verified: numerics
         raise SolverFailed(
-            f"no verified plan within the {options.time_budget_s:.2f} s budget (IPOPT: {status})",
-            status,
-            budget_exhausted=search.budget_hit,
+            "a plan exists (the feasibility check needs no relaxation) but no solve gave a "
+            "verified one: " + "; ".join(search.rejected),
+            search.candidates[-1].status,
         )
     return _finish(search, best)
 
@@ -462,32 +467,91 @@ def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) ->
 
 
 def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
-    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack.
+    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack."""
+    return step_count_search(
+        search.request.limits.max_steps,
+        search.options.diagnosis_bisections,
+        lambda n: _feasible(search.elastic(n)),
+    )
 
-    A probe at 2N (doubling up to the cap), then at most ``diagnosis_bisections`` bisection
-    steps: the answer is deterministic for a request. Returns ``(n, exact)``; when the
-    bisection stopped early ``exact`` is False and ``n`` is the smallest count proven
-    feasible (an upper bound).
+
+def step_count_search(
+    n_max: int, bisections: int, feasible: Callable[[int], bool]
+) -> tuple[int | None, bool]:
+    """The step-count search of the infeasibility diagnosis, over a feasibility test.
+
+    ``n_max`` is known infeasible. Probes at 2N, 4N, ... (capped at MAX_STEPS_CAP) until one is
+    feasible, then at most ``bisections`` bisection steps between it and the last infeasible
+    probe. Which counts it probes depends only on the answers of ``feasible``, so the answer is
+    deterministic for a request. Returns ``(n, exact)``; when the bisection stopped early
+    ``exact`` is False and ``n`` is the smallest count proven feasible (an upper bound);
+    ``(None, True)`` when even the cap is infeasible or ``n_max`` is the cap.
+
+    >>> step_count_search(15, 1, lambda n: n >= 33)  # 30 no, 40 yes, 35 yes: at most 35
+    (35, False)
+    >>> step_count_search(15, 6, lambda n: n >= 33)
+    (33, True)
+    >>> step_count_search(15, 1, lambda n: False)
+    (None, True)
     """
-    lo = search.request.limits.max_steps  # infeasible
-    hi = MAX_STEPS_CAP
-    if lo >= hi:
+    lo = n_max
+    for hi in doubling_probes(n_max):
+        if feasible(hi):
+            break
+        lo = hi
+    else:
         return None, True
-    probe = min(hi, 2 * lo)
-    while not _feasible(search.elastic(probe)):
-        if probe == hi:
-            return None, True
-        lo, probe = probe, min(hi, 2 * probe)
-    hi = probe
-    for _ in range(search.options.diagnosis_bisections):
+    for _ in range(bisections):
         if hi - lo <= 1:
             break
         mid = (lo + hi) // 2
-        if _feasible(search.elastic(mid)):
+        if feasible(mid):
             hi = mid
         else:
             lo = mid
     return hi, hi - lo <= 1
+
+
+def doubling_probes(n_max: int) -> tuple[int, ...]:
+    """The step counts the diagnosis probes first: 2N, 4N, ... up to MAX_STEPS_CAP.
+
+    >>> doubling_probes(15)
+    (30, 40)
+    >>> doubling_probes(40)
+    ()
+    """
+    probes: list[int] = []
+    n = n_max
+    while n < MAX_STEPS_CAP:
+        n = min(MAX_STEPS_CAP, 2 * n)
+        probes.append(n)
+    return tuple(probes)
+
+
+def diagnosis_step_counts(n_max: int, bisections: int) -> tuple[int, ...]:
+    """Every step count ``step_count_search`` can probe for ``n_max``, whatever the answers.
+
+    The doubling probes, and between each probe and the one before it (``n_max`` first) every
+    midpoint a bisection of depth ``bisections`` can reach. Sorted.
+
+    >>> diagnosis_step_counts(15, 1)
+    (22, 30, 35, 40)
+    """
+    counts: set[int] = set()
+    lo = n_max
+    for hi in doubling_probes(n_max):
+        counts.add(hi)
+        counts |= _midpoints(lo, hi, bisections)
+        lo = hi
+    return tuple(sorted(counts))
+
+
+def _midpoints(lo: int, hi: int, depth: int) -> set[int]:
+    """The midpoints a bisection of ``(lo, hi)`` reaches within ``depth`` steps, either way."""
+    if depth <= 0 or hi - lo <= 1:
+        return set()
+    mid = (lo + hi) // 2
+    return {mid} | _midpoints(lo, mid, depth - 1) | _midpoints(mid, hi, depth - 1)
 
 
 def fewer_steps(n_max: int, options: PlannerOptions) -> int:
@@ -495,14 +559,35 @@ def fewer_steps(n_max: int, options: PlannerOptions) -> int:
     return max(1, math.ceil(options.fewer_steps_fraction * n_max))
 
 
-def warm_up(max_steps: int = 15) -> float:
-    """Build the solvers a request with this step limit uses; returns the build time [s]."""
+def solvers_for(
+    max_steps: int, options: PlannerOptions | None = None
+) -> tuple[tuple[int, Variant], ...]:
+    """Every solver ``(steps, variant)`` a plan request with this step limit can use.
+
+    The main NLP at N and at the tie-breaking count, the elastic NLP at N (the feasibility
+    check and the single-requirement relaxations), and the elastic NLP at every count the
+    step-count diagnosis can probe. Sorted, as ``nlp.cached_solvers`` lists them.
+
+    >>> solvers_for(15)  # doctest: +NORMALIZE_WHITESPACE
+    ((10, 'main'), (15, 'elastic'), (15, 'main'), (22, 'elastic'), (30, 'elastic'),
+     (35, 'elastic'), (40, 'elastic'))
+    """
+    options = options or PlannerOptions()
+    keys: set[tuple[int, Variant]] = {
+        (max_steps, "main"),
+        (max_steps, "elastic"),
+        (fewer_steps(max_steps, options), "main"),
+    }
+    keys |= {(n, "elastic") for n in diagnosis_step_counts(max_steps, options.diagnosis_bisections)}
+    return tuple(sorted(keys))
+
+
+def warm_up(max_steps: int = 15, options: PlannerOptions | None = None) -> float:
+    """Build every solver a request with this step limit can use (``solvers_for``), so that no
+    request, its infeasibility diagnosis included, waits for a build; returns the time [s]."""
     t0 = time.perf_counter()
-    get_nlp(max_steps)
-    get_nlp(max_steps, "elastic")
-    get_nlp(fewer_steps(max_steps, PlannerOptions()))
-    if max_steps < MAX_STEPS_CAP:  # the first probe of the infeasibility diagnosis
-        get_nlp(min(MAX_STEPS_CAP, 2 * max_steps), "elastic")
+    for steps, variant in solvers_for(max_steps, options):
+        get_nlp(steps, variant)
     return time.perf_counter() - t0
 
 

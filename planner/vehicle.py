@@ -13,12 +13,25 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner._checks import in_range, positive
+from planner._checks import in_range
 from planner.errors import InvalidParameter
 
 FloatArray = NDArray[np.float64]
 
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+
+VEHICLE_RANGES: dict[str, tuple[float, float]] = {
+    "length_m": (1.0, 100.0),  # [m]
+    "width_m": (0.5, 20.0),  # [m]
+    "reference_from_front_m": (0.0, 100.0),  # [m], and at most length_m
+    "track_gauge_m": (0.1, 20.0),  # [m], and at most width_m
+    "wheel_radius_m": (0.01, 5.0),  # [m]
+    "max_wheel_speed_rpm": (1e-4, 1e3),  # [rpm]
+}
+"""Physical range ``(lo, hi)`` of every ``Vehicle`` field, bounds included: any tracked machine
+from a compact loader to the largest roadheaders fits with a wide margin. Outside them the model
+loses meaning (a subnormal track gauge turns ``omega = .../B`` into overflow), so a request is
+refused naming the field; the wire schema states the same ranges."""
 
 
 @dataclass(frozen=True)
@@ -40,12 +53,14 @@ class Vehicle:
     about 0.12 rpm at the default 300 s step."""
 
     def __post_init__(self) -> None:
-        positive("vehicle.length_m", self.length_m)
-        positive("vehicle.width_m", self.width_m)
-        in_range("vehicle.reference_from_front_m", self.reference_from_front_m, 0.0, self.length_m)
-        positive("vehicle.track_gauge_m", self.track_gauge_m)
-        positive("vehicle.wheel_radius_m", self.wheel_radius_m)
-        positive("vehicle.max_wheel_speed_rpm", self.max_wheel_speed_rpm)
+        for name, (lo, hi) in VEHICLE_RANGES.items():
+            in_range(f"vehicle.{name}", getattr(self, name), lo, hi)
+        if self.reference_from_front_m > self.length_m:
+            raise InvalidParameter(
+                "vehicle.reference_from_front_m",
+                f"must be in [0.0, {self.length_m}] (at most the length), "
+                f"got {self.reference_from_front_m!r}",
+            )
         if self.track_gauge_m > self.width_m:
             raise InvalidParameter(
                 "vehicle.track_gauge_m",

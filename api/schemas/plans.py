@@ -29,7 +29,7 @@ from api.schemas.problems import ProblemOut
 from planner import problem as pp
 from planner.plan import Candidate, Plan, PlanStep
 from planner.roadway import Roadway
-from planner.vehicle import Slip, Vehicle
+from planner.vehicle import VEHICLE_RANGES, Slip, Vehicle
 
 _DEFAULT_VEHICLE = Vehicle()
 _DEFAULT_ROADWAY = Roadway()
@@ -44,15 +44,25 @@ class RoadwayModel(Wire):
     width_m: Length = _DEFAULT_ROADWAY.width_m
 
 
+def _vehicle_range(name: str) -> Any:
+    """A vehicle field's wire bounds: the planner's physical range (``VEHICLE_RANGES``)."""
+    lo, hi = VEHICLE_RANGES[name]
+    return Field(allow_inf_nan=False, ge=lo, le=hi)
+
+
 class VehicleModel(Wire):
-    length_m: Length = _DEFAULT_VEHICLE.length_m
-    width_m: Length = _DEFAULT_VEHICLE.width_m
-    reference_from_front_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] = (
+    length_m: Annotated[float, _vehicle_range("length_m")] = _DEFAULT_VEHICLE.length_m
+    width_m: Annotated[float, _vehicle_range("width_m")] = _DEFAULT_VEHICLE.width_m
+    reference_from_front_m: Annotated[float, _vehicle_range("reference_from_front_m")] = (
         _DEFAULT_VEHICLE.reference_from_front_m
     )
-    track_gauge_m: Length = _DEFAULT_VEHICLE.track_gauge_m
-    wheel_radius_m: Length = _DEFAULT_VEHICLE.wheel_radius_m
-    max_wheel_speed_rpm: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=1e4)] = (
+    track_gauge_m: Annotated[float, _vehicle_range("track_gauge_m")] = (
+        _DEFAULT_VEHICLE.track_gauge_m
+    )
+    wheel_radius_m: Annotated[float, _vehicle_range("wheel_radius_m")] = (
+        _DEFAULT_VEHICLE.wheel_radius_m
+    )
+    max_wheel_speed_rpm: Annotated[float, _vehicle_range("max_wheel_speed_rpm")] = (
         _DEFAULT_VEHICLE.max_wheel_speed_rpm
     )
 

@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 from planner.baselines import BASELINES
 from planner.errors import PlanInfeasible, Relaxation
 from planner.plan import Plan
-from planner.planning import PlannerOptions, plan
+from planner.planning import plan
 from planner.problem import MAX_STEPS_CAP, Limits, PlanRequest, Requirements
 from planner.roadway import Roadway
 from tests.common import (
@@ -33,10 +33,6 @@ from tests.common import (
     request_with_slip,
     request_with_vehicle,
 )
-
-# Unit tests check correctness, not speed (timings belong in bench/): a generous budget keeps
-# the candidate search, and so the result, the same on a loaded 2-core CI machine.
-OPTIONS = PlannerOptions(time_budget_s=60.0)
 
 BOUND_TOL = 1e-7
 """[m/step, rad/step] IPOPT relaxes simple bounds by ``bound_relax_factor`` = 1e-8 and
@@ -289,7 +285,7 @@ def test_oracle_rejects_a_broken_plan(kind: str) -> None:
 
 
 def test_worked_example_plans_within_the_step_limit_with_unavoidable_overcut() -> None:
-    p = plan(request())  # the default options: what a user gets
+    p = plan(request())
     resim = check_plan(p)
     assert p.planner == "optimal"
     assert 1 <= p.metrics.transition_steps <= 15
@@ -315,7 +311,7 @@ def test_optimal_cuts_no_more_than_any_baseline(start: tuple[float, float, float
     for name, baseline in BASELINES.items():
         base = baseline(req)
         steps = min(max(req.limits.max_steps, base.metrics.transition_steps), MAX_STEPS_CAP)
-        best = plan(replace(req, limits=replace(req.limits, max_steps=steps)), OPTIONS)
+        best = plan(replace(req, limits=replace(req.limits, max_steps=steps)))
         check_plan(best)
         area = base.metrics.derived_area_m2
         assert best.metrics.derived_area_m2 <= area + 1e-6, (name, best.metrics, area)
@@ -357,7 +353,7 @@ def test_every_plan_meets_every_limit_when_re_simulated(
     roadway: Roadway, s: float, d: float, h: float, slip_left: float, slip_right: float
 ) -> None:
     req = request_with_slip(request_in_road_frame(s, d, h, roadway), slip_left, slip_right)
-    check_plan(plan(req, OPTIONS))
+    check_plan(plan(req))
 
 
 @settings(max_examples=15, deadline=None, derandomize=True)
@@ -369,8 +365,8 @@ def test_plan_is_unchanged_by_a_rigid_motion_of_the_scene(
     the start pose): the controls agree to far below IPOPT's 1e-8 tolerance, 1e-6 leaves room
     for a few digits of conditioning; the area to 1e-5 m^2 (shapely round-off at coordinates
     up to 500 m is ~1e-10 m^2, the rest is the controls' 1e-6 times dA/dv of a few m)."""
-    here = plan(request_in_road_frame(s, d, h), OPTIONS)
-    there = plan(request_in_road_frame(s, d, h, roadway), OPTIONS)
+    here = plan(request_in_road_frame(s, d, h))
+    there = plan(request_in_road_frame(s, d, h, roadway))
     assert here.metrics.transition_steps == there.metrics.transition_steps
     np.testing.assert_allclose(there.v, here.v, rtol=0.0, atol=1e-6)
     np.testing.assert_allclose(there.omega, here.omega, rtol=0.0, atol=1e-6)
@@ -416,7 +412,7 @@ INFEASIBLE = {
 def blocking_of(case: str) -> tuple[Relaxation, ...]:
     """What ``plan`` names as blocking the infeasible request ``INFEASIBLE[case]``."""
     with pytest.raises(PlanInfeasible) as info:
-        plan(INFEASIBLE[case], OPTIONS)
+        plan(INFEASIBLE[case])
     assert info.value.blocking, "a PlanInfeasible must name what blocks the plan"
     return info.value.blocking
 
@@ -464,7 +460,7 @@ def test_each_named_relaxation_makes_the_request_feasible(case: str) -> None:
         for b in group:
             relaxed_req = relaxed(relaxed_req, b)
         try:
-            check_plan(plan(relaxed_req, OPTIONS))
+            check_plan(plan(relaxed_req))
         except PlanInfeasible as exc:
             names = ", ".join(f"{b.requirement} = {b.feasible_from} {b.unit}" for b in group)
             failures.append(f"{names}: {exc}")
@@ -479,17 +475,17 @@ def test_constant_controls_are_held_when_a_single_arc_lands_on_the_line() -> Non
         float(xs), float(ys), math.degrees(float(ths)),
         requirements=Requirements(constant_controls=True),
     )  # fmt: skip
-    p = plan(req, OPTIONS)
+    p = plan(req)
     check_plan(p)
     assert np.ptp(p.v[: p.metrics.transition_steps]) <= 1e-6
 
 
 def test_final_along_bounds_are_met_when_feasible() -> None:
-    free = plan(request(y_m=3.0), OPTIONS)
+    free = plan(request(y_m=3.0))
     s_free = check_plan(free).road_end[0]
     lo, hi = s_free - 1.0, s_free + 0.5  # a window that excludes the unbounded optimum's end
     req = request(y_m=3.0, requirements=Requirements(final_along_min_m=lo, final_along_max_m=hi))
-    bounded = check_plan(plan(req, OPTIONS))
+    bounded = check_plan(plan(req))
     assert lo - TERMINAL_TOL <= bounded.road_end[0] <= hi + TERMINAL_TOL
 
 
@@ -501,7 +497,7 @@ def test_asymmetric_slip_with_a_binding_wheel_limit_on_a_mirrored_start() -> Non
         request(3.3, 0.0, 86.0, follow_on_steps=0), max_wheel_speed_rpm=0.125
     )
     for slip in ((0.1, 0.35), (0.35, 0.1)):
-        p = plan(request_with_slip(base, *slip), OPTIONS)
+        p = plan(request_with_slip(base, *slip))
         check_plan(p)
         left, right = wheel_rpm(p.request, p.v, p.omega)
         assert max(np.abs(left).max(), np.abs(right).max()) >= 0.125 * (1 - 1e-4)  # it binds
@@ -511,7 +507,7 @@ def test_follow_on_steps_respect_a_binding_wheel_limit() -> None:
     # The same binding limit (0.131 rpm needed for a full straight step, 0.125 rpm allowed):
     # the follow-on steps along the line must be shortened too.
     base = request_with_vehicle(request(3.3, 0.0, 86.0), max_wheel_speed_rpm=0.125)
-    check_plan(plan(request_with_slip(base, 0.1, 0.35), OPTIONS))
+    check_plan(plan(request_with_slip(base, 0.1, 0.35)))
 
 
 # --- follow-on and the trivial case -------------------------------------------------------------
@@ -519,7 +515,7 @@ def test_follow_on_steps_respect_a_binding_wheel_limit() -> None:
 
 @pytest.mark.parametrize(("start", "k"), [((0.8, 0.0, 95.0), 7), ((3.3, 2.0, 86.0), 3)])
 def test_follow_on_steps_run_along_the_line(start: tuple[float, float, float], k: int) -> None:
-    p = plan(request(*start, follow_on_steps=k), OPTIONS)
+    p = plan(request(*start, follow_on_steps=k))
     resim = check_plan(p)
     follow = p.steps[resim.n_transition :]
     assert len(follow) == k and all(s.section == "follow_on" for s in follow)
@@ -540,7 +536,7 @@ def test_follow_on_steps_run_along_the_line(start: tuple[float, float, float], k
 
 
 def test_no_follow_on_steps_when_none_are_asked_for() -> None:
-    p = plan(request(follow_on_steps=0), OPTIONS)
+    p = plan(request(follow_on_steps=0))
     check_plan(p)
     assert all(s.section == "transition" for s in p.steps)
 
@@ -548,7 +544,7 @@ def test_no_follow_on_steps_when_none_are_asked_for() -> None:
 @PROPERTY
 @given(roadway=roadways, s=along_m, k=st.integers(0, 8))
 def test_already_on_the_line_needs_no_transition(roadway: Roadway, s: float, k: int) -> None:
-    p = plan(request_in_road_frame(s, 0.0, 0.0, roadway, follow_on_steps=k), OPTIONS)
+    p = plan(request_in_road_frame(s, 0.0, 0.0, roadway, follow_on_steps=k))
     check_plan(p)
     assert p.metrics.transition_steps == 0
     assert len(p.steps) == k
@@ -556,10 +552,10 @@ def test_already_on_the_line_needs_no_transition(roadway: Roadway, s: float, k: 
 
 
 def test_exactly_on_the_default_line() -> None:
-    p = plan(request(2.0, 0.0, 90.0), OPTIONS)
+    p = plan(request(2.0, 0.0, 90.0))
     assert check_plan(p).n_transition == 0
 
 
 def test_limits_tighter_than_the_defaults_still_hold() -> None:
     lim = Limits(max_step_m=0.6, max_turn_rad_per_step=math.radians(2.0), max_steps=20)
-    check_plan(plan(request(0.8, 0.0, 93.0, limits=lim), OPTIONS))
+    check_plan(plan(request(0.8, 0.0, 93.0, limits=lim)))
