@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from api.cli import EXIT_INFEASIBLE, EXIT_INVALID, main
+from api.cli import EXIT_INFEASIBLE, EXIT_INVALID, EXIT_OUT_OF_TIME, main
 from api.schemas import PlanOut
 from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
 
@@ -99,3 +100,90 @@ def test_infeasible_plan_exits_3_and_names_the_requirement(
     cfg.write_text(json.dumps({"requirements": {"constant_controls": True}}))
     assert main(["plan", "--start", "0.8,0,95", "--config", str(cfg)]) == EXIT_INFEASIBLE
     assert "per-step controls" in capsys.readouterr().err
+
+
+# --- --time-budget-s ----------------------------------------------------------------------------
+
+
+def _answer(text: str) -> Any:
+    """A plan's JSON without its timings (measurements of the run, not part of the answer)."""
+
+    def strip(node: Any) -> Any:
+        if isinstance(node, dict):
+            return {k: strip(v) for k, v in node.items() if k != "solve_time_ms"}
+        if isinstance(node, list):
+            return [strip(v) for v in node]
+        return node
+
+    return strip(json.loads(text))
+
+
+def test_a_budget_that_is_met_gives_the_same_plan_as_none(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["plan", "--start", "0.8,0,95", "--json"]) == 0
+    unbounded = capsys.readouterr().out
+    assert main(["plan", "--start", "0.8,0,95", "--json", "--time-budget-s", "120"]) == 0
+    assert _answer(capsys.readouterr().out) == _answer(unbounded)
+
+
+INFEASIBLE_CONFIG = {"requirements": {"constant_controls": True}}
+PAPER = Path(__file__).resolve().parents[2] / "examples" / "paper-trajectories.toml"
+
+
+@pytest.mark.parametrize("config", [{}, INFEASIBLE_CONFIG], ids=["feasible", "infeasible"])
+def test_a_budget_that_runs_out_exits_5_and_says_how_to_give_more_time(
+    config: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A microsecond is shorter than any plan (the solvers are built before the clock starts):
+    the outcome is out of time, never a plan and never infeasible (3) or solver failure (4)."""
+    cfg = tmp_path / "req.json"
+    cfg.write_text(json.dumps(config))
+    argv = ["plan", "--start", "0.8,0,95", "--config", str(cfg), "--time-budget-s", "1e-6"]
+    assert main(argv) == EXIT_OUT_OF_TIME == 5
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    [line] = captured.err.splitlines()
+    assert line.startswith("roadheader: out of time: the plan did not finish within the 1e-06 s")
+    assert "larger --time-budget-s" in line and "leave --time-budget-s out" in line
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--scenario", "traj1-noisy-svdukf", "--seeds", "50", "--json"],
+        ["tune", "--seeds", "5", "--trials", "10"],
+        ["compare", str(PAPER), "--no-sim"],
+    ],
+    ids=lambda argv: argv[0],
+)
+def test_every_long_command_takes_a_budget_and_exits_5_when_it_runs_out(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    extra = ["--out", str(tmp_path / "out")] if argv[0] == "compare" else []
+    assert main([*argv, *extra, "--time-budget-s", "0.01"]) == EXIT_OUT_OF_TIME
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "out of time" in captured.err and "--time-budget-s" in captured.err
+    assert not (tmp_path / "out" / "report.html").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf"])
+def test_a_budget_must_be_a_positive_number_of_seconds(
+    value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["plan", "--start", "0.8,0,95", f"--time-budget-s={value}"]) == EXIT_INVALID
+    assert "--time-budget-s" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["plan", "simulate", "tune", "compare"])
+def test_the_help_lists_the_budget_and_every_exit_code(
+    command: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+    assert "--time-budget-s SECONDS" in text
+    for code in ("0 success", "2 invalid input", "3 infeasible", "4 solver", "5 out of time"):
+        assert code in text

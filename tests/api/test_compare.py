@@ -186,9 +186,9 @@ def test_the_table_equals_the_planners_metrics_for_every_variant(paper_out: Path
             with pytest.raises(PlanInfeasible) as info:
                 plan_with(request, planner)
             assert r["error"]["type"] == PROBLEM_BASE + "plan-infeasible"
-            # the step-count part of the diagnosis has a time budget: compare what does not
+            # the diagnosis is deterministic (no clock in the planner): the very same message
             assert info.value.message.startswith("no plan meets the requirements")
-            assert r["error"]["detail"].startswith("no plan meets the requirements")
+            assert r["error"]["detail"] == info.value.message
             assert "requirements.constant_controls" in {
                 b["requirement"] for b in r["error"]["blocking"]
             }
@@ -287,9 +287,10 @@ async def test_the_service_and_the_command_give_the_same_rows(
     assert len(served) == len(command)
     for s, c in zip(served, command, strict=True):
         for key in PLAN_COLUMNS:
-            if key == "error" and c[key] is not None:  # its diagnosis is time-budgeted
+            if key == "error" and c[key] is not None:  # the same deterministic diagnosis
                 assert s[key] is not None
-                assert {k: s[key][k] for k in PROBLEM_KEYS} == {k: c[key][k] for k in PROBLEM_KEYS}
+                keys = (*PROBLEM_KEYS, "detail", "blocking")
+                assert {k: s[key][k] for k in keys} == {k: c[key][k] for k in keys}
             elif isinstance(c[key], float):
                 assert s[key] == pytest.approx(c[key], rel=1e-9), (c["name"], key)
             else:

@@ -164,6 +164,26 @@ async def test_invalid_input_is_422_naming_the_field(
     assert path in [e["field"] for e in problem["errors"]], problem
 
 
+@pytest.mark.parametrize("planner", PLANNER_NAMES)
+@pytest.mark.parametrize(
+    ("path", "value"),
+    [
+        ("vehicle.track_gauge_m", 2.2e-313),  # subnormal: it gave a 500 with planner=arc
+        ("vehicle.wheel_radius_m", 2.2e-313),
+        ("vehicle.max_wheel_speed_rpm", 5e-324),  # the smallest double above 0
+        ("vehicle.length_m", 1e5),
+    ],
+)
+async def test_a_vehicle_outside_its_physical_range_is_422_naming_the_field(
+    client: AsyncRoadheaderClient, planner: str, path: str, value: float
+) -> None:
+    response = await raw(client).post(f"/v1/plans?planner={planner}", json=_with(path, value))
+    assert response.status_code == 422, response.text
+    problem = response.json()
+    assert problem["type"] == PROBLEM_BASE + "invalid-input"
+    assert [e["field"] for e in problem["errors"]] == [path], problem
+
+
 @pytest.mark.parametrize(
     ("content", "field"),
     [

@@ -385,12 +385,12 @@ def test_viewer_shows_an_infeasible_plan_with_its_relaxations(
     assert "hidden" not in box.attrs
     assert box.attrs["data-type"] == "plan-infeasible"
     assert box.find_all("h2")[0].text() == f"{problem['title']} · HTTP 422"
-    # the diagnosis has a time budget, so the list may differ between two solves; the relaxation
-    # of the bound the request set is always among them
+    # the diagnosis is deterministic: the page lists exactly what this second request was told
     rows = {
         tr.find_all("td")[0].text(): [td.text() for td in tr.find_all("td")]
         for tr in dom.by_id("problem-blocking").find_all("tbody")[0].find_all("tr")
     }
+    assert set(rows) == {b["requirement"] for b in problem["blocking"]}
     expected = next(
         b for b in problem["blocking"] if b["requirement"] == "requirements.final_along_max_m"
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from planner.errors import InvalidParameter
 from planner.vehicle import (
     CORNERS,
     RAD_S_TO_RPM,
+    VEHICLE_RANGES,
     Slip,
     Vehicle,
     arc_step,
@@ -142,6 +144,62 @@ def test_default_drive_admits_the_default_step_limits() -> None:
 def test_vehicle_rejects_a_gauge_wider_than_the_body() -> None:
     with pytest.raises(InvalidParameter, match="track_gauge_m"):
         Vehicle(width_m=2.0, track_gauge_m=2.2)
+
+
+SUBNORMAL = 2.2e-313
+"""Positive, finite, and below the smallest normal double (2.2e-308): its reciprocal overflows."""
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("track_gauge_m", SUBNORMAL),  # the value that gave a 500 (issue 8)
+        ("track_gauge_m", 0.01),  # 1 cm between the tracks: no machine
+        ("wheel_radius_m", SUBNORMAL),
+        ("wheel_radius_m", 1e-3),
+        ("length_m", SUBNORMAL),
+        ("length_m", 1e4),  # a 10 km machine
+        ("width_m", SUBNORMAL),
+        ("width_m", 100.0),
+        ("max_wheel_speed_rpm", SUBNORMAL),
+        ("max_wheel_speed_rpm", 1e6),
+        ("reference_from_front_m", -SUBNORMAL),
+        ("reference_from_front_m", 11.0),  # behind the 10 m body's rear
+    ],
+)
+def test_vehicle_outside_its_physical_range_is_refused_naming_the_field(
+    name: str, value: float
+) -> None:
+    assert 0.0 < SUBNORMAL < sys.float_info.min
+    with pytest.raises(InvalidParameter) as info:
+        Vehicle(**{name: value})
+    assert info.value.field == f"vehicle.{name}"
+    assert repr(value) in info.value.message
+
+
+def test_vehicle_ranges_hold_the_defaults_and_admit_their_bounds() -> None:
+    default = Vehicle()
+    for name, (lo, hi) in VEHICLE_RANGES.items():
+        assert lo <= getattr(default, name) <= hi, name
+    # a small machine at every lower bound and a large one at every upper bound are valid
+    # (P at the front of the small one; the gauge at most the width, as on every machine)
+    Vehicle(
+        length_m=1.0,
+        width_m=0.5,
+        reference_from_front_m=0.0,
+        track_gauge_m=0.1,
+        wheel_radius_m=0.01,
+        max_wheel_speed_rpm=1e-4,
+    )
+    Vehicle(
+        length_m=100.0,
+        width_m=20.0,
+        reference_from_front_m=100.0,
+        track_gauge_m=20.0,
+        wheel_radius_m=5.0,
+        max_wheel_speed_rpm=1e3,
+    )
+    assert set(VEHICLE_RANGES) == set(Vehicle.__dataclass_fields__)  # every field has one
 
 
 # --- the exact arc ------------------------------------------------------------------------------
