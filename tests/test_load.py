@@ -1,0 +1,155 @@
+"""The same request gives the same answer on a loaded machine (issue 8).
+
+The quiet answers are computed first; then CPU hogs start, two per core, and every request is
+asked again while they run: the standard plans (equal to the bit, with the same candidate
+solves), infeasibility diagnoses (the same message and relaxations), a closed-loop run (which
+replans), and ``roadheader plan --json`` in a fresh process (the same JSON, less the timings,
+which measure the run and are not part of the answer). Nothing may differ: the planner reads no
+clock, so load can only make it slower.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from planner.errors import PlanInfeasible, Relaxation
+from planner.plan import Plan
+from planner.planning import plan
+from planner.problem import PlanRequest, Requirements
+from planner.simulation import scenario, simulate
+from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+HOGS_PER_CORE = 2
+CLI = [sys.executable, "-m", "api.cli", "plan", "--start", "0.8,0.0,95", "--json"]
+PLANS = {str(start): request(*start) for start in OFF_LINE_STARTS + ON_LINE_STARTS}
+INFEASIBLE = {
+    "head_may_not_cross": request(requirements=Requirements(head_may_cross_centre_line=False)),
+    "constant_controls": request(requirements=Requirements(constant_controls=True)),
+}
+SIMULATION = ("traj1-noisy-svdukf", 12, 3)
+"""Scenario, steps and seed of the closed-loop run."""
+
+# the hog ends by itself when this process is gone (its parent changes), should the fixture not
+_HOG = "import os\nppid = os.getppid()\nwhile os.getppid() == ppid:\n    sum(range(100_000))\n"
+
+
+@dataclass(frozen=True)
+class PlanAnswer:
+    """Everything a plan answers, but its timings."""
+
+    v: bytes
+    omega: bytes
+    candidates: tuple[Any, ...]
+    metrics: Any
+
+    @staticmethod
+    def of(p: Plan) -> PlanAnswer:
+        return PlanAnswer(
+            p.v.tobytes(),  # to the bit
+            p.omega.tobytes(),
+            tuple(replace(c, solve_time_ms=0.0) for c in p.solver.candidates),
+            p.metrics,
+        )
+
+
+def diagnosis(req: PlanRequest) -> tuple[str, tuple[Relaxation, ...]]:
+    with pytest.raises(PlanInfeasible) as info:
+        plan(req)
+    return info.value.message, info.value.blocking
+
+
+def closed_loop() -> tuple[Any, ...]:
+    """The run's metrics and every true pose, to the bit."""
+    name, steps, seed = SIMULATION
+    run = simulate(scenario(name, seed=seed, steps=steps))
+    return (run.metrics, *(s.true_pose.tobytes() for s in run.steps))
+
+
+def _untimed(node: Any) -> Any:
+    if isinstance(node, dict):
+        return {k: _untimed(v) for k, v in node.items() if k != "solve_time_ms"}
+    if isinstance(node, list):
+        return [_untimed(v) for v in node]
+    return node
+
+
+def cli_answer() -> Any:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(CLI, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return _untimed(json.loads(done.stdout))
+
+
+@dataclass(frozen=True)
+class Answers:
+    plans: dict[str, PlanAnswer]
+    diagnoses: dict[str, tuple[str, tuple[Relaxation, ...]]]
+    simulation: Any
+    cli: Any
+
+
+@pytest.fixture(scope="module")
+def quiet() -> Answers:
+    """The answers before any hog runs."""
+    return Answers(
+        plans={k: PlanAnswer.of(plan(r)) for k, r in PLANS.items()},
+        diagnoses={k: diagnosis(r) for k, r in INFEASIBLE.items()},
+        simulation=closed_loop(),
+        cli=cli_answer(),
+    )
+
+
+@pytest.fixture(scope="module")
+def hogs(quiet: Answers) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """Two busy processes per core, from after the quiet answers to the end of the module."""
+    count = HOGS_PER_CORE * (os.cpu_count() or 1)
+    procs = [subprocess.Popen([sys.executable, "-c", _HOG]) for _ in range(count)]
+    yield procs
+    for p in procs:
+        p.kill()
+    for p in procs:
+        p.wait()
+
+
+@pytest.fixture
+def loaded(hogs: list[subprocess.Popen[bytes]]) -> Iterator[None]:
+    """Fails the test if a hog was not running all through it."""
+    assert all(p.poll() is None for p in hogs)
+    yield
+    assert all(p.poll() is None for p in hogs), "a hog ended: the test did not run under load"
+
+
+@pytest.mark.parametrize("key", sorted(PLANS))
+def test_a_plan_under_load_equals_the_quiet_one_to_the_bit(
+    key: str, quiet: Answers, loaded: None
+) -> None:
+    assert PlanAnswer.of(plan(PLANS[key])) == quiet.plans[key]
+
+
+@pytest.mark.parametrize("key", sorted(INFEASIBLE))
+def test_a_diagnosis_under_load_equals_the_quiet_one(
+    key: str, quiet: Answers, loaded: None
+) -> None:
+    message, blocking = diagnosis(INFEASIBLE[key])
+    assert message == quiet.diagnoses[key][0]
+    assert blocking == quiet.diagnoses[key][1]
+
+
+def test_a_closed_loop_run_under_load_equals_the_quiet_one(quiet: Answers, loaded: None) -> None:
+    assert closed_loop() == quiet.simulation
+
+
+def test_the_command_under_load_prints_the_quiet_plan(quiet: Answers, loaded: None) -> None:
+    assert cli_answer() == quiet.cli
