@@ -9,8 +9,9 @@ from typing import Any, get_args
 import pytest
 
 from api.client import AsyncRoadheaderClient, ProblemError
-from api.problems import PROBLEM_BASE
+from api.problems import PROBLEM_BASE, planner_problem
 from api.schemas import PlannerName
+from planner.errors import SolverFailed
 from planner.planning import PLANNER_NAMES
 from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
 from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
@@ -162,6 +163,17 @@ async def test_invalid_input_is_422_naming_the_field(
     assert problem["status"] == 422
     assert problem["instance"] == "/v1/plans"
     assert path in [e["field"] for e in problem["errors"]], problem
+
+
+async def test_a_solver_failure_is_a_final_422_never_a_503() -> None:
+    """The planner reads no clock, so its failure is deterministic: no Retry-After. A deadline
+    is the pool's 503 solver-timeout (tests/api/test_service_edge.py)."""
+    exc = SolverFailed(
+        "no verified plan: Maximum_Iterations_Exceeded", "Maximum_Iterations_Exceeded"
+    )
+    problem = planner_problem(None, exc)
+    assert (problem.status, problem.type) == (422, PROBLEM_BASE + "solver-failed")
+    assert problem.detail == exc.message
 
 
 @pytest.mark.parametrize("planner", PLANNER_NAMES)
