@@ -69,10 +69,14 @@ class PlanInfeasible(PlannerError):
 class SolverFailed(PlannerError):
     """IPOPT gave no converged, verified plan: numerics or the iteration cap, never time."""
 
-    def __init__(self, message: str, status: str) -> None:
+    def __init__(self, message: str, status: str, budget_exhausted: bool = False) -> None:
         super().__init__(message)
         self.message = message
         self.status = status
+        self.budget_exhausted = budget_exhausted
+        """Always False: the planner has no time budget. Kept only because api/workers.py sends
+        it across the process boundary (a SolverFailed would be a 500 without it); drop both
+        together."""
 
 
 class FilterDiverged(PlannerError):

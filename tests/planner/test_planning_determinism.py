@@ -217,6 +217,7 @@ def test_main_solves_at_their_iteration_cap_are_solver_failed_naming_each(
     exc = info.value
     assert exc.status == "Maximum_Iterations_Exceeded"
     assert "not_started" not in exc.message and "budget" not in exc.message
+    assert exc.budget_exhausted is False  # there is no budget
     # the feasibility check did run and proved a plan exists: the message says so
     assert "feasibility check needs no relaxation" in exc.message
     named = exc.message.split("verified one: ")[1].split("; ")
