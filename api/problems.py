@@ -11,7 +11,7 @@ The mapping::
     RequestValidationError, malformed or non-UTF-8 JSON      422 invalid-input
     InvalidParameter, InvalidGeometry (planner)              422 invalid-input (the field)
     PlanInfeasible                                           422 plan-infeasible (+ blocking)
-    SolverFailed (numerics, deterministic: retrying will not help) 422 solver-failed
+    SolverFailed (numerics; deterministic, no retry)         422 solver-failed
     FilterDiverged                                           422 filter-diverged
     SessionNotFound                                          404 session-not-found
     SequenceConflict                                         409 sequence-conflict
