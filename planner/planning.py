@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -23,6 +22,7 @@ from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverF
 from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, Variant, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
+from planner.step_search import diagnosis_step_counts, step_count_search
 from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
 
 AREA_TIE_M2 = 0.01
@@ -473,85 +473,6 @@ def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
         search.options.diagnosis_bisections,
         lambda n: _feasible(search.elastic(n)),
     )
-
-
-def step_count_search(
-    n_max: int, bisections: int, feasible: Callable[[int], bool]
-) -> tuple[int | None, bool]:
-    """The step-count search of the infeasibility diagnosis, over a feasibility test.
-
-    ``n_max`` is known infeasible. Probes at 2N, 4N, ... (capped at MAX_STEPS_CAP) until one is
-    feasible, then at most ``bisections`` bisection steps between it and the last infeasible
-    probe. Which counts it probes depends only on the answers of ``feasible``, so the answer is
-    deterministic for a request. Returns ``(n, exact)``; when the bisection stopped early
-    ``exact`` is False and ``n`` is the smallest count proven feasible (an upper bound);
-    ``(None, True)`` when even the cap is infeasible or ``n_max`` is the cap.
-
-    >>> step_count_search(15, 1, lambda n: n >= 33)  # 30 no, 40 yes, 35 yes: at most 35
-    (35, False)
-    >>> step_count_search(15, 6, lambda n: n >= 33)
-    (33, True)
-    >>> step_count_search(15, 1, lambda n: False)
-    (None, True)
-    """
-    lo = n_max
-    for hi in doubling_probes(n_max):
-        if feasible(hi):
-            break
-        lo = hi
-    else:
-        return None, True
-    for _ in range(bisections):
-        if hi - lo <= 1:
-            break
-        mid = (lo + hi) // 2
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi, hi - lo <= 1
-
-
-def doubling_probes(n_max: int) -> tuple[int, ...]:
-    """The step counts the diagnosis probes first: 2N, 4N, ... up to MAX_STEPS_CAP.
-
-    >>> doubling_probes(15)
-    (30, 40)
-    >>> doubling_probes(40)
-    ()
-    """
-    probes: list[int] = []
-    n = n_max
-    while n < MAX_STEPS_CAP:
-        n = min(MAX_STEPS_CAP, 2 * n)
-        probes.append(n)
-    return tuple(probes)
-
-
-def diagnosis_step_counts(n_max: int, bisections: int) -> tuple[int, ...]:
-    """Every step count ``step_count_search`` can probe for ``n_max``, whatever the answers.
-
-    The doubling probes, and between each probe and the one before it (``n_max`` first) every
-    midpoint a bisection of depth ``bisections`` can reach. Sorted.
-
-    >>> diagnosis_step_counts(15, 1)
-    (22, 30, 35, 40)
-    """
-    counts: set[int] = set()
-    lo = n_max
-    for hi in doubling_probes(n_max):
-        counts.add(hi)
-        counts |= _midpoints(lo, hi, bisections)
-        lo = hi
-    return tuple(sorted(counts))
-
-
-def _midpoints(lo: int, hi: int, depth: int) -> set[int]:
-    """The midpoints a bisection of ``(lo, hi)`` reaches within ``depth`` steps, either way."""
-    if depth <= 0 or hi - lo <= 1:
-        return set()
-    mid = (lo + hi) // 2
-    return {mid} | _midpoints(lo, mid, depth - 1) | _midpoints(mid, hi, depth - 1)
 
 
 def fewer_steps(n_max: int, options: PlannerOptions) -> int:

@@ -15,16 +15,9 @@ import pytest
 from planner import planning
 from planner.errors import PlanInfeasible, SolverFailed
 from planner.nlp import CorrectionNLP, NLPResult, cached_solvers
-from planner.planning import (
-    PlannerOptions,
-    diagnosis_step_counts,
-    fewer_steps,
-    plan,
-    solvers_for,
-    step_count_search,
-    warm_up,
-)
+from planner.planning import PlannerOptions, fewer_steps, plan, solvers_for, warm_up
 from planner.problem import MAX_STEPS_CAP, Requirements
+from planner.step_search import diagnosis_step_counts, step_count_search
 from tests.common import request
 
 # --- the step-count search, over any feasibility answers -------------------------------------
