@@ -352,8 +352,12 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if not 0 < args.port < 65536:
         raise CliError(f"--port: must be in 1..65535, got {args.port}")
     from api.main import serve  # the web stack loads only for this command
+    from api.settings import SettingsError
 
-    serve(args.host, args.port)
+    try:
+        serve(args.host, args.port)
+    except SettingsError as exc:
+        raise CliError(str(exc)) from exc
     return 0
 
 

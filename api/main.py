@@ -14,6 +14,7 @@ the API key, the body-size limit; then FastAPI's routing and the problem handler
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import json
 import logging
@@ -48,6 +49,10 @@ from api.workers import WorkerPool
 
 log = logging.getLogger("api")
 access_log = logging.getLogger("api.access")
+
+CLIENT_CLOSED_REQUEST = 499
+"""Status logged and counted for a request whose client went away before the answer (nginx's
+499); nothing is sent, and it is not a server error."""
 
 OPEN_PATHS = ("/livez", "/readyz", "/metrics", "/docs", "/openapi.json", "/redoc")
 _REQUEST_ID_OK = re.compile(r"^[A-Za-z0-9._:/+=-]{1,128}$")
@@ -140,7 +145,8 @@ def _bare_problem(scope: Scope, kind: str, detail: str) -> ProblemOut:
 
 
 class RequestContext:
-    """Request id (``X-Request-ID`` honoured or made), access log, metrics, last-resort 500."""
+    """Request id (``X-Request-ID`` honoured or made), access log, metrics, last-resort 500;
+    a client that disconnects before its answer is logged and counted as 499."""
 
     def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
         self.app = app
@@ -155,7 +161,14 @@ class RequestContext:
         token = REQUEST_ID.set(request_id)
         t0 = time.perf_counter()
         status = 500
-        started = False
+        started = disconnected = False
+
+        async def receive_wrapper() -> Message:
+            nonlocal disconnected
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                disconnected = True
+            return message
 
         async def send_wrapper(message: Message) -> None:
             nonlocal status, started
@@ -169,13 +182,20 @@ class RequestContext:
             await send(message)
 
         try:
-            await self.app(scope, receive, send_wrapper)
+            await self.app(scope, receive_wrapper, send_wrapper)
         except Exception:
-            log.exception("unhandled error", extra={"path": scope.get("path")})
-            if not started:
-                body = _bare_problem(scope, "internal-error", "an unexpected error; it is logged")
-                await _send_problem(scope, receive, send_wrapper, body, None)
+            if disconnected and not started:
+                pass  # the client went away mid-request: nobody to answer (499 below)
+            else:
+                log.exception("unhandled error", extra={"path": scope.get("path")})
+                if not started:
+                    body = _bare_problem(
+                        scope, "internal-error", "an unexpected error; it is logged"
+                    )
+                    await _send_problem(scope, receive, send_wrapper, body, None)
         finally:
+            if disconnected and not started:
+                status = CLIENT_CLOSED_REQUEST
             seconds = time.perf_counter() - t0
             route = getattr(scope.get("route"), "path", None) or "unmatched"
             self.metrics.observe_request(scope["method"], route, status, seconds)
@@ -285,26 +305,45 @@ def create_app(settings: Settings) -> FastAPI:
     store = SQLiteSessionStore(settings.database_path)
     pool = WorkerPool(
         settings.solver_workers,
+        name="solver",
         warm_steps=settings.warm_steps,
         queue_limit=settings.queue_limit,
         queue_wait_s=settings.queue_wait_s,
         start_timeout_s=settings.worker_start_timeout_s,
+        nice=settings.solver_nice,
+        bulk_limit=max(1, settings.solver_workers - 1),
         observer=metrics.observe_job,
+        on_replace=metrics.observe_replacement,
     )
-    metrics.track_pool(pool)
-    sessions = SessionService(store, pool, settings.solve_timeout_s)
+    tracking = WorkerPool(
+        settings.tracking_workers,
+        name="tracking",
+        warm_steps=settings.warm_steps,
+        queue_limit=settings.tracking_queue_limit,
+        queue_wait_s=settings.queue_wait_s,
+        start_timeout_s=settings.worker_start_timeout_s,
+        observer=metrics.observe_job,
+        on_replace=metrics.observe_replacement,
+    )
+    metrics.track_pools(pool, tracking)
+    sessions = SessionService(store, pool, settings.solve_timeout_s, tracking)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        tracking.start()
         pool.start()
         log.info(
             "service starting",
-            extra={"workers": settings.solver_workers, "database": str(settings.database_path)},
+            extra={
+                "workers": settings.solver_workers,
+                "tracking_workers": settings.tracking_workers,
+                "database": str(settings.database_path),
+            },
         )
         try:
             yield
         finally:
-            await pool.close()
+            await asyncio.gather(pool.close(), tracking.close())
             store.close()
             log.info("service stopped")
 
@@ -320,12 +359,13 @@ def create_app(settings: Settings) -> FastAPI:
     )
     app.state.settings = settings
     app.state.pool = pool
+    app.state.tracking = tracking
     app.state.store = store
     problems.install(app, settings.retry_after_s)
     app.include_router(routes_plans.build(pool, settings))
     app.include_router(routes_sessions.build(sessions))
     app.include_router(routes_simulations.build(pool, settings))
-    app.include_router(routes_health.build(store, pool, metrics))
+    app.include_router(routes_health.build(store, pool, tracking, metrics))
     app.include_router(routes_viewer.build())
     # added last = outermost: the context sees every answer, the 413 guard runs after the key
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)

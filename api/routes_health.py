@@ -1,8 +1,9 @@
 """Health and metrics: ``GET /livez``, ``GET /readyz``, ``GET /metrics`` (Prometheus).
 
 ``/livez`` answers from the event loop alone (it touches neither the store nor the workers), so it
-stays fast while every worker is busy. ``/readyz`` is 200 when the store answers a query and at
-least one warm worker is alive, else 503 with the same body.
+stays fast while every worker is busy. ``/readyz`` is 200 when the store answers a query and every
+lane (solver, tracking) has at least one warm worker alive, else 503 with the same body; it
+reports each lane's ready and configured workers.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from prometheus_client import (
 )
 from starlette.responses import JSONResponse, Response
 
-from api.schemas import LivezOut, ReadyzOut
+from api.schemas import LivezOut, PoolOut, ReadyzOut
 from api.store import SessionStore
 from api.workers import WorkerPool
 
@@ -62,6 +63,30 @@ class Metrics:
             "Warm solver workers alive.",
             registry=self.registry,
         )
+        self.pool_ready = Gauge(
+            "roadheader_pool_workers_ready",
+            "Warm workers alive, by lane.",
+            ("pool",),
+            registry=self.registry,
+        )
+        self.pool_total = Gauge(
+            "roadheader_pool_workers",
+            "Workers configured, by lane.",
+            ("pool",),
+            registry=self.registry,
+        )
+        self.pool_in_flight = Gauge(
+            "roadheader_pool_jobs_in_flight",
+            "Jobs admitted (running or waiting for a worker), by lane.",
+            ("pool",),
+            registry=self.registry,
+        )
+        self.replacements = Counter(
+            "roadheader_worker_replacements",
+            "Workers replaced, by lane and reason (timeout, crashed, died, start).",
+            ("pool", "reason"),
+            registry=self.registry,
+        )
 
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
         self.requests.labels(method, route, str(status)).inc()
@@ -70,12 +95,33 @@ class Metrics:
     def observe_job(self, kind: str, seconds: float, outcome: str) -> None:
         self.jobs.labels(kind, outcome).observe(seconds)
 
-    def track_pool(self, pool: WorkerPool) -> None:
-        self.in_flight.set_function(lambda: pool.admitted)
-        self.workers_ready.set_function(lambda: pool.ready)
+    def observe_replacement(self, pool: str, reason: str) -> None:
+        self.replacements.labels(pool, reason).inc()
+
+    def track_pools(self, solver: WorkerPool, *others: WorkerPool) -> None:
+        self.in_flight.set_function(lambda: solver.admitted)
+        self.workers_ready.set_function(lambda: solver.ready)
+        for pool in (solver, *others):
+            self._track(pool)
+
+    def _track(self, pool: WorkerPool) -> None:
+        self.pool_ready.labels(pool.name).set_function(lambda: pool.ready)
+        self.pool_total.labels(pool.name).set_function(lambda: pool.total)
+        self.pool_in_flight.labels(pool.name).set_function(lambda: pool.admitted)
 
 
-def build(store: SessionStore, pool: WorkerPool, metrics: Metrics) -> APIRouter:
+def _pool_out(pool: WorkerPool) -> PoolOut:
+    return PoolOut(
+        workers_ready=pool.ready,
+        workers_total=pool.total,
+        jobs_in_flight=pool.admitted,
+        queue_limit=pool.queue_limit,
+    )
+
+
+def build(
+    store: SessionStore, pool: WorkerPool, tracking: WorkerPool, metrics: Metrics
+) -> APIRouter:
     """The health routes."""
     router = APIRouter(tags=["health"])
 
@@ -87,16 +133,17 @@ def build(store: SessionStore, pool: WorkerPool, metrics: Metrics) -> APIRouter:
         "/readyz",
         response_model=ReadyzOut,
         responses={503: {"model": ReadyzOut, "description": "Not ready (same body)."}},
-        summary="The store answers and a warm worker is available",
+        summary="The store answers and every lane has a warm worker",
     )
     async def readyz() -> Response:
         store_ok = await asyncio.to_thread(store.ping)
-        ready = store_ok and pool.ready > 0
+        ready = store_ok and pool.ready > 0 and tracking.ready > 0
         body = ReadyzOut(
             status="ready" if ready else "not_ready",
             store=store_ok,
             workers_ready=pool.ready,
             workers_total=pool.total,
+            pools={p.name: _pool_out(p) for p in (pool, tracking)},
         )
         return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 

@@ -72,7 +72,13 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
             results = await asyncio.gather(
                 *(
                     pool.execute(
-                        "plan", timeout_s, workers.plan_job, v.request, v.planner, v.plan_id
+                        "plan",
+                        timeout_s,
+                        workers.plan_job,
+                        v.request,
+                        v.planner,
+                        v.plan_id,
+                        bulk=True,  # at most solver_workers - 1 variants at once
                     )
                     for v in variants
                 ),

@@ -39,7 +39,12 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         pid = f"sim-{digest[:20]}"
         with prefixed_errors("plan_request."):
             text = await pool.run(
-                "simulation", settings.simulate_timeout_s, workers.simulate_job, config, pid
+                "simulation",
+                settings.simulate_timeout_s,
+                workers.simulate_job,
+                config,
+                pid,
+                bulk=True,  # never on every solver worker: a plan always finds one
             )
         return Response(text, media_type=JSON)
 

@@ -25,9 +25,10 @@ import math
 import time
 import uuid
 import weakref
+from collections.abc import Callable
 from datetime import UTC, datetime
 from functools import lru_cache
-from typing import Any
+from typing import Any, TypeVar
 
 from api.schemas import (
     MeasurementModel,
@@ -47,6 +48,8 @@ from api.store import (
 from api.workers import WorkerPool
 from planner.plan import Plan
 from planner.tracking import TrackerConfig, TrackerState, start, step
+
+T = TypeVar("T")
 
 # --- TrackerState <-> JSON ---------------------------------------------------------------------
 
@@ -145,11 +148,18 @@ def _session_json(record: SessionRecord, history: list[Any] | None) -> str:
 class SessionService:
     """Tracking sessions over a store and a worker pool."""
 
-    def __init__(self, store: SessionStore, pool: WorkerPool, solve_timeout_s: float) -> None:
+    def __init__(
+        self, store: SessionStore, pool: WorkerPool, solve_timeout_s: float, tracking: WorkerPool
+    ) -> None:
         self.store = store
         self.pool = pool
+        self.tracking = tracking
         self.timeout_s = solve_timeout_s
         self._locks: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
+
+    async def track(self, kind: str, fn: Callable[..., T], *args: Any) -> T:
+        """Run a tracking job (a measurement, a relocalisation) in the tracking lane."""
+        return await self.tracking.run(kind, self.timeout_s, fn, *args)
 
     def _lock(self, session_id: str) -> asyncio.Lock:
         lock = self._locks.get(session_id)
@@ -206,9 +216,8 @@ class SessionService:
                 raise SessionClosed(session_id, record.status)
             p = body.pose
             pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
-            state_json, response_json, plan_json, status = await self.pool.run(
+            state_json, response_json, plan_json, status = await self.track(
                 "measurement",
-                self.timeout_s,
                 measurement_job,
                 record.config_json,
                 record.state_json,

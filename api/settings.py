@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from planner.problem import MAX_STEPS_CAP
@@ -28,11 +28,23 @@ class Settings(BaseSettings):
     database_path: Path = Path("./roadheader.sqlite3")
     """SQLite file of the session ledger (created with its schema if missing)."""
     api_key: SecretStr | None = None
-    """When set, every /v1/* request needs ``Authorization: Bearer KEY`` or ``X-API-Key: KEY``."""
+    """When set, every /v1/* request needs ``Authorization: Bearer KEY`` or ``X-API-Key: KEY``.
+    Surrounding whitespace is stripped; set but empty (or only whitespace) is refused."""
     max_body_bytes: Annotated[int, Field(ge=1, le=64 * 2**20)] = 2**20
     """Largest request body accepted [bytes]; larger ones get 413."""
     solver_workers: Annotated[int, Field(ge=1, le=64)] = 2
-    """Worker processes for solves and tracking steps (one per core is the sensible maximum)."""
+    """Worker processes for plans, compares, session starts and simulations (one per core is
+    the sensible maximum). Simulations and compare variants run on at most
+    ``solver_workers - 1`` of them at once (at least 1), so that a plan finds a worker."""
+    tracking_workers: Annotated[int, Field(ge=1, le=16)] = 1
+    """Worker processes of the tracking lane: session measurements run there only, so they
+    never queue behind a solve."""
+    tracking_queue_limit: Annotated[int, Field(ge=0, le=10_000)] = 16
+    """Most measurements admitted at once in the tracking lane (running and waiting); more
+    get 503 overloaded."""
+    solver_nice: Annotated[int, Field(ge=0, le=19)] = 10
+    """CPU niceness added to the solver workers (not the tracking ones), so that on a busy
+    machine a measurement gets a core ahead of a long solve (0 leaves it unchanged)."""
     solve_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 5.0
     """Wall-time budget of one plan, compare variant, session start or measurement [s]; past it
     the worker is killed and replaced, and the request gets 503 solver-timeout."""
@@ -42,7 +54,8 @@ class Settings(BaseSettings):
     """Most solver jobs admitted at once, running and waiting together; more get 503
     overloaded (0 turns solver work away entirely, for draining a node)."""
     queue_wait_s: Annotated[float, Field(gt=0.0, le=600.0)] = 10.0
-    """Longest an admitted job waits for a free worker before it gets 503 overloaded [s]."""
+    """Longest an admitted job waits for a free worker (in either lane) before it gets 503
+    overloaded [s]."""
     retry_after_s: Annotated[int, Field(ge=1, le=3600)] = 2
     """Value of the Retry-After header on 503 answers [s]."""
     warm_steps: tuple[Annotated[int, Field(ge=1, le=MAX_STEPS_CAP)], ...] = (15,)
@@ -54,13 +67,31 @@ class Settings(BaseSettings):
 
     @field_validator("api_key", mode="before")
     @classmethod
-    def _empty_key_is_no_key(cls, value: object) -> object:
-        # ROADHEADER_API_KEY= (set but empty) must not enable a guard that an empty header opens
-        if isinstance(value, str) and not value.strip():
-            return None
+    def _stripped_key(cls, value: object) -> object:
+        # A key pasted with a newline or spaces would lock everyone out; an empty one would
+        # look configured and guard nothing. Unset is the way to run without a key.
+        if isinstance(value, str):
+            value = value.strip()
+            if not value:
+                raise ValueError("set but empty (or blank); unset it to run without a key")
         return value
 
 
+class SettingsError(ValueError):
+    """The environment holds an invalid setting (the message is one line, naming it)."""
+
+
 def load_settings() -> Settings:
-    """Settings from the environment (``ROADHEADER_*``) and the defaults above."""
-    return Settings()
+    """Settings from the environment (``ROADHEADER_*``) and the defaults above.
+
+    Raises SettingsError with a one-line message naming each invalid setting.
+    """
+    try:
+        return Settings()
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            name = ".".join(str(p) for p in err["loc"])
+            env = "ROADHEADER_" + str(err["loc"][0]).upper() if err["loc"] else "settings"
+            problems.append(f"{env} ({name}): {err['msg'].removeprefix('Value error, ')}")
+        raise SettingsError("invalid settings: " + "; ".join(problems)) from None

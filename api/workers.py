@@ -1,15 +1,30 @@
-"""Solver workers: CPU-heavy jobs run in processes, off the event loop, within a wall-time budget.
+"""Worker lanes: CPU-heavy jobs run in warm processes, off the event loop, within a deadline.
 
 Why processes: a plan is 50-500 ms of IPOPT and shapely holding the GIL; in a thread it would stall
-every other request (``/livez`` included). Why one single-process ``ProcessPoolExecutor`` per
-worker slot rather than one pool of N: a solve that overruns its budget (IPOPT stuck in a callback,
-say) is ended by killing *its* process, and only that slot is replaced; the other workers and
-their jobs are untouched. Every new worker runs ``init_worker``, which builds the solvers of
-``warm_steps`` once, and a slot takes work only after that.
+every other request (``/livez`` included). The service runs two ``WorkerPool`` lanes: the solver
+lane (plans, compares, session starts, simulations) and the tracking lane (session measurements),
+so a measurement never queues behind a solve.
+
+Each pool slot is a one-worker ``pebble.ProcessPool``. pebble gives per-task timeouts (the
+overrunning worker is terminated and pebble starts a new one), runs our ``init_worker`` in every
+worker it starts, before the worker takes a task, and reports a worker that dies under a task
+(``ProcessExpired``). Slots are one-worker pools, not one pool of N, because jobs are handed to a
+slot only once it is known to be free and warm (this module's idle queue): a job never waits in
+pebble's queue, where it could not be withdrawn without killing the worker that picks it up, and
+the admission, the queue wait and the bulk limit below stay ours to decide.
+
+A slot is ready (and counted by ``/readyz``) once its worker has answered a probe job
+(``worker_pid``); the probe runs after the initializer, so a new worker, and every replacement
+after a timeout or a crash, is warm before it takes work. A watcher checks every ready worker
+several times a second: a worker that died while idle (``kill -9``, the OOM killer) is noticed
+within about a second and replaced, and the slot does not count as ready meanwhile. (pebble marks
+a one-worker pool whose idle worker died as broken; such a pool is replaced as a whole.)
 
 Admission: at most ``queue_limit`` jobs are admitted at once (running plus waiting for a slot);
 beyond that, and when no slot frees up within ``queue_wait_s``, ``WorkerOverloaded`` (503 with
-Retry-After) sheds the load instead of piling it up.
+Retry-After) sheds the load instead of piling it up. Bulk jobs (simulations, compare variants)
+also hold one of ``bulk_limit`` places while they run, so they never take every slot of the
+solver lane and a plan always finds a worker.
 
 Jobs are module-level functions with plain picklable arguments and results (planner dataclasses
 and JSON strings). Planner errors do not survive pickling (their ``__init__`` takes other arguments
@@ -34,11 +49,14 @@ import signal
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import CancelledError, Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import asynccontextmanager, suppress
 from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from pebble import ProcessExpired, ProcessPool
 
 from api.schemas import plan_out, simulation_out
 from planner.errors import (
@@ -57,6 +75,8 @@ T = TypeVar("T")
 log = logging.getLogger("api.workers")
 
 _SERVER_POLL_S = 0.5  # [s] how often a worker checks that the service is still there
+_WATCH_S = 0.25  # [s] how often the pool checks that its ready workers are alive
+_GRACE_S = 5.0  # [s] past a job's deadline, how long pebble may take to end it before we do
 
 PRELOAD = ["api.workers", "api.sessions"]
 """Modules the fork server imports once, so that workers start with them loaded."""
@@ -135,16 +155,22 @@ def _die_with_server(server_pid: int) -> None:
     threading.Thread(target=watch, name="server-watch", daemon=True).start()
 
 
-def init_worker(server_pid: int, warm_steps: tuple[int, ...]) -> None:
-    """Initializer of every worker: leave Ctrl-C to the server, end with it, build the solvers."""
+def init_worker(server_pid: int, warm_steps: tuple[int, ...], nice: int = 0) -> None:
+    """Initializer of every worker: leave Ctrl-C to the server, end with it, lower its CPU
+    priority by ``nice``, build the solvers of ``warm_steps``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # pebble ends an overrunning worker with SIGTERM; its own handler would wait for IPOPT to
+    # return to Python, the default action ends the process at once
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_server(server_pid)
+    if nice:
+        os.nice(nice)
     for n in warm_steps:
         warm_up(n)
 
 
 def worker_pid() -> int:
-    """The first job of every worker: proves it has started and warmed up."""
+    """The probe job of every new worker: it runs after the warm-up, so its answer means warm."""
     return os.getpid()
 
 
@@ -171,20 +197,34 @@ def simulate_job(config: SimulationConfig, plan_id: str) -> str:
 JobObserver = Callable[[str, float, str], None]
 """Called after every job with (kind, duration [s], outcome: ok|error|timeout|crashed)."""
 
+ReplacementObserver = Callable[[str, str], None]
+"""Called when a worker is replaced, with (pool name, reason: timeout|crashed|died|start)."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
 
 class _Slot:
-    """One worker process (a single-process executor) and its generation."""
+    """One worker: a one-worker pebble pool, the worker's pid once warm, and its generation."""
 
     def __init__(self, index: int) -> None:
         self.index = index
-        self.executor: ProcessPoolExecutor | None = None
+        self.pool: ProcessPool | None = None
         self.generation = 0
         self.ready = False
+        self.pid: int | None = None
         self.failures = 0
 
 
 class WorkerPool:
-    """``workers`` warm solver processes behind an admission limit."""
+    """``workers`` warm worker processes behind an admission limit (one lane of the service)."""
 
     def __init__(
         self,
@@ -194,17 +234,26 @@ class WorkerPool:
         queue_limit: int,
         queue_wait_s: float,
         start_timeout_s: float,
+        name: str = "solver",
+        nice: int = 0,
+        bulk_limit: int | None = None,
         observer: JobObserver | None = None,
+        on_replace: ReplacementObserver | None = None,
     ) -> None:
+        self.name = name
         self._ctx = multiprocessing.get_context("forkserver")
         self._ctx.set_forkserver_preload(PRELOAD)
         self._warm_steps = warm_steps
+        self._nice = nice
         self.queue_limit = queue_limit
         self._queue_wait_s = queue_wait_s
         self._start_timeout_s = start_timeout_s
         self._observer = observer
+        self._on_replace = on_replace
         self._slots = [_Slot(i) for i in range(workers)]
-        self._idle: asyncio.Queue[_Slot] = asyncio.Queue()
+        self._idle: asyncio.Queue[tuple[_Slot, int]] = asyncio.Queue()
+        self.bulk_limit = bulk_limit
+        self._bulk = None if bulk_limit is None else asyncio.Semaphore(bulk_limit)
         self._tasks: set[asyncio.Task[None]] = set()
         self.admitted = 0
         self._closed = False
@@ -220,37 +269,48 @@ class WorkerPool:
         """Workers that have warmed up and are alive (busy or idle)."""
         return sum(s.ready for s in self._slots)
 
+    def pids(self) -> list[int]:
+        """The pids of the ready workers (for tests and operators)."""
+        return [s.pid for s in self._slots if s.ready and s.pid is not None]
+
     # -- lifecycle --
 
     def start(self) -> None:
-        """Start every worker; each becomes available once warm (in the background)."""
+        """Start every worker (each becomes available once warm) and the liveness watcher."""
         for slot in self._slots:
             self._spawn(slot)
+        self._background(self._watch())
 
-    def _spawn(self, slot: _Slot, delay_s: float = 0.0) -> None:
-        slot.generation += 1
-        slot.ready = False
-        slot.executor = ProcessPoolExecutor(
-            max_workers=1,
-            mp_context=self._ctx,
-            initializer=init_worker,
-            initargs=(os.getpid(), self._warm_steps),
-        )
-        task = asyncio.get_running_loop().create_task(
-            self._warm(slot, slot.executor, slot.generation, delay_s)
-        )
+    def _background(self, coro: Any) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
-    async def _warm(
-        self, slot: _Slot, executor: ProcessPoolExecutor, generation: int, delay_s: float
-    ) -> None:
+    def _spawn(self, slot: _Slot, delay_s: float = 0.0) -> None:
+        """A new one-worker pool for the slot, and its probe."""
+        slot.pool = ProcessPool(
+            max_workers=1,
+            initializer=init_worker,
+            initargs=(os.getpid(), self._warm_steps, self._nice),
+            context=self._ctx,
+        )
+        self._probe(slot, delay_s)
+
+    def _probe(self, slot: _Slot, delay_s: float = 0.0) -> None:
+        """Mark the slot not ready and wait (in the background) until its worker is warm."""
+        slot.generation += 1
+        slot.ready, slot.pid = False, None
+        self._background(self._warm(slot, slot.generation, delay_s))
+
+    async def _warm(self, slot: _Slot, generation: int, delay_s: float) -> None:
         if delay_s:
             await asyncio.sleep(delay_s)
+        pool = slot.pool
+        assert pool is not None
         t0 = time.perf_counter()
         try:
-            # submit() starts the process, which waits for the fork server: not on the loop
-            fut = await asyncio.to_thread(executor.submit, worker_pid)
+            # the first schedule() starts the worker, which waits for the fork server: off the loop
+            fut = await asyncio.to_thread(pool.schedule, worker_pid)
             pid = await asyncio.wait_for(asyncio.wrap_future(fut), self._start_timeout_s)
         except Exception as exc:  # start-up failed or hung: replace, backing off
             if self._closed or slot.generation != generation:
@@ -258,71 +318,81 @@ class WorkerPool:
             slot.failures += 1
             backoff = min(2.0**slot.failures, 30.0)
             log.error(
-                "worker %d did not start (%s: %s); retrying in %.0f s",
+                "%s worker %d did not start (%s: %s); retrying in %.0f s",
+                self.name,
                 slot.index,
                 type(exc).__name__,
                 exc,
                 backoff,
             )
-            self._kill(slot)
+            self._replaced("start")
+            self._stop_pool(slot)
             self._spawn(slot, backoff)
             return
         if self._closed or slot.generation != generation:
             return
-        slot.ready = True
-        slot.failures = 0
+        slot.ready, slot.pid, slot.failures = True, pid, 0
         log.info(
-            "worker %d ready",
+            "%s worker %d ready",
+            self.name,
             slot.index,
             extra={"pid": pid, "warm_s": round(time.perf_counter() - t0, 3)},
         )
-        self._idle.put_nowait(slot)
+        self._idle.put_nowait((slot, generation))
 
-    def _kill(self, slot: _Slot, *, wait: bool = False) -> ProcessPoolExecutor | None:
-        """End the slot's process now (SIGKILL: a solver stuck in C ignores anything else).
+    async def _watch(self) -> None:
+        """Replace ready workers that are gone (killed while idle, say), within ``_WATCH_S``."""
+        while not self._closed:
+            await asyncio.sleep(_WATCH_S)
+            for slot in self._slots:
+                if slot.ready and slot.pid is not None and not self._alive(slot):
+                    self._lost(slot, slot.generation, "died", f"worker pid {slot.pid} is gone")
 
-        Returns the old executor; with ``wait`` it is not shut down here (``close`` joins it).
+    @staticmethod
+    def _alive(slot: _Slot) -> bool:
+        assert slot.pid is not None and slot.pool is not None
+        return _pid_alive(slot.pid) and slot.pool.active
+
+    def _lost(self, slot: _Slot, generation: int, reason: str, detail: str) -> None:
+        """The slot's worker is gone or going: wait for a warm replacement.
+
+        pebble starts the replacement itself after a timeout or a death under a task; a pool it
+        has marked broken (its idle worker died) is replaced whole.
         """
-        executor, slot.executor, slot.ready = slot.executor, None, False
-        if executor is None:
-            return None
-        # the executor keeps its processes in a private mapping; there is no public kill
-        for proc in list(executor._processes.values()):
-            with suppress(ProcessLookupError, OSError, AttributeError):
-                proc.kill()
-        if not wait:
-            executor.shutdown(wait=False, cancel_futures=True)
-        return executor
-
-    def _recycle(self, slot: _Slot, generation: int, reason: str) -> None:
         if slot.generation != generation or self._closed:
-            return  # already replaced
-        log.warning("replacing worker %d (%s)", slot.index, reason)
-        self._kill(slot)
-        self._spawn(slot)
+            return  # already handled
+        log.warning("replacing %s worker %d (%s)", self.name, slot.index, detail)
+        self._replaced(reason)
+        if slot.pool is not None and slot.pool.active:
+            self._probe(slot)
+        else:
+            self._stop_pool(slot)
+            self._spawn(slot)
 
-    def _give_back(self, slot: _Slot, generation: int) -> None:
-        if slot.generation == generation and not self._closed:
-            self._idle.put_nowait(slot)
+    def _replaced(self, reason: str) -> None:
+        if self._on_replace is not None:
+            self._on_replace(self.name, reason)
+
+    def _stop_pool(self, slot: _Slot) -> None:
+        """Stop the slot's pool and its worker (SIGTERM, SIGKILL if need be), off the loop."""
+        pool, slot.pool = slot.pool, None
+        slot.ready, slot.pid = False, None
+        if pool is not None:
+            pool.stop()  # type: ignore[no-untyped-call]  # pebble leaves it unannotated
+            threading.Thread(target=_join, args=(pool,), daemon=True).start()
 
     async def close(self) -> None:
-        """Stop every worker: idle ones exit, busy ones are killed; then join them all."""
+        """Stop every worker and join them."""
         self._closed = True
         for task in list(self._tasks):
             task.cancel()
-        idle = set()
-        while not self._idle.empty():
-            idle.add(self._idle.get_nowait().index)
-        executors = []
+        pools = []
         for slot in self._slots:
-            if slot.index in idle:
-                executors.append(slot.executor)
-                slot.executor, slot.ready = None, False
-            else:
-                executors.append(self._kill(slot, wait=True))
-        for executor in executors:
-            if executor is not None:
-                await asyncio.to_thread(executor.shutdown, wait=True, cancel_futures=True)
+            if slot.pool is not None:
+                pools.append(slot.pool)
+                slot.pool.stop()  # type: ignore[no-untyped-call]
+            slot.pool, slot.ready, slot.pid = None, False, None
+        await asyncio.gather(*(asyncio.to_thread(_join, p) for p in pools))
 
     # -- jobs --
 
@@ -331,7 +401,8 @@ class WorkerPool:
         """Admit ``jobs`` jobs at once or raise WorkerOverloaded."""
         if self._closed or self.admitted + jobs > self.queue_limit:
             raise WorkerOverloaded(
-                f"{self.admitted} solver jobs in flight (limit {self.queue_limit}); retry later"
+                f"{self.admitted} {self.name} jobs in flight (limit {self.queue_limit}); "
+                "retry later"
             )
         self.admitted += jobs
         try:
@@ -339,78 +410,131 @@ class WorkerPool:
         finally:
             self.admitted -= jobs
 
-    async def run(self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any) -> T:
+    async def run(
+        self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any, bulk: bool = False
+    ) -> T:
         """Admit one job and run it (see ``execute``)."""
         async with self.admission():
-            return await self.execute(kind, timeout_s, fn, *args)
+            return await self.execute(kind, timeout_s, fn, *args, bulk=bulk)
 
-    async def execute(self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any) -> T:
-        """Run ``fn(*args)`` in a worker within ``timeout_s`` (call inside ``admission``).
+    async def execute(
+        self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any, bulk: bool = False
+    ) -> T:
+        """Run ``fn(*args)`` in a warm worker within ``timeout_s`` (call inside ``admission``).
 
-        Raises the planner's error, WorkerTimeout (the worker is killed and replaced),
-        WorkerCrashed, or WorkerOverloaded when no worker is free within ``queue_wait_s``.
+        A ``bulk`` job first takes a place of ``bulk_limit``, held until the job ends. Raises the
+        planner's error, WorkerTimeout (the worker is killed and replaced), WorkerCrashed, or
+        WorkerOverloaded when no place or worker is free within ``queue_wait_s``.
         """
+        deadline = time.monotonic() + self._queue_wait_s
+        bulk_held = False
+        if bulk and self._bulk is not None:
+            await self._wait(self._bulk.acquire(), deadline, f"no place for a {kind}")
+            bulk_held = True
         try:
-            slot = await asyncio.wait_for(self._idle.get(), self._queue_wait_s)
-        except TimeoutError:
-            raise WorkerOverloaded(
-                f"no solver worker became free within {self._queue_wait_s:g} s; retry later"
-            ) from None
-        generation = slot.generation
-        executor = slot.executor
-        assert executor is not None  # an idle slot always has a live executor
+            slot, generation = await self._take(deadline)
+        except BaseException:
+            if bulk_held:
+                self._release_bulk()
+            raise
+        pool = slot.pool
+        assert pool is not None  # a ready slot has a pool
         t0 = time.perf_counter()
-        outcome = "error"
         try:
-            try:
-                cfut: Future[T | _Failed] = executor.submit(call, fn, *args)
-            except (BrokenProcessPool, RuntimeError) as exc:
-                outcome = "crashed"
-                self._recycle(slot, generation, f"submit failed: {exc}")
-                raise WorkerCrashed("a solver worker was lost; retry") from exc
-            try:
-                # on timeout wait_for cancels the asyncio wrapper only: a running job cannot be
-                # cancelled, which is why its process is killed
-                result = await asyncio.wait_for(asyncio.wrap_future(cfut), timeout_s)
-            except TimeoutError:
-                outcome = "timeout"
-                self._recycle(slot, generation, f"{kind} overran {timeout_s:g} s")
-                raise WorkerTimeout(
-                    f"the {kind} did not finish within its {timeout_s:g} s budget"
-                ) from None
-            except BrokenProcessPool as exc:
-                outcome = "crashed"
-                self._recycle(slot, generation, "process died")
-                raise WorkerCrashed("a solver worker died during the job; retry") from exc
-            except asyncio.CancelledError:
-                # The caller went away: the job keeps its worker until it ends or overruns.
-                self._release_later(slot, generation, cfut, timeout_s - (time.perf_counter() - t0))
-                raise
-            except BaseException:
-                self._give_back(slot, generation)  # the job raised (a bug); the worker is fine
-                raise
-            self._give_back(slot, generation)
-            if isinstance(result, _Failed):
-                raise result.rebuild()
-            outcome = "ok"
-            return result
-        finally:
-            if self._observer is not None:
-                self._observer(kind, time.perf_counter() - t0, outcome)
-
-    def _release_later(
-        self, slot: _Slot, generation: int, cfut: Future[Any], remaining_s: float
-    ) -> None:
+            fut: Future[T | _Failed] = pool.schedule(call, (fn, *args), timeout=timeout_s)
+        except RuntimeError as exc:  # the pool broke since the watcher last looked
+            if bulk_held:
+                self._release_bulk()
+            self._lost(slot, generation, "crashed", f"schedule failed: {exc}")
+            self._observe(kind, t0, "crashed")
+            raise WorkerCrashed(f"a {self.name} worker was lost; retry") from exc
         loop = asyncio.get_running_loop()
 
-        def done(_: Future[Any]) -> None:
+        def settled(f: Future[Any]) -> None:
             with suppress(RuntimeError):  # the loop may be closed by then
-                loop.call_soon_threadsafe(self._give_back, slot, generation)
+                loop.call_soon_threadsafe(self._settle, slot, generation, f, bulk_held)
 
-        cfut.add_done_callback(done)
+        fut.add_done_callback(settled)
+        # the job ends by pebble's deadline; shielded, so a caller that goes away leaves it running
+        # to its end (or its deadline) instead of killing a warm worker
+        wrapped = asyncio.wrap_future(fut)
+        try:
+            result = await asyncio.wait_for(asyncio.shield(wrapped), timeout_s + _GRACE_S)
+        except TimeoutError:  # pebble did not end it: end the pool ourselves
+            self._lost_hard(slot, generation)
+            self._observe(kind, t0, "timeout")
+            raise self._timeout(kind, timeout_s) from None
+        except FutureTimeout:
+            self._observe(kind, t0, "timeout")
+            raise self._timeout(kind, timeout_s) from None
+        except (ProcessExpired, BrokenProcessPool, CancelledError) as exc:
+            self._observe(kind, t0, "crashed")
+            raise WorkerCrashed(f"a {self.name} worker died during the job; retry") from exc
+        except asyncio.CancelledError:
+            raise
+        except BaseException:
+            self._observe(kind, t0, "error")  # the job raised (a bug); the worker is fine
+            raise
+        if isinstance(result, _Failed):
+            self._observe(kind, t0, "error")
+            raise result.rebuild()
+        self._observe(kind, t0, "ok")
+        return result
 
-        def overrun() -> None:
-            if not cfut.done():
-                self._recycle(slot, generation, "abandoned job overran its budget")
+    def _timeout(self, kind: str, timeout_s: float) -> WorkerTimeout:
+        return WorkerTimeout(f"the {kind} did not finish within its {timeout_s:g} s budget")
 
-        loop.call_later(max(remaining_s, 0.0), overrun)
+    def _observe(self, kind: str, t0: float, outcome: str) -> None:
+        if self._observer is not None:
+            self._observer(kind, time.perf_counter() - t0, outcome)
+
+    async def _wait(self, aw: Any, deadline: float, what: str) -> Any:
+        try:
+            return await asyncio.wait_for(aw, max(deadline - time.monotonic(), 0.0))
+        except TimeoutError:
+            raise WorkerOverloaded(
+                f"{what}: no {self.name} worker became free within {self._queue_wait_s:g} s; "
+                "retry later"
+            ) from None
+
+    async def _take(self, deadline: float) -> tuple[_Slot, int]:
+        """The next idle, warm, live slot (stale entries of replaced workers are dropped)."""
+        while True:
+            slot, generation = await self._wait(self._idle.get(), deadline, "queued")
+            if slot.generation == generation and slot.ready:
+                return slot, generation
+
+    def _release_bulk(self) -> None:
+        if self._bulk is not None:
+            self._bulk.release()
+
+    def _settle(self, slot: _Slot, generation: int, fut: Future[Any], bulk_held: bool) -> None:
+        """A job ended (on the loop): free its bulk place; give the slot back or replace it."""
+        if bulk_held:
+            self._release_bulk()
+        if fut.cancelled():
+            exc: BaseException | None = CancelledError()
+        else:
+            exc = fut.exception()
+        if isinstance(exc, FutureTimeout):
+            self._lost(slot, generation, "timeout", "a job overran its deadline")
+        elif isinstance(exc, ProcessExpired | BrokenProcessPool | CancelledError):
+            self._lost(slot, generation, "crashed", f"the worker died under a job ({exc})")
+        elif slot.generation == generation and not self._closed:
+            self._idle.put_nowait((slot, generation))
+
+    def _lost_hard(self, slot: _Slot, generation: int) -> None:
+        """pebble did not end an overrunning job in time: throw the slot's pool away."""
+        if slot.generation != generation or self._closed:
+            return
+        log.error(
+            "%s worker %d did not stop at its deadline; replacing its pool", self.name, slot.index
+        )
+        self._replaced("timeout")
+        self._stop_pool(slot)
+        self._spawn(slot)
+
+
+def _join(pool: ProcessPool) -> None:
+    with suppress(Exception):
+        pool.join(timeout=10.0)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planner.control import ControllerGains
+from planner.errors import InvalidParameter
 from planner.geometry import score
 from planner.plan import Plan
 from planner.plant import CLEAN, NoiseModel, Plant
@@ -34,6 +35,10 @@ from planner.vehicle import FloatArray, Slip, forward_kinematics
 
 RESIDUAL_WINDOW = 5
 """Residuals are means over the last this-many steps of a run."""
+
+MAX_HEADING_OFFSET_RAD = math.pi / 2
+"""Largest start heading offset of a run [rad]: beyond it the machine does not face the way of
+its plan, which a path correction does not recover from."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,31 @@ class SimulationConfig:
     slip_known: bool = False
     """Tell the tracker the true mean slip (the reference run of the slip-bias scenario)."""
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        # the fields are named as on the wire (POST /v1/simulations: max_steps, start_offset.*)
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
+            raise InvalidParameter("max_steps", f"must be an integer >= 1, got {self.steps!r}")
+        lat, along, dth = self.start_offset
+        for name, value in (("lateral_m", lat), ("along_m", along), ("heading_deg", dth)):
+            if not math.isfinite(value):
+                raise InvalidParameter(f"start_offset.{name}", f"must be finite, got {value}")
+        if abs(dth) > MAX_HEADING_OFFSET_RAD:
+            raise InvalidParameter(
+                "start_offset.heading_deg",
+                f"must be within +-{math.degrees(MAX_HEADING_OFFSET_RAD):g} deg, "
+                f"got {math.degrees(dth):g}",
+            )
+        road = self.request.roadway
+        planned_d = abs(float(road.to_road(self.request.start.as_tuple()[:2])[1]))
+        true_d = abs(float(road.to_road(true_start(self)[:2])[1]))
+        if true_d > max(road.half_width_m, planned_d) + 1e-9:
+            raise InvalidParameter(
+                "start_offset.lateral_m",
+                f"puts the machine {true_d:.2f} m from the centre line, outside the "
+                f"{road.width_m:g} m corridor (and farther out than the planned start, "
+                f"{planned_d:.2f} m)",
+            )
 
 
 @dataclass(frozen=True)
@@ -144,11 +174,7 @@ def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> Simu
     req = config.request
     tracker_cfg = tracker_config(config)
     state, first_plan = start(tracker_cfg, initial_plan)
-    s0 = np.array(req.start.as_tuple())
-    lat, along, dth = config.start_offset
-    c, s = math.cos(s0[2]), math.sin(s0[2])
-    true0 = s0 + np.array([along * c - lat * s, along * s + lat * c, dth])
-    plant = Plant(true0, req.vehicle, config.noise, config.seed)
+    plant = Plant(true_start(config), req.vehicle, config.noise, config.seed)
     if config.oracle or config.slip_known:
         tracker_cfg = replace(tracker_cfg, known_slip=plant.mean_slip)
     records: list[SimulationStep] = []
@@ -181,6 +207,16 @@ def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> Simu
     return SimulationResult(
         config, first_plan, tuple(records), _metrics(config, plant, records, state.repairs)
     )
+
+
+def true_start(config: SimulationConfig) -> FloatArray:
+    """Where the simulated machine really starts: the planned start moved by ``start_offset``
+    (x [m], y [m], heading [rad] in the mine frame)."""
+    s0 = np.array(config.request.start.as_tuple())
+    lat, along, dth = config.start_offset
+    c, s = math.cos(s0[2]), math.sin(s0[2])
+    pose: FloatArray = s0 + np.array([along * c - lat * s, along * s + lat * c, dth])
+    return pose
 
 
 def tracker_config(config: SimulationConfig) -> TrackerConfig:
@@ -251,8 +287,6 @@ PAPER_START_OFFSET = (0.2, 0.0, math.radians(2.0))
 def scenario(name: str, seed: int = 0, **overrides: object) -> SimulationConfig:
     """A named scenario (``SCENARIOS``) as a SimulationConfig; overrides replace fields."""
     if name not in SCENARIOS:
-        from planner.errors import InvalidParameter
-
         raise InvalidParameter("scenario", f"unknown scenario {name!r}; one of {sorted(SCENARIOS)}")
     cfg = replace(SCENARIOS[name], seed=seed)
     return replace(cfg, **overrides) if overrides else cfg  # type: ignore[arg-type]

@@ -53,6 +53,7 @@ from api.schemas.plans import (
 from api.schemas.problems import (
     FieldErrorOut,
     LivezOut,
+    PoolOut,
     ProblemOut,
     ReadyzOut,
     RelaxationOut,
@@ -121,6 +122,7 @@ __all__ = [
     "PlannerName",
     "PointModel",
     "PointOut",
+    "PoolOut",
     "PoseErrorOut",
     "PoseModel",
     "PoseOut",

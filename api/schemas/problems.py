@@ -43,8 +43,22 @@ class LivezOut(BaseModel):
     status: Literal["alive"]
 
 
+class PoolOut(BaseModel):
+    """One worker lane."""
+
+    workers_ready: int = Field(description="Warm workers alive (busy or idle).")
+    workers_total: int = Field(description="Workers the lane is configured with.")
+    jobs_in_flight: int = Field(description="Jobs admitted (running or waiting for a worker).")
+    queue_limit: int = Field(description="Most jobs admitted at once; more get 503 overloaded.")
+
+
 class ReadyzOut(BaseModel):
     status: Literal["ready", "not_ready"]
     store: bool
-    workers_ready: int
-    workers_total: int
+    workers_ready: int = Field(description="Warm workers of the solver lane (pools.solver).")
+    workers_total: int = Field(description="Workers of the solver lane (pools.solver).")
+    pools: dict[str, PoolOut] = Field(
+        default_factory=dict,
+        description="Every lane by name: solver (plans, compares, session starts, "
+        "simulations) and tracking (session measurements).",
+    )

@@ -1,0 +1,206 @@
+"""The worker lanes with real worker processes: liveness, warm replacements, the tracking lane.
+
+What is shown here, against an app whose pools run real forkserver workers: a worker killed with
+``kill -9`` while idle is noticed within about a second, ``/readyz`` says so and recovers, and the
+next plans succeed; a worker that overran its deadline comes back with every solver its
+predecessor had built, before it counts as ready; measurements answer at once while maximum-size
+simulations hold the solver lane, and a plan still finds a solver worker.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi import FastAPI
+
+from api.client import AsyncRoadheaderClient, ProblemError
+from api.main import create_app
+from api.workers import WorkerPool, WorkerTimeout
+from planner.nlp import cached_solvers
+from tests.api.conftest import (
+    PLAN_BODY,
+    TRACKING_PLAN_REQUEST,
+    WORKED_START,
+    raw,
+    running,
+    settings_for,
+    wait_ready,
+)
+
+pytestmark = [pytest.mark.anyio, pytest.mark.slow]
+
+NOTICE_S = 1.5  # [s] a dead worker must be off /readyz within this
+MAX_SIMULATION: dict[str, Any] = {
+    "plan_request": TRACKING_PLAN_REQUEST,
+    "filter": {"kind": "svd-ukf"},
+    # the largest run the service takes: 200 steps from the corridor's edge, 30 deg off
+    "start_offset": {"lateral_m": 1.3, "heading_deg": 30.0},
+    "max_steps": 200,
+}
+
+
+def solver_cache_job() -> tuple[int, list[tuple[int, str]]]:
+    """In a worker: its pid and the solvers it has built."""
+    return os.getpid(), cached_solvers()
+
+
+def sleepy_job() -> None:
+    """In a worker: a job that never ends in time."""
+    time.sleep(60.0)
+
+
+@asynccontextmanager
+async def app_with(tmp_path: Path, **overrides: Any) -> AsyncIterator[tuple[FastAPI, Any]]:
+    app = create_app(settings_for(tmp_path, **overrides))
+    async with running(app) as client:
+        await wait_ready(client)
+        for lane in ("solver", "tracking"):  # every worker warm, not just one
+            total = (await _pools(client))[1][lane]["workers_total"]
+            await _wait_for(client, lane, total, 120.0)
+        yield app, client
+
+
+async def _pools(client: AsyncRoadheaderClient) -> tuple[int, dict[str, Any]]:
+    response = await raw(client).get("/readyz")
+    return response.status_code, response.json()["pools"]
+
+
+async def _wait_for(client: AsyncRoadheaderClient, lane: str, ready: int, within_s: float) -> float:
+    """Seconds until /readyz reports ``ready`` warm workers in ``lane``."""
+    t0 = time.monotonic()
+    while True:
+        _, pools = await _pools(client)
+        if pools[lane]["workers_ready"] == ready:
+            return time.monotonic() - t0
+        assert time.monotonic() - t0 < within_s, f"{lane}: {pools[lane]} after {within_s} s"
+        await asyncio.sleep(0.02)
+
+
+async def test_an_idle_worker_killed_is_noticed_replaced_and_the_next_plans_succeed(
+    tmp_path: Path,
+) -> None:
+    async with app_with(tmp_path, solver_workers=2, warm_steps=(15,)) as (app, client):
+        pool: WorkerPool = app.state.pool
+        status, pools = await _pools(client)
+        assert status == 200
+        assert pools["solver"]["workers_ready"] == pools["solver"]["workers_total"] == 2
+        assert pools["tracking"]["workers_ready"] == pools["tracking"]["workers_total"] == 1
+        victim = pool.pids()[0]
+        os.kill(victim, signal.SIGKILL)
+        assert await _wait_for(client, "solver", 1, NOTICE_S) < NOTICE_S
+        status, pools = await _pools(client)
+        assert status == 200  # one warm solver worker is enough to serve
+        await _wait_for(client, "solver", 2, 60.0)  # replaced and warm again
+        assert victim not in pool.pids() and len(pool.pids()) == 2
+        plans = await asyncio.gather(
+            *(raw(client).post("/v1/plans", json=PLAN_BODY) for _ in range(4))
+        )
+        assert [p.status_code for p in plans] == [200] * 4, [p.text for p in plans]
+
+        # the tracking lane is watched alike; without it the service is not ready
+        tracking: WorkerPool = app.state.tracking
+        os.kill(tracking.pids()[0], signal.SIGKILL)
+        await _wait_for(client, "tracking", 0, NOTICE_S)
+        status, _ = await _pools(client)
+        assert status == 503
+        await _wait_for(client, "tracking", 1, 60.0)
+        created = await client.create_session({"plan_request": TRACKING_PLAN_REQUEST})
+        answer = await client.send_measurement(created.session_id, 1, WORKED_START)
+        assert answer.status == "executing"
+        metrics = (await raw(client).get("/metrics")).text
+        assert 'roadheader_worker_replacements_total{pool="solver",reason="died"} 1.0' in metrics
+        assert 'roadheader_worker_replacements_total{pool="tracking",reason="died"} 1.0' in metrics
+        assert 'roadheader_pool_workers_ready{pool="solver"} 2.0' in metrics
+
+
+async def test_a_timed_out_workers_replacement_is_warm_before_it_counts(tmp_path: Path) -> None:
+    async with app_with(tmp_path, solver_workers=1, warm_steps=(15,)) as (app, client):
+        pool: WorkerPool = app.state.pool
+        pid, built = await pool.run("probe", 10.0, solver_cache_job)
+        assert (15, "main") in built  # what warm_up(15) builds, whatever that is
+        with pytest.raises(WorkerTimeout):
+            await pool.run("plan", 0.5, sleepy_job)
+        # the replacement does not count until it is warm
+        status, pools = await _pools(client)
+        assert (status, pools["solver"]["workers_ready"]) == (503, 0)
+        await _wait_for(client, "solver", 1, 60.0)
+        new_pid, rebuilt = await pool.run("probe", 10.0, solver_cache_job)
+        assert new_pid != pid
+        assert rebuilt == built  # every solver of the warm steps, before its first job
+        assert (await client.plan(PLAN_BODY)).metrics.transition_steps > 0
+        metrics = (await raw(client).get("/metrics")).text
+        assert 'roadheader_worker_replacements_total{pool="solver",reason="timeout"} 1.0' in metrics
+
+
+async def test_measurements_stay_fast_while_maximum_simulations_fill_the_solver_lane(
+    tmp_path: Path,
+) -> None:
+    async with app_with(
+        tmp_path,
+        solver_workers=2,
+        warm_steps=(20,),
+        queue_wait_s=120.0,  # the second simulation waits for the first, however slow
+        simulate_timeout_s=300.0,
+    ) as (app, client):
+        pool: WorkerPool = app.state.pool
+        session = await client.create_session(
+            {"plan_request": TRACKING_PLAN_REQUEST, "horizon_steps": 200}
+        )
+        simulations = [
+            asyncio.create_task(raw(client).post("/v1/simulations", json=MAX_SIMULATION))
+            for _ in range(2)
+        ]
+        while pool.admitted < 2:
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.5)  # the first simulation is running, the second waits
+        latencies, statuses = [], []
+        pose = dict(WORKED_START)
+        for sequence in range(1, 21):
+            t0 = time.perf_counter()
+            response = await raw(client).post(
+                f"/v1/sessions/{session.session_id}/measurements",
+                json={"sequence": sequence, "pose": pose},
+            )
+            latencies.append(time.perf_counter() - t0)
+            statuses.append(response.status_code)
+            if response.status_code == 200 and response.json()["status"] != "executing":
+                break
+        # a plan finds the solver worker the simulations may not take
+        t0 = time.perf_counter()
+        plan = await raw(client).post("/v1/plans", json=PLAN_BODY, params={"planner": "arc"})
+        plan_s = time.perf_counter() - t0
+        assert not all(s.done() for s in simulations), "the simulations ended too soon to tell"
+        done = await asyncio.gather(*simulations)
+        assert set(statuses) == {200}, statuses
+        # quick on a loaded test machine; bench/service_bench.py measures the percentiles
+        assert sorted(latencies)[len(latencies) // 2] < 0.25, latencies
+        assert max(latencies) < 2.0, latencies
+        assert plan.status_code == 200 and plan_s < 5.0, (plan.status_code, plan_s)
+        assert [r.status_code for r in done] == [200, 200], [r.text[:300] for r in done]
+
+
+async def test_simulations_that_leave_the_corridor_are_422_naming_the_field(
+    tmp_path: Path,
+) -> None:
+    async with app_with(tmp_path, warm_steps=()) as (_, client):
+        body = {**MAX_SIMULATION, "start_offset": {"lateral_m": 10.0, "heading_deg": 30.0}}
+        with pytest.raises(ProblemError) as info:
+            await client.simulate(body)
+        assert info.value.status == 422
+        assert [e.field for e in info.value.errors] == ["start_offset.lateral_m"]
+        too_long = {**MAX_SIMULATION, "max_steps": 201}
+        with pytest.raises(ProblemError) as info:
+            await client.simulate(too_long)
+        assert [e.field for e in info.value.errors] == ["max_steps"]
+        variants = [{"name": f"v{i}", "planner": "arc"} for i in range(9)]
+        with pytest.raises(ProblemError) as info:
+            await client.compare({"base": PLAN_BODY, "variants": variants})
+        assert [e.field for e in info.value.errors] == ["variants"]
