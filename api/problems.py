@@ -362,9 +362,11 @@ PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
             "vehicle.reference_from_front_m at most vehicle.length_m, the start within ten "
             "scene sizes of the centre line, requirements.final_along_max_m at least "
             "final_along_min_m, slip_high at least slip_low, k + eps/delta below 1 for the "
-            "controller, unique variant names). Or a verdict on a well-formed request: no plan "
-            "meets the requirements (plan-infeasible, with `blocking`), the solver found no "
-            "plan (solver-failed), the state estimator diverged (filter-diverged).",
+            "controller, unique variant names, a simulation's start_offset keeping the machine "
+            "inside the corridor or no farther out than the planned start). Or a verdict on a "
+            "well-formed request: no plan meets the requirements (plan-infeasible, with "
+            "`blocking`), the solver found no plan (solver-failed), the state estimator "
+            "diverged (filter-diverged).",
         ),
         (503, "Overloaded, solver out of time, or store unavailable; see Retry-After."),
     )

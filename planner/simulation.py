@@ -90,11 +90,15 @@ class SimulationConfig:
                 f"got {math.degrees(dth):g}",
             )
         road = self.request.roadway
-        planned_d = abs(float(road.to_road(self.request.start.as_tuple()[:2])[1]))
+        planned = self.request.start.as_tuple()
+        planned_d = abs(float(road.to_road(planned[:2])[1]))
         true_d = abs(float(road.to_road(true_start(self)[:2])[1]))
         if true_d > max(road.half_width_m, planned_d) + 1e-9:
+            # name the component that moves the start across the corridor the most
+            rel = planned[2] - road.heading_rad  # the start's heading against the line
+            by_lat, by_along = abs(lat * math.cos(rel)), abs(along * math.sin(rel))
             raise InvalidParameter(
-                "start_offset.lateral_m",
+                f"start_offset.{'lateral_m' if by_lat >= by_along else 'along_m'}",
                 f"puts the machine {true_d:.2f} m from the centre line, outside the "
                 f"{road.width_m:g} m corridor (and farther out than the planned start, "
                 f"{planned_d:.2f} m)",

@@ -189,6 +189,8 @@ CROSS_FIELD_RULES = {
     "controller.k1_per_step": "k1_per_step + eps1_m_per_step / delta1_m below 1",
     "controller.k2_per_step": "k2_per_step + eps2_deg_per_step / delta2_deg (in rad) below 1",
     "name": "variant names are unique",
+    "start_offset.lateral_m": "keeps the simulated start inside the corridor",
+    "start_offset.along_m": "keeps the simulated start inside the corridor",
 }
 """The constraints between fields that a JSON schema cannot state, by the field a 422
 invalid-input names (after its ``plan_request.``, ``base.`` or ``variants.N.`` prefix). The

@@ -97,7 +97,7 @@ def _alive(pids: set[int]) -> set[int]:
 class Server:
     """One ``uvicorn api.main:app`` process on a database file."""
 
-    def __init__(self, database: Path, log: Path) -> None:
+    def __init__(self, database: Path, log: Path, **extra_env: str) -> None:
         self.database = database
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -109,6 +109,7 @@ class Server:
             "ROADHEADER_LOG_LEVEL": "WARNING",
         }
         env.pop("ROADHEADER_API_KEY", None)
+        env.update(extra_env)
         self._log = log.open("ab")
         command = [sys.executable, "-m", "uvicorn", "api.main:app", "--host", "127.0.0.1"]
         self.process = subprocess.Popen(
@@ -486,3 +487,37 @@ def test_parallel_sessions_do_not_mix(shared: Server) -> None:
         )
     # and the sessions differ from each other: the plants do, so mixing them up would show
     assert len({a.bodies[-1]["pose"]["x_m"] for a in one_by_one}) == len(seeds)
+
+
+def test_a_client_that_disconnects_mid_body_is_499_not_500(shared: Server) -> None:
+    """A client that sends half a body and hangs up is counted as 499 (client closed request):
+    not a server error, and nothing in the log as one."""
+    head = (
+        b"POST /v1/plans HTTP/1.1\r\nHost: roadheader\r\nContent-Type: application/json\r\n"
+        b"Content-Length: 1000\r\n\r\n"
+    )
+    for _ in range(2):
+        with socket.create_connection(("127.0.0.1", shared.port), timeout=5.0) as s:
+            s.sendall(head + b'{"start": {"x_m": 0.8,')
+            time.sleep(0.2)
+    line = 'roadheader_http_requests_total{method="POST",route="unmatched",status="499"} 2.0'
+    deadline = time.monotonic() + 10.0
+    with httpx.Client(base_url=shared.url, timeout=5.0) as http:
+        while line not in (text := http.get("/metrics").text):
+            assert time.monotonic() < deadline, text
+            time.sleep(0.05)
+    assert 'status="500"' not in text
+    assert "unhandled error" not in shared.log_tail()
+
+
+def test_a_blank_api_key_stops_the_server_with_one_line(tmp_path: Path) -> None:
+    """``ROADHEADER_API_KEY=" "`` used to open the API silently: the server refuses to start
+    and says why in one line."""
+    server = Server(tmp_path / "db.sqlite3", tmp_path / "uvicorn.log", ROADHEADER_API_KEY=" ")
+    try:
+        assert server.process.wait(timeout=START_TIMEOUT_S) == 3  # uvicorn: startup failed
+        log = server.log_tail()
+        lines = [ln for ln in log.splitlines() if "ROADHEADER_API_KEY" in ln]
+        assert lines and "unset it to run without a key" in lines[0], log
+    finally:
+        server.stop()

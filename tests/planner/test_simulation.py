@@ -10,10 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planner.errors import InvalidParameter
 from planner.plan import Plan
 from planner.plant import NoiseModel, Plant
+from planner.problem import PlanRequest, Pose
 from planner.simulation import (
     ConvergenceBand,
+    SimulationConfig,
     SimulationResult,
     converged_step,
     initial_plan_for,
@@ -22,6 +25,7 @@ from planner.simulation import (
     simulate,
     summarise,
     tracker_config,
+    true_start,
 )
 from planner.tracking import FilterConfig, start, step
 
@@ -260,3 +264,37 @@ def test_summarise_of_runs_that_never_converged(short_plan):
     assert math.isnan(cs["converged_step"].mean)
     assert cs["converged_step"].count == 0
     assert cs["converged_share"].mean == 0.0
+
+
+# --- size and domain bounds of a run ------------------------------------------------------------
+
+_WORKED = PlanRequest(start=Pose(0.8, 0.0, math.radians(95.0)))
+"""1.2 m left of the centre line x = 2 of a 5 m corridor, heading 5 deg off it."""
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"steps": 0}, "max_steps"),
+        ({"start_offset": (10.0, 0.0, 0.0)}, "start_offset.lateral_m"),  # 11 m out
+        ({"start_offset": (-4.0, 0.0, 0.0)}, "start_offset.lateral_m"),  # 2.8 m right
+        ({"start_offset": (0.0, 0.0, math.radians(91.0))}, "start_offset.heading_deg"),
+        ({"start_offset": (0.0, math.nan, 0.0)}, "start_offset.along_m"),
+    ],
+)
+def test_a_run_out_of_bounds_names_the_wire_field(overrides: dict[str, object], field: str) -> None:
+    with pytest.raises(InvalidParameter) as info:
+        SimulationConfig(_WORKED, **overrides)  # type: ignore[arg-type]
+    assert info.value.field == field
+
+
+def test_offsets_that_keep_the_machine_in_the_corridor_are_taken() -> None:
+    for offset in ((1.3, 0.0, math.radians(30.0)), (-3.7, 10.0, -math.radians(30.0))):
+        config = SimulationConfig(_WORKED, start_offset=offset)
+        d = float(config.request.roadway.to_road(true_start(config)[:2])[1])
+        assert abs(d) <= config.request.roadway.half_width_m
+    # a start already outside the corridor may be simulated as planned, but not moved farther
+    far = PlanRequest(start=Pose(-2.0, 0.0, math.radians(90.0)))  # 4 m left
+    SimulationConfig(far, start_offset=(0.0, 5.0, 0.0))
+    with pytest.raises(InvalidParameter):
+        SimulationConfig(far, start_offset=(0.5, 0.0, 0.0))
