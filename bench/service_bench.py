@@ -159,7 +159,7 @@ def group_cpu_s(pgid: int, leader: int) -> tuple[float, float]:
 class Server:
     """``python -m uvicorn api.main:app`` in its own process group, on a free loopback port."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, extra_env: dict[str, str] | None = None) -> None:
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = directory / "server.log"
@@ -168,6 +168,7 @@ class Server:
             {
                 "ROADHEADER_DATABASE_PATH": str(directory / "roadheader.sqlite3"),
                 "ROADHEADER_SOLVER_WORKERS": "2",
+                **(extra_env or {}),
             }
         )
         self._log = self.log_path.open("wb")
@@ -200,7 +201,10 @@ class Server:
                 client,
                 "/readyz",
                 READY_TIMEOUT_S,
-                lambda b: b.get("status") == "ready" and b.get("workers_ready") == 2,
+                lambda b: (
+                    b.get("status") == "ready"
+                    and all(p["workers_ready"] == p["workers_total"] for p in b["pools"].values())
+                ),
             )
         return time.perf_counter() - t0
 
@@ -490,6 +494,180 @@ def create_sessions(server: Server, count: int, out: Outcome) -> list[str]:
     return [i for i in ids if i is not None]
 
 
+# --- mixed load: measurements while the solver lane is full ----------------------------------
+
+MAX_SIMULATION: dict[str, Any] = {
+    "plan_request": SESSION_PLAN_REQUEST,
+    "filter": {"kind": "svd-ukf"},
+    "start_offset": {"lateral_m": 1.3, "heading_deg": 30.0},  # the corridor's edge, 30 deg off
+    "max_steps": 200,
+}
+"""The largest simulation the service takes (about 10 s of one core, quiet)."""
+TARGET_MIXED_P99_MS = 50.0
+
+
+@dataclass
+class MixedRun:
+    """One measurement client's view, with what the background load got meanwhile."""
+
+    name: str
+    measurements: Outcome
+    wall_s: float
+    load_avg: float
+    background: dict[str, Outcome] = field(default_factory=dict)
+
+
+def _status_counts(out: Outcome) -> str:
+    codes: dict[str, int] = {}
+    for e in out.errors:
+        m = re.search(r": (\d{3}) ", e)
+        key = m.group(1) if m else "transport"
+        codes[key] = codes.get(key, 0) + 1
+    return ", ".join(f"{k}: {v}" for k, v in sorted(codes.items())) or "-"
+
+
+def mixed_load(
+    server: Server, session_ids: list[str], quota: int, bodies: list[dict[str, Any]], seed: int
+) -> list[MixedRun]:
+    """Measurements alone (baseline), then the same with two maximum-size simulations and eight
+    plans in flight all along (each background client sends its next request as soon as the
+    previous one is answered)."""
+    runs = []
+    half = len(session_ids) // 2
+    for name, ids, loaded in (
+        ("measurements alone (baseline)", session_ids[:half], False),
+        ("with 2 max simulations + 8 plans in flight", session_ids[half:], True),
+    ):
+        done = threading.Event()
+        background: dict[str, Outcome] = {"simulation": Outcome(), "plan": Outcome()}
+
+        def hammer(path: str, body: Any, out: Outcome, done: threading.Event = done) -> None:
+            with httpx.Client(base_url=server.base_url, timeout=600.0) as client:
+                while not done.is_set() and not STOP.is_set():
+                    post(client, path, body, 200, out)
+
+        threads = []
+        if loaded:
+            jobs = [("/v1/simulations", MAX_SIMULATION, background["simulation"])] * 2
+            jobs += [("/v1/plans", bodies[i % len(bodies)], background["plan"]) for i in range(8)]
+            threads = [threading.Thread(target=hammer, args=job, daemon=True) for job in jobs]
+            for t in threads:
+                t.start()
+            time.sleep(2.0)  # both simulations admitted, one running; the plans queueing
+        out = Outcome()
+        t0 = time.perf_counter()
+        with httpx.Client(base_url=server.base_url, timeout=HTTP_TIMEOUT_S) as client:
+            drive_sessions(ids, quota, seed)(client, out)
+        wall = time.perf_counter() - t0
+        load = os.getloadavg()[0]
+        done.set()
+        # what the background got while the measurements ran (a simulation still in flight
+        # is left to end with the server; its thread is a daemon)
+        seen = {k: Outcome(list(v.latencies_s), list(v.errors)) for k, v in background.items()}
+        runs.append(MixedRun(name, out, wall, load, seen if loaded else {}))
+    return runs
+
+
+def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
+    rows = []
+    for r in runs:
+        lat = [x * 1e3 for x in r.measurements.latencies_s]
+        bg = r.background
+        rows.append(
+            [
+                r.name,
+                f"{r.wall_s:.1f}",
+                len(lat),
+                len(r.measurements.errors),
+                pct(lat, 50),
+                pct(lat, 95),
+                pct(lat, 99),
+                max(lat) if lat else math.nan,
+                f"{len(bg['plan'].latencies_s)}/{_status_counts(bg['plan'])}" if bg else "-",
+                f"{len(bg['simulation'].latencies_s)}/{_status_counts(bg['simulation'])}"
+                if bg
+                else "-",
+                f"{r.load_avg:.2f}",
+            ]
+        )
+    text = table(
+        [
+            "run",
+            "wall [s]",
+            "ok",
+            "non-200",
+            "p50 [ms]",
+            "p95 [ms]",
+            "p99 [ms]",
+            "max [ms]",
+            "plans ok/non-200",
+            "sims ok/non-200",
+            "load avg",
+        ],
+        rows,
+        title="Mixed load: measurement latency (client side) while the solver lane is full",
+    )
+    loaded = runs[-1]
+    p99 = pct([x * 1e3 for x in loaded.measurements.latencies_s], 99)
+    ok = not loaded.measurements.errors and p99 <= TARGET_MIXED_P99_MS
+    text += (
+        f"\ntarget under load: no non-200 measurement and p99 <= {TARGET_MIXED_P99_MS:g} ms: "
+        f"{'PASS' if ok else 'MISS'} (p99 {p99:.1f} ms, "
+        f"{len(loaded.measurements.errors)} non-200: {_status_counts(loaded.measurements)})"
+    )
+    return text, ok
+
+
+def run_mixed(
+    server: Server, args: argparse.Namespace, bodies: list[dict[str, Any]], setup: Outcome
+) -> list[MixedRun]:
+    """Sessions for the mixed-load runs (created untimed), one untimed session to warm the
+    tracking lane, then ``mixed_load``."""
+    per_run = math.ceil(args.mixed_measurements / 25) + 1
+    ids = create_sessions(server, 1 + 2 * per_run, setup)
+    if len(ids) < 1 + 2 * per_run:
+        raise RuntimeError("could not create the sessions: " + "; ".join(setup.errors[:3]))
+    warm = Outcome()
+    with httpx.Client(base_url=server.base_url, timeout=HTTP_TIMEOUT_S) as client:
+        drive_sessions(ids[:1], 40, 990)(client, warm)
+    setup.errors += [e for e in warm.errors if "ran out of sessions" not in e]
+    return mixed_load(server, ids[1:], args.mixed_measurements, bodies, args.seed + 100)
+
+
+def main_mixed(args: argparse.Namespace, extra_env: dict[str, str]) -> int:
+    """``--only-mixed``: the mixed-load runs alone, on a server of their own."""
+    load_start = os.getloadavg()
+    print("Service benchmark, mixed load only (bench/service_bench.py --only-mixed)")
+    print(
+        f"machine: nproc={os.cpu_count()} ({cpu_model()})  python {platform.python_version()}  "
+        f"load avg at start {load_start[0]:.2f}"
+    )
+    print(f"code: {code_state('planner', 'api')}")
+    print(
+        "server: python -m uvicorn api.main:app, ROADHEADER_SOLVER_WORKERS=2, "
+        f"{' '.join(f'{k}={v}' for k, v in extra_env.items()) or 'other settings default'}; "
+        f"--mixed-measurements {args.mixed_measurements}"
+    )
+    setup = Outcome()
+    with tempfile.TemporaryDirectory(prefix="service-bench-") as tmp, sigterm_as_exit():
+        server = Server(Path(tmp), extra_env)
+        try:
+            print(f"server ready {server.wait_ready():.1f} s after start")
+            runs = run_mixed(server, args, plan_bodies(args.plan_starts, args.seed), setup)
+        except BaseException:
+            print(server.log_tail(), file=sys.stderr)
+            raise
+        finally:
+            how = server.stop()
+    text, ok = report_mixed(runs)
+    print()
+    print(text)
+    for e in setup.errors[:5]:
+        print(f"  setup error: {e}")
+    print(f"server {how}; load avg at end {os.getloadavg()[0]:.2f}")
+    return 0 if ok and not setup.errors else 1
+
+
 # --- main --------------------------------------------------------------------------------------
 
 
@@ -527,7 +705,25 @@ def main() -> int:
         help="measurements per client with 8 clients (default 100)",
     )
     ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ap.add_argument(
+        "--mixed-measurements",
+        type=int,
+        default=600,
+        help="measurements per mixed-load run, baseline and loaded (default 600)",
+    )
+    ap.add_argument("--only-mixed", action="store_true", help="run the mixed-load runs only")
+    ap.add_argument(
+        "--solver-nice",
+        type=int,
+        default=None,
+        help="ROADHEADER_SOLVER_NICE of the server (default: the service's default)",
+    )
     args = ap.parse_args()
+    extra_env = {}
+    if args.solver_nice is not None:
+        extra_env["ROADHEADER_SOLVER_NICE"] = str(args.solver_nice)
+    if args.only_mixed:
+        return main_mixed(args, extra_env)
     for name in ("plan_starts", "plan_rounds", "plan_rounds_8", "measurements_1", "measurements_8"):
         if getattr(args, name) < (0 if name == "plan_starts" else 1):
             ap.error(f"--{name.replace('_', '-')} is too small")
@@ -567,7 +763,7 @@ def main() -> int:
     stop_how = "not started"
 
     with tempfile.TemporaryDirectory(prefix="service-bench-") as tmp, sigterm_as_exit():
-        server = Server(Path(tmp))
+        server = Server(Path(tmp), extra_env)
         try:
             ready_s = server.wait_ready()
             print(
@@ -673,6 +869,7 @@ def main() -> int:
                     "measurement",
                 )
             )
+            mixed = run_mixed(server, args, bodies, setup_errors)
         except BaseException:
             print("\nthe bench failed; last lines of the server log:", file=sys.stderr)
             print(server.log_tail(), file=sys.stderr)
@@ -762,6 +959,10 @@ def main() -> int:
                 f"latency {min(rl):.0f}..{max(rl):.0f} ms (included in the rows above)"
             )
 
+    mixed_text, mixed_ok = report_mixed(mixed)
+    print()
+    print(mixed_text)
+
     errors = [*setup_errors.errors, *(e for ph in phases for e in ph.errors)]
 
     def verdict(ok: bool) -> str:
@@ -785,6 +986,9 @@ def main() -> int:
          f"{pct(plan8.latencies_ms, 50):.1f} / {pct(plan8.latencies_ms, 95):.1f}", "-", "-"],
         ["plans/s, 8 clients (info)", f"{plan8.per_s:.1f}", "-", "-"],
         ["errors (all requests, setup included)", str(len(errors)), "0", verdict(not errors)],
+        ["mixed load: measurement p99 [ms], none non-200",
+         f"{pct([x * 1e3 for x in mixed[-1].measurements.latencies_s], 99):.1f}",
+         f"<= {TARGET_MIXED_P99_MS:g}", verdict(mixed_ok)],
     ]  # fmt: skip
     print()
     print(table(["metric", "measured", "target", "verdict"], summary, title="Summary"))
@@ -796,7 +1000,7 @@ def main() -> int:
         f"load avg at start {load_start[0]:.2f}, at end {load_end[0]:.2f} "
         "(the 2 cores are shared by the clients, the server and anything else running)"
     )
-    return 0 if not errors else 1
+    return 0 if not errors and mixed_ok else 1
 
 
 if __name__ == "__main__":
