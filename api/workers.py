@@ -101,6 +101,14 @@ class WorkerCrashed(WorkerError):
     """A worker process died under a job."""
 
 
+class _NotStarted(Exception):
+    """The worker chosen for a job was gone before the job started (safe to try another)."""
+
+
+_ATTEMPTS = 2
+"""Workers a job is offered to when the first one turns out to be dead before it starts."""
+
+
 # --- the worker side ---------------------------------------------------------------------------
 
 
@@ -209,6 +217,21 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+class _Place:
+    """A bulk job's place (of ``bulk_limit``), released once, by whoever sees the job end."""
+
+    def __init__(self, semaphore: asyncio.Semaphore) -> None:
+        self._semaphore = semaphore
+        self._held = True
+        self.handed_over = False
+        """Set while a started job holds it: then the job's end releases it, not the caller."""
+
+    def release(self) -> None:
+        if self._held:
+            self._held = False
+            self._semaphore.release()
 
 
 class _Slot:
@@ -427,32 +450,50 @@ class WorkerPool:
         WorkerOverloaded when no place or worker is free within ``queue_wait_s``.
         """
         deadline = time.monotonic() + self._queue_wait_s
-        bulk_held = False
+        place = None
         if bulk and self._bulk is not None:
             await self._wait(self._bulk.acquire(), deadline, f"no place for a {kind}")
-            bulk_held = True
+            place = _Place(self._bulk)
         try:
-            slot, generation = await self._take(deadline)
-        except BaseException:
-            if bulk_held:
-                self._release_bulk()
-            raise
+            for attempt in range(_ATTEMPTS):
+                slot, generation = await self._take(deadline)
+                try:
+                    return await self._attempt(slot, generation, kind, timeout_s, fn, args, place)
+                except _NotStarted as exc:
+                    # the worker was found dead before it took the job: another one may take it
+                    if attempt + 1 == _ATTEMPTS:
+                        raise WorkerCrashed(f"a {self.name} worker was lost; retry") from exc
+            raise AssertionError("unreachable")  # pragma: no cover
+        finally:
+            if place is not None and not place.handed_over:
+                place.release()
+
+    async def _attempt(
+        self,
+        slot: _Slot,
+        generation: int,
+        kind: str,
+        timeout_s: float,
+        fn: Callable[..., T],
+        args: tuple[Any, ...],
+        place: _Place | None,
+    ) -> T:
+        """Run the job on ``slot``; ``_NotStarted`` when its worker was gone before it began."""
         pool = slot.pool
         assert pool is not None  # a ready slot has a pool
         t0 = time.perf_counter()
         try:
             fut: Future[T | _Failed] = pool.schedule(call, (fn, *args), timeout=timeout_s)
-        except RuntimeError as exc:  # the pool broke since the watcher last looked
-            if bulk_held:
-                self._release_bulk()
-            self._lost(slot, generation, "crashed", f"schedule failed: {exc}")
-            self._observe(kind, t0, "crashed")
-            raise WorkerCrashed(f"a {self.name} worker was lost; retry") from exc
+        except RuntimeError as exc:  # pebble marked the pool broken since the watcher looked
+            self._lost(slot, generation, "died", f"schedule failed: {exc}")
+            raise _NotStarted from exc
         loop = asyncio.get_running_loop()
+        if place is not None:
+            place.handed_over = True  # the job's end frees it (``_settle``)
 
         def settled(f: Future[Any]) -> None:
             with suppress(RuntimeError):  # the loop may be closed by then
-                loop.call_soon_threadsafe(self._settle, slot, generation, f, bulk_held)
+                loop.call_soon_threadsafe(self._settle, slot, generation, f, place)
 
         fut.add_done_callback(settled)
         # the job ends by pebble's deadline; shielded, so a caller that goes away leaves it running
@@ -461,13 +502,21 @@ class WorkerPool:
         try:
             result = await asyncio.wait_for(asyncio.shield(wrapped), timeout_s + _GRACE_S)
         except TimeoutError:  # pebble did not end it: end the pool ourselves
+            if place is not None:
+                place.release()
             self._lost_hard(slot, generation)
             self._observe(kind, t0, "timeout")
             raise self._timeout(kind, timeout_s) from None
         except FutureTimeout:
             self._observe(kind, t0, "timeout")
             raise self._timeout(kind, timeout_s) from None
-        except (ProcessExpired, BrokenProcessPool, CancelledError) as exc:
+        except BrokenProcessPool as exc:
+            # a one-worker pool breaks when its worker dies with no task running: ours had not
+            # started (it died under a job: ProcessExpired, below)
+            if place is not None:
+                place.handed_over = False  # still ours: ``execute`` tries another worker
+            raise _NotStarted from exc
+        except (ProcessExpired, CancelledError) as exc:
             self._observe(kind, t0, "crashed")
             raise WorkerCrashed(f"a {self.name} worker died during the job; retry") from exc
         except asyncio.CancelledError:
@@ -504,21 +553,24 @@ class WorkerPool:
             if slot.generation == generation and slot.ready:
                 return slot, generation
 
-    def _release_bulk(self) -> None:
-        if self._bulk is not None:
-            self._bulk.release()
+    def _settle(self, slot: _Slot, generation: int, fut: Future[Any], place: _Place | None) -> None:
+        """A job ended (on the loop): free its bulk place; give the slot back or replace it.
 
-    def _settle(self, slot: _Slot, generation: int, fut: Future[Any], bulk_held: bool) -> None:
-        """A job ended (on the loop): free its bulk place; give the slot back or replace it."""
-        if bulk_held:
-            self._release_bulk()
+        A job that never started (its worker was gone, ``BrokenProcessPool``) keeps its place:
+        ``execute`` tries it on another worker, and frees the place if it gives up.
+        """
+        started = not isinstance(None if fut.cancelled() else fut.exception(), BrokenProcessPool)
+        if place is not None and started:
+            place.release()
         if fut.cancelled():
             exc: BaseException | None = CancelledError()
         else:
             exc = fut.exception()
         if isinstance(exc, FutureTimeout):
             self._lost(slot, generation, "timeout", "a job overran its deadline")
-        elif isinstance(exc, ProcessExpired | BrokenProcessPool | CancelledError):
+        elif isinstance(exc, BrokenProcessPool):
+            self._lost(slot, generation, "died", f"the worker died while idle ({exc})")
+        elif isinstance(exc, ProcessExpired | CancelledError):
             self._lost(slot, generation, "crashed", f"the worker died under a job ({exc})")
         elif slot.generation == generation and not self._closed:
             self._idle.put_nowait((slot, generation))

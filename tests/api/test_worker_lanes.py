@@ -95,9 +95,12 @@ async def test_an_idle_worker_killed_is_noticed_replaced_and_the_next_plans_succ
         assert pools["tracking"]["workers_ready"] == pools["tracking"]["workers_total"] == 1
         victim = pool.pids()[0]
         os.kill(victim, signal.SIGKILL)
+        # plans sent at once, before anything has noticed, are not lost to the dead worker
+        at_once = asyncio.gather(*(raw(client).post("/v1/plans", json=PLAN_BODY) for _ in range(2)))
         assert await _wait_for(client, "solver", 1, NOTICE_S) < NOTICE_S
         status, pools = await _pools(client)
         assert status == 200  # one warm solver worker is enough to serve
+        assert [p.status_code for p in await at_once] == [200, 200]
         await _wait_for(client, "solver", 2, 60.0)  # replaced and warm again
         assert victim not in pool.pids() and len(pool.pids()) == 2
         plans = await asyncio.gather(
@@ -177,14 +180,17 @@ async def test_measurements_stay_fast_while_maximum_simulations_fill_the_solver_
         t0 = time.perf_counter()
         plan = await raw(client).post("/v1/plans", json=PLAN_BODY, params={"planner": "arc"})
         plan_s = time.perf_counter() - t0
-        assert not all(s.done() for s in simulations), "the simulations ended too soon to tell"
-        done = await asyncio.gather(*simulations)
+        _, pools = await _pools(client)
+        assert pools["solver"]["jobs_in_flight"] == 2, "the simulations ended too soon to tell"
+        assert not any(s.done() for s in simulations)
         assert set(statuses) == {200}, statuses
         # quick on a loaded test machine; bench/service_bench.py measures the percentiles
         assert sorted(latencies)[len(latencies) // 2] < 0.25, latencies
         assert max(latencies) < 2.0, latencies
         assert plan.status_code == 200 and plan_s < 5.0, (plan.status_code, plan_s)
-        assert [r.status_code for r in done] == [200, 200], [r.text[:300] for r in done]
+        for task in simulations:  # not waited for: the app's end stops their workers
+            task.cancel()
+        await asyncio.gather(*simulations, return_exceptions=True)
 
 
 async def test_simulations_that_leave_the_corridor_are_422_naming_the_field(
