@@ -159,7 +159,9 @@ def group_cpu_s(pgid: int, leader: int) -> tuple[float, float]:
 class Server:
     """``python -m uvicorn api.main:app`` in its own process group, on a free loopback port."""
 
-    def __init__(self, directory: Path, extra_env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, directory: Path, extra_env: dict[str, str] | None = None, root: Path = ROOT
+    ) -> None:
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = directory / "server.log"
@@ -183,7 +185,7 @@ class Server:
                 "--port",
                 str(self.port),
             ],
-            cwd=ROOT,
+            cwd=root,
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=self._log,
@@ -203,7 +205,10 @@ class Server:
                 READY_TIMEOUT_S,
                 lambda b: (
                     b.get("status") == "ready"
-                    and all(p["workers_ready"] == p["workers_total"] for p in b["pools"].values())
+                    and all(
+                        p["workers_ready"] == p["workers_total"]
+                        for p in b.get("pools", {"solver": b}).values()  # older: one pool
+                    )
                 ),
             )
         return time.perf_counter() - t0
@@ -584,6 +589,7 @@ def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
                 pct(lat, 99),
                 max(lat) if lat else math.nan,
                 f"{len(bg['plan'].latencies_s)}/{_status_counts(bg['plan'])}" if bg else "-",
+                pct([x * 1e3 for x in bg["plan"].latencies_s], 50) if bg else "-",
                 f"{len(bg['simulation'].latencies_s)}/{_status_counts(bg['simulation'])}"
                 if bg
                 else "-",
@@ -601,6 +607,7 @@ def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
             "p99 [ms]",
             "max [ms]",
             "plans ok/non-200",
+            "plan p50 [ms]",
             "sims ok/non-200",
             "load avg",
         ],
@@ -642,7 +649,8 @@ def main_mixed(args: argparse.Namespace, extra_env: dict[str, str]) -> int:
         f"machine: nproc={os.cpu_count()} ({cpu_model()})  python {platform.python_version()}  "
         f"load avg at start {load_start[0]:.2f}"
     )
-    print(f"code: {code_state('planner', 'api')}")
+    served = "this repository" if args.server_root == ROOT else str(args.server_root)
+    print(f"code: {code_state('planner', 'api')}; server code: {served}")
     print(
         "server: python -m uvicorn api.main:app, ROADHEADER_SOLVER_WORKERS=2, "
         f"{' '.join(f'{k}={v}' for k, v in extra_env.items()) or 'other settings default'}; "
@@ -650,7 +658,7 @@ def main_mixed(args: argparse.Namespace, extra_env: dict[str, str]) -> int:
     )
     setup = Outcome()
     with tempfile.TemporaryDirectory(prefix="service-bench-") as tmp, sigterm_as_exit():
-        server = Server(Path(tmp), extra_env)
+        server = Server(Path(tmp), extra_env, args.server_root)
         try:
             print(f"server ready {server.wait_ready():.1f} s after start")
             runs = run_mixed(server, args, plan_bodies(args.plan_starts, args.seed), setup)
@@ -708,8 +716,15 @@ def main() -> int:
     ap.add_argument(
         "--mixed-measurements",
         type=int,
-        default=600,
-        help="measurements per mixed-load run, baseline and loaded (default 600)",
+        default=1500,
+        help="measurements per mixed-load run, baseline and loaded (default 1500)",
+    )
+    ap.add_argument(
+        "--server-root",
+        type=Path,
+        default=ROOT,
+        help="serve the code of another checkout (e.g. an export of the code before a change; "
+        "with --only-mixed); default this repository",
     )
     ap.add_argument("--only-mixed", action="store_true", help="run the mixed-load runs only")
     ap.add_argument(
