@@ -520,6 +520,10 @@ class MixedRun:
     wall_s: float
     load_avg: float
     background: dict[str, Outcome] = field(default_factory=dict)
+    route_ms: float = math.nan
+    """Server-side mean of the measurement route [ms] (from /metrics)."""
+    job_ms: float = math.nan
+    """Mean of the measurement job in the tracking worker, submit to result [ms]."""
 
 
 def _status_counts(out: Outcome) -> str:
@@ -560,16 +564,23 @@ def mixed_load(
                 t.start()
             time.sleep(2.0)  # both simulations admitted, one running; the plans queueing
         out = Outcome()
+        before = scrape(server.base_url)
         t0 = time.perf_counter()
         with httpx.Client(base_url=server.base_url, timeout=HTTP_TIMEOUT_S) as client:
             drive_sessions(ids, quota, seed)(client, out)
         wall = time.perf_counter() - t0
         load = os.getloadavg()[0]
+        after = scrape(server.base_url)
+        route = "/v1/sessions/{session_id}/measurements"
+        means = (
+            mean_ms(before, after, "roadheader_http_request_duration_seconds", route=route),
+            mean_ms(before, after, "roadheader_solver_job_duration_seconds", kind="measurement"),
+        )
         done.set()
         # what the background got while the measurements ran (a simulation still in flight
         # is left to end with the server; its thread is a daemon)
         seen = {k: Outcome(list(v.latencies_s), list(v.errors)) for k, v in background.items()}
-        runs.append(MixedRun(name, out, wall, load, seen if loaded else {}))
+        runs.append(MixedRun(name, out, wall, load, seen if loaded else {}, *means))
     return runs
 
 
@@ -588,6 +599,8 @@ def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
                 pct(lat, 95),
                 pct(lat, 99),
                 max(lat) if lat else math.nan,
+                r.route_ms,
+                r.job_ms,
                 f"{len(bg['plan'].latencies_s)}/{_status_counts(bg['plan'])}" if bg else "-",
                 pct([x * 1e3 for x in bg["plan"].latencies_s], 50) if bg else "-",
                 f"{len(bg['simulation'].latencies_s)}/{_status_counts(bg['simulation'])}"
@@ -606,6 +619,8 @@ def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
             "p95 [ms]",
             "p99 [ms]",
             "max [ms]",
+            "route mean [ms]",
+            "job mean [ms]",
             "plans ok/non-200",
             "plan p50 [ms]",
             "sims ok/non-200",
@@ -613,6 +628,10 @@ def report_mixed(runs: list[MixedRun]) -> tuple[str, bool]:
         ],
         rows,
         title="Mixed load: measurement latency (client side) while the solver lane is full",
+    )
+    text += (
+        "\nroute mean / job mean: the measurement route on the server, and its job in the tracking "
+        "worker (submit to result), means over the run from /metrics"
     )
     loaded = runs[-1]
     p99 = pct([x * 1e3 for x in loaded.measurements.latencies_s], 99)
