@@ -499,6 +499,8 @@ class WorkerPool:
         # the job ends by pebble's deadline; shielded, so a caller that goes away leaves it running
         # to its end (or its deadline) instead of killing a warm worker
         wrapped = asyncio.wrap_future(fut)
+        # a caller that went away no longer awaits it: mark its outcome seen (``_settle`` acts)
+        wrapped.add_done_callback(_seen)
         try:
             result = await asyncio.wait_for(asyncio.shield(wrapped), timeout_s + _GRACE_S)
         except TimeoutError:  # pebble did not end it: end the pool ourselves
@@ -585,6 +587,11 @@ class WorkerPool:
         self._replaced("timeout")
         self._stop_pool(slot)
         self._spawn(slot)
+
+
+def _seen(fut: asyncio.Future[Any]) -> None:
+    if not fut.cancelled():
+        fut.exception()
 
 
 def _join(pool: ProcessPool) -> None:
