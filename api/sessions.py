@@ -29,7 +29,7 @@ import weakref
 from collections.abc import Callable
 from datetime import UTC, datetime
 from functools import lru_cache
-from typing import Any
+from typing import Any, TypeVar
 
 from api.schemas import (
     MeasurementModel,
@@ -52,6 +52,8 @@ from api.store import (
 from api.workers import WorkerPool
 from planner.plan import Plan
 from planner.tracking import TrackerConfig, TrackerOutput, TrackerState, relocalise, start, step
+
+T = TypeVar("T")
 
 # --- TrackerState <-> JSON ---------------------------------------------------------------------
 
@@ -165,11 +167,18 @@ def _session_json(record: SessionRecord, history: list[Any] | None) -> str:
 class SessionService:
     """Tracking sessions over a store and a worker pool."""
 
-    def __init__(self, store: SessionStore, pool: WorkerPool, solve_timeout_s: float) -> None:
+    def __init__(
+        self, store: SessionStore, pool: WorkerPool, solve_timeout_s: float, tracking: WorkerPool
+    ) -> None:
         self.store = store
         self.pool = pool
+        self.tracking = tracking
         self.timeout_s = solve_timeout_s
         self._locks: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
+
+    async def track(self, kind: str, fn: Callable[..., T], *args: Any) -> T:
+        """Run a tracking job (a measurement, a relocalisation) in the tracking lane."""
+        return await self.tracking.run(kind, self.timeout_s, fn, *args)
 
     def _lock(self, session_id: str) -> asyncio.Lock:
         lock = self._locks.get(session_id)
@@ -215,13 +224,6 @@ class SessionService:
         history = await asyncio.to_thread(self.store.history, session_id)
         return _session_json(record, history)
 
-    async def _track(
-        self, label: str, job: Callable[..., tuple[str, str, str | None, str]], *args: Any
-    ) -> tuple[str, str, str | None, str]:
-        """Run one tracking job (measurement or relocalisation) off the event loop; the one
-        place that says which pool tracking uses."""
-        return await self.pool.run(label, self.timeout_s, job, *args)
-
     async def measure(self, session_id: str, body: MeasurementModel) -> str:
         """Accept one measurement (or answer a retry) and return the MeasurementOut JSON."""
         return await self._entry(session_id, body, MEASUREMENT, measurement_job)
@@ -247,7 +249,7 @@ class SessionService:
                 raise SessionClosed(session_id, record.status)
             p = body.pose
             pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
-            state_json, response_json, plan_json, status = await self._track(
+            state_json, response_json, plan_json, status = await self.track(
                 kind, job, record.config_json, record.state_json, pose, session_id
             )
             try:

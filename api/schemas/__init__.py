@@ -53,6 +53,7 @@ from api.schemas.plans import (
 from api.schemas.problems import (
     FieldErrorOut,
     LivezOut,
+    PoolOut,
     ProblemOut,
     ReadyzOut,
     RelaxationOut,
@@ -130,6 +131,7 @@ __all__ = [
     "PlannerName",
     "PointModel",
     "PointOut",
+    "PoolOut",
     "PoseErrorOut",
     "PoseModel",
     "PoseOut",
