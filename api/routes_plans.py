@@ -49,7 +49,10 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         """
         request = body.to_planner()
         pid = plan_id_for(body, planner)
-        text = await pool.run("plan", timeout_s, workers.plan_job, request, planner, pid)
+        steps = request.limits.max_steps
+        text = await pool.run(
+            "plan", timeout_s, workers.plan_job, request, planner, pid, steps=steps
+        )
         return Response(text, media_type=JSON)
 
     @router.post(
@@ -79,6 +82,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                         v.planner,
                         v.plan_id,
                         bulk=True,  # at most solver_workers - 1 variants at once
+                        steps=v.request.limits.max_steps,
                     )
                     for v in variants
                 ),

@@ -45,6 +45,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                 config,
                 pid,
                 bulk=True,  # never on every solver worker: a plan always finds one
+                steps=config.request.limits.max_steps,
             )
         return Response(text, media_type=JSON)
 

@@ -176,9 +176,11 @@ class SessionService:
         self.timeout_s = solve_timeout_s
         self._locks: weakref.WeakValueDictionary[str, asyncio.Lock] = weakref.WeakValueDictionary()
 
-    async def track(self, kind: str, fn: Callable[..., T], *args: Any) -> T:
-        """Run a tracking job (a measurement, a relocalisation) in the tracking lane."""
-        return await self.tracking.run(kind, self.timeout_s, fn, *args)
+    async def track(self, kind: str, config_json: str, fn: Callable[..., T], *args: Any) -> T:
+        """Run a tracking job (a measurement, a relocalisation) of the session with
+        ``config_json`` in the tracking lane (its replans' solvers built outside the deadline)."""
+        steps = tracker_config(config_json).request.limits.max_steps
+        return await self.tracking.run(kind, self.timeout_s, fn, config_json, *args, steps=steps)
 
     def _lock(self, session_id: str) -> asyncio.Lock:
         lock = self._locks.get(session_id)
@@ -196,7 +198,12 @@ class SessionService:
         session_id = "ses-" + uuid.uuid4().hex
         with prefixed_errors("plan_request."):
             state_json, plan_json = await self.pool.run(
-                "session start", self.timeout_s, start_job, config_json, session_id
+                "session start",
+                self.timeout_s,
+                start_job,
+                config_json,
+                session_id,
+                steps=tracker_config(config_json).request.limits.max_steps,
             )
         status = state_from_json(state_json).status
         await asyncio.to_thread(
@@ -250,7 +257,7 @@ class SessionService:
             p = body.pose
             pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
             state_json, response_json, plan_json, status = await self.track(
-                kind, job, record.config_json, record.state_json, pose, session_id
+                kind, record.config_json, job, record.state_json, pose, session_id
             )
             try:
                 await asyncio.to_thread(

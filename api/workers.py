@@ -20,6 +20,12 @@ several times a second: a worker that died while idle (``kill -9``, the OOM kill
 within about a second and replaced, and the slot does not count as ready meanwhile. (pebble marks
 a one-worker pool whose idle worker died as broken; such a pool is replaced as a whole.)
 
+Solver builds never count against a job's deadline. Every worker builds the solvers of
+``warm_steps`` in its initializer; a job for another step limit names it (``steps``), and a slot
+that has not built that limit's solvers first runs ``warm_up`` for it as a job of its own, under
+the start-up timeout, before the job itself starts on its deadline. The slot remembers what it
+has built (a replacement starts again from ``warm_steps``).
+
 Admission: at most ``queue_limit`` jobs are admitted at once (running plus waiting for a slot);
 beyond that, and when no slot frees up within ``queue_wait_s``, ``WorkerOverloaded`` (503 with
 Retry-After) sheds the load instead of piling it up. Bulk jobs (simulations, compare variants)
@@ -244,6 +250,8 @@ class _Slot:
         self.ready = False
         self.pid: int | None = None
         self.failures = 0
+        self.built: set[int] = set()
+        """Step limits whose solvers this slot's current worker has built."""
 
 
 class WorkerPool:
@@ -323,6 +331,7 @@ class WorkerPool:
         """Mark the slot not ready and wait (in the background) until its worker is warm."""
         slot.generation += 1
         slot.ready, slot.pid = False, None
+        slot.built = set(self._warm_steps)  # a new worker: what its initializer builds
         self._background(self._warm(slot, slot.generation, delay_s))
 
     async def _warm(self, slot: _Slot, generation: int, delay_s: float) -> None:
@@ -434,20 +443,34 @@ class WorkerPool:
             self.admitted -= jobs
 
     async def run(
-        self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any, bulk: bool = False
+        self,
+        kind: str,
+        timeout_s: float,
+        fn: Callable[..., T],
+        *args: Any,
+        bulk: bool = False,
+        steps: int | None = None,
     ) -> T:
         """Admit one job and run it (see ``execute``)."""
         async with self.admission():
-            return await self.execute(kind, timeout_s, fn, *args, bulk=bulk)
+            return await self.execute(kind, timeout_s, fn, *args, bulk=bulk, steps=steps)
 
     async def execute(
-        self, kind: str, timeout_s: float, fn: Callable[..., T], *args: Any, bulk: bool = False
+        self,
+        kind: str,
+        timeout_s: float,
+        fn: Callable[..., T],
+        *args: Any,
+        bulk: bool = False,
+        steps: int | None = None,
     ) -> T:
         """Run ``fn(*args)`` in a warm worker within ``timeout_s`` (call inside ``admission``).
 
-        A ``bulk`` job first takes a place of ``bulk_limit``, held until the job ends. Raises the
-        planner's error, WorkerTimeout (the worker is killed and replaced), WorkerCrashed, or
-        WorkerOverloaded when no place or worker is free within ``queue_wait_s``.
+        A ``bulk`` job first takes a place of ``bulk_limit``, held until the job ends. ``steps``
+        is the step limit whose solvers the job uses: a worker that has not built them does so
+        first, outside the job's deadline. Raises the planner's error, WorkerTimeout (the worker
+        is killed and replaced), WorkerCrashed, or WorkerOverloaded when no place or worker is
+        free within ``queue_wait_s``.
         """
         deadline = time.monotonic() + self._queue_wait_s
         place = None
@@ -455,18 +478,33 @@ class WorkerPool:
             await self._wait(self._bulk.acquire(), deadline, f"no place for a {kind}")
             place = _Place(self._bulk)
         try:
-            for attempt in range(_ATTEMPTS):
+            attempts = 0
+            while True:
                 slot, generation = await self._take(deadline)
                 try:
+                    if steps is not None and steps not in slot.built:
+                        await self._build(slot, generation, steps)
+                        # the slot went back to the idle queue; the queue wait starts afresh
+                        deadline = time.monotonic() + self._queue_wait_s
+                        continue
                     return await self._attempt(slot, generation, kind, timeout_s, fn, args, place)
                 except _NotStarted as exc:
                     # the worker was found dead before it took the job: another one may take it
-                    if attempt + 1 == _ATTEMPTS:
+                    attempts += 1
+                    if attempts == _ATTEMPTS:
                         raise WorkerCrashed(f"a {self.name} worker was lost; retry") from exc
-            raise AssertionError("unreachable")  # pragma: no cover
         finally:
             if place is not None and not place.handed_over:
                 place.release()
+
+    async def _build(self, slot: _Slot, generation: int, steps: int) -> None:
+        """Build the solvers of step limit ``steps`` on ``slot`` (a job of its own, on the
+        start-up timeout: a build never counts against a request's deadline)."""
+        await self._attempt(
+            slot, generation, "warm-up", self._start_timeout_s, warm_up, (steps,), None
+        )
+        if slot.generation == generation:
+            slot.built.add(steps)
 
     async def _attempt(
         self,

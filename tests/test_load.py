@@ -3,29 +3,45 @@
 The quiet answers are computed first; then CPU hogs start, two per core, and every request is
 asked again while they run: the standard plans (equal to the bit, with the same candidate
 solves), infeasibility diagnoses (the same message and relaxations), a closed-loop run (which
-replans), and ``roadheader plan --json`` in a fresh process (the same JSON, less the timings,
-which measure the run and are not part of the answer). Nothing may differ: the planner reads no
+replans), ``roadheader plan --json`` in a fresh process (the same JSON, less the timings,
+which measure the run and are not part of the answer), and over HTTP, through the service's real
+worker processes, a plan and a tracking session of 12 measurements from a seeded simulated
+machine (the same answers, less ids and timings). Nothing may differ: the planner reads no
 clock, so load can only make it slower.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import subprocess
 import sys
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from planner.errors import PlanInfeasible, Relaxation
 from planner.plan import Plan
 from planner.planning import plan
+from planner.plant import NoiseModel, Plant
 from planner.problem import PlanRequest, Requirements
 from planner.simulation import scenario, simulate
+from planner.vehicle import Vehicle
+from tests.api.conftest import (
+    PLAN_BODY,
+    TRACKING_PLAN_REQUEST,
+    WORKED_START,
+    pose_json,
+    raw,
+    service,
+    wheel_rad_per_step,
+)
 from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request
 
 pytestmark = pytest.mark.slow
@@ -77,9 +93,13 @@ def closed_loop() -> tuple[Any, ...]:
     return (run.metrics, *(s.true_pose.tobytes() for s in run.steps))
 
 
+_RUN_KEYS = {"solve_time_ms", "session_id", "plan_id", "created_at", "updated_at", "recorded_at"}
+"""Answer fields that identify or time one run, not what it answers."""
+
+
 def _untimed(node: Any) -> Any:
     if isinstance(node, dict):
-        return {k: _untimed(v) for k, v in node.items() if k != "solve_time_ms"}
+        return {k: _untimed(v) for k, v in node.items() if k not in _RUN_KEYS}
     if isinstance(node, list):
         return [_untimed(v) for v in node]
     return node
@@ -92,12 +112,46 @@ def cli_answer() -> Any:
     return _untimed(json.loads(done.stdout))
 
 
+SESSION_STEPS = 12
+STEP_S = 300.0  # the default step duration [s]
+
+
+async def _over_http() -> Any:
+    """A plan and a whole tracking session through a running service, ids and timings left out.
+
+    The session is driven by a seeded simulated machine (slip and UWB noise), so every
+    measurement depends on the commands answered before it, replans included.
+    """
+    with tempfile.TemporaryDirectory() as directory:
+        async with service(Path(directory), warm_steps=(15, 20)) as client:
+            http = raw(client)
+            planned = await http.post("/v1/plans", json=PLAN_BODY)
+            assert planned.status_code == 200, planned.text
+            body = {"plan_request": TRACKING_PLAN_REQUEST, "horizon_steps": 30}
+            created = await http.post("/v1/sessions", json=body)
+            assert created.status_code == 201, created.text
+            session_id = created.json()["session_id"]
+            start = np.array([WORKED_START["x_m"], WORKED_START["y_m"], np.radians(95.0)])
+            plant = Plant(start, Vehicle(), NoiseModel(), seed=5)
+            answers = []
+            for k in range(1, SESSION_STEPS + 1):
+                out = await client.send_measurement(session_id, k, pose_json(plant.measure()))
+                answers.append(out.model_dump(mode="json"))
+                plant.step(*wheel_rad_per_step(out.command, STEP_S))
+            return _untimed([planned.json(), created.json(), answers])
+
+
+def http_answers() -> Any:
+    return asyncio.run(_over_http())
+
+
 @dataclass(frozen=True)
 class Answers:
     plans: dict[str, PlanAnswer]
     diagnoses: dict[str, tuple[str, tuple[Relaxation, ...]]]
     simulation: Any
     cli: Any
+    http: Any
 
 
 @pytest.fixture(scope="module")
@@ -108,6 +162,7 @@ def quiet() -> Answers:
         diagnoses={k: diagnosis(r) for k, r in INFEASIBLE.items()},
         simulation=closed_loop(),
         cli=cli_answer(),
+        http=http_answers(),
     )
 
 
@@ -153,3 +208,11 @@ def test_a_closed_loop_run_under_load_equals_the_quiet_one(quiet: Answers, loade
 
 def test_the_command_under_load_prints_the_quiet_plan(quiet: Answers, loaded: None) -> None:
     assert cli_answer() == quiet.cli
+
+
+def test_a_plan_and_a_session_over_http_under_load_equal_the_quiet_ones(
+    quiet: Answers, loaded: None
+) -> None:
+    answers = http_answers()
+    assert answers[2][-1]["sequence"] == SESSION_STEPS  # the whole session ran
+    assert answers == quiet.http

@@ -54,6 +54,11 @@ def settings_for(directory: Path, **overrides: Any) -> Settings:
         "database_path": directory / "roadheader.sqlite3",
         "solver_workers": 1,
         "log_level": "WARNING",
+        # Deadlines are the edge's answer to a slow machine, and tests that are not about them
+        # must pass on a loaded one (issue 8: make test at load 6): generous, unless a test sets
+        # its own.
+        "solve_timeout_s": 120.0,
+        "simulate_timeout_s": 600.0,
     }
     values.update(overrides)
     return Settings(**values)
@@ -68,8 +73,8 @@ async def service(directory: Path, **overrides: Any) -> AsyncIterator[AsyncRoadh
         yield client
 
 
-async def wait_ready(client: AsyncRoadheaderClient, timeout_s: float = 60.0) -> None:
-    """Poll /readyz until a warm worker is up."""
+async def wait_ready(client: AsyncRoadheaderClient, timeout_s: float = 240.0) -> None:
+    """Poll /readyz until a warm worker is up (generous: warm-ups are slow on a loaded machine)."""
     deadline = asyncio.get_running_loop().time() + timeout_s
     while (await client.readyz()).status != "ready":
         if asyncio.get_running_loop().time() > deadline:

@@ -4,7 +4,9 @@ What is shown here, against an app whose pools run real forkserver workers: a wo
 ``kill -9`` while idle is noticed within about a second, ``/readyz`` says so and recovers, and the
 next plans succeed; a worker that overran its deadline comes back with every solver its
 predecessor had built, before it counts as ready; measurements answer at once while maximum-size
-simulations hold the solver lane, and a plan still finds a solver worker.
+simulations hold the solver lane, and a plan still finds a solver worker; a plan for a step
+limit the worker has not built yet builds its solvers as a job of its own, outside the plan's
+deadline, once per worker.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from api.client import AsyncRoadheaderClient, ProblemError
 from api.main import create_app
 from api.workers import WorkerPool, WorkerTimeout
 from planner.nlp import cached_solvers
+from planner.planning import solvers_for
 from tests.api.conftest import (
     PLAN_BODY,
     TRACKING_PLAN_REQUEST,
@@ -64,7 +67,7 @@ async def app_with(tmp_path: Path, **overrides: Any) -> AsyncIterator[tuple[Fast
         await wait_ready(client)
         for lane in ("solver", "tracking"):  # every worker warm, not just one
             total = (await _pools(client))[1][lane]["workers_total"]
-            await _wait_for(client, lane, total, 120.0)
+            await _wait_for(client, lane, total, 240.0)
         yield app, client
 
 
@@ -210,3 +213,25 @@ async def test_simulations_that_leave_the_corridor_are_422_naming_the_field(
         with pytest.raises(ProblemError) as info:
             await client.compare({"base": PLAN_BODY, "variants": variants})
         assert [e.field for e in info.value.errors] == ["variants"]
+
+
+async def test_a_plan_for_an_unbuilt_step_limit_builds_outside_its_deadline(tmp_path: Path) -> None:
+    """Solver builds never count against a request's deadline (issue 8)."""
+    body = {**PLAN_BODY, "limits": {"max_steps": 25}}
+    async with app_with(tmp_path, solver_workers=1, warm_steps=()) as (app, client):
+        pool: WorkerPool = app.state.pool
+        _, before = await pool.run("probe", 10.0, solver_cache_job)
+        assert before == []  # nothing warmed: the plan below needs every one of its solvers
+        first = await client.plan(body)
+        _, after = await pool.run("probe", 10.0, solver_cache_job)
+        assert set(solvers_for(25)) <= set(after)  # built, by the worker that planned
+        second = await client.plan(body)
+        assert second.model_dump(exclude={"solver"}) == first.model_dump(exclude={"solver"})
+        metrics = (await raw(client).get("/metrics")).text
+        # one build job, then two plan jobs that each found their solvers built
+        assert 'roadheader_solver_job_duration_seconds_count{kind="warm-up",outcome="ok"} 1.0' in (
+            metrics
+        )
+        assert 'roadheader_solver_job_duration_seconds_count{kind="plan",outcome="ok"} 2.0' in (
+            metrics
+        )
