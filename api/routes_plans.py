@@ -71,23 +71,26 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
             variants = compare.variants(body)  # the comparison shared with `roadheader compare`
         except compare.InvalidComparison as exc:
             raise invalid(exc.errors) from exc
+        # At most bulk_limit variants of this request at once: a variant queues behind its
+        # siblings here, unclocked, and the pool's queue wait only measures other requests' jobs
+        # (else a long compare on a busy machine would shed itself).
+        own = asyncio.Semaphore(pool.bulk_limit or 1)
+
+        async def run(v: compare.Variant) -> str:
+            async with own:
+                return await pool.execute(
+                    "plan",
+                    timeout_s,
+                    workers.plan_job,
+                    v.request,
+                    v.planner,
+                    v.plan_id,
+                    bulk=True,  # at most solver_workers - 1 variants at once
+                    steps=v.request.limits.max_steps,
+                )
+
         async with pool.admission(len(variants)):
-            results = await asyncio.gather(
-                *(
-                    pool.execute(
-                        "plan",
-                        timeout_s,
-                        workers.plan_job,
-                        v.request,
-                        v.planner,
-                        v.plan_id,
-                        bulk=True,  # at most solver_workers - 1 variants at once
-                        steps=v.request.limits.max_steps,
-                    )
-                    for v in variants
-                ),
-                return_exceptions=True,
-            )
+            results = await asyncio.gather(*(run(v) for v in variants), return_exceptions=True)
         rows = []
         for variant, result in zip(variants, results, strict=True):
             if isinstance(result, WorkerError):
