@@ -22,8 +22,11 @@ from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverF
 from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, Variant, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
-from planner.step_search import diagnosis_step_counts, step_count_search
+from planner.step_search import diagnosis_step_counts, step_count_bracket
 from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
+
+WARM_GUESS = "warm"
+"""The guess name of a candidate solved from a warm start (``plan.solver.candidates``)."""
 
 AREA_TIE_M2 = 0.01
 """Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
@@ -42,6 +45,35 @@ class PlannerOptions:
     fewer_steps_fraction: float = 2.0 / 3.0
     """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of
     the step limit: on a tie the plan with fewer steps wins."""
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A previous plan's controls from where the machine is now: the warm start of a replan.
+
+    The replan starts part-way along the previous plan; the steps still to drive (the rest of
+    its transition, then its follow-on steps) are the initial guess of the new solve, truncated
+    or padded to its step count (docs/model.md, "Warm replans"). Mine frame, like ``Plan.v``.
+    """
+
+    v: tuple[float, ...]
+    """Step lengths still to drive [m/step]."""
+    omega: tuple[float, ...]
+    """Turns still to drive [rad/step]."""
+
+    def __post_init__(self) -> None:
+        if len(self.v) != len(self.omega):
+            raise InvalidParameter("warm_start", "v and omega must have the same length")
+        if not all(math.isfinite(x) for x in (*self.v, *self.omega)):
+            raise InvalidParameter("warm_start", "the controls must be finite")
+
+    @classmethod
+    def from_plan(cls, previous: Plan, steps_done: int = 0) -> WarmStart:
+        """The warm start of a replan after ``steps_done`` steps of ``previous``."""
+        return cls(
+            tuple(float(x) for x in previous.v[steps_done:]),
+            tuple(float(x) for x in previous.omega[steps_done:]),
+        )
 
 
 @dataclass(frozen=True)
@@ -229,11 +261,20 @@ def _feasible(res: NLPResult) -> bool:
     return res.success and all(v < SLACK_FEASIBLE for v in res.slacks.values())
 
 
-def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
+def plan(
+    request: PlanRequest, options: PlannerOptions | None = None, warm: WarmStart | None = None
+) -> Plan:
     """The plan with the least exact derived area that meets every limit and requirement.
 
     Deterministic: every solve is bounded by its iteration count (``nlp.MAX_ITERATIONS``), not
-    by time, so the same request gives the same plan, or the same error, at any load.
+    by time, so the same request gives the same plan, or the same error, at any load; with a
+    warm start, the same (request, warm start) does.
+
+    ``warm``, a previous plan's remaining controls, replaces the initial guesses: the NLP is
+    solved at the same step counts a cold plan solves, from the warm guess; when every one of
+    them verifies, the arc-heuristic and elastic solves are skipped. Otherwise the cold search
+    runs as well and the best of all candidates wins, so a warm start never loses a candidate
+    a cold plan would have had (docs/model.md, "Warm replans").
 
     Raises
     ------
@@ -270,6 +311,11 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     # step count, that candidate goes first; if it cuts nothing (the best possible tie bucket)
     # no N-step plan can beat it and the N-step solve is skipped.
     few = fewer_steps(n_max, options)
+    if warm is not None and warm.v:
+        counts = (few, n_max) if arc_valid and m <= few < n_max else (n_max,)
+        done = _warm_solves(search, warm, counts)
+        if done is not None:
+            return done
     if arc_valid and m <= few < n_max:
         search.solve(few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0))
         early = search.best()
@@ -302,6 +348,29 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
     return _finish(search, best)
 
 
+def _warm_solves(search: _Search, warm: WarmStart, counts: tuple[int, ...]) -> Plan | None:
+    """Solve the cold plan's step counts from the warm guess; the plan when all verify.
+
+    ``counts`` are the step counts the cold search would solve, in its order (the tie-breaking
+    count first); the early return on a plan that cuts nothing is the cold search's too. None
+    when some count gave no verified plan: the cold search then runs as well.
+    """
+    fill_v = search.request.limits.max_step_m
+    gv = np.asarray(warm.v, dtype=float)
+    gw = search.sign * np.asarray(warm.omega, dtype=float)
+    for n in counts:
+        before = len(search.results)
+        search.solve(n, WARM_GUESS, _fit(gv, n, fill_v), _fit(gw, n, 0.0))
+        if len(search.results) == before:
+            return None
+        best = search.best()
+        cuts_nothing = best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2
+        if n < counts[-1] and best is not None and cuts_nothing:
+            return _finish(search, best)
+    best = search.best()
+    return None if best is None else _finish(search, best)
+
+
 def _finish(search: _Search, best: tuple[Plan, NLPResult]) -> Plan:
     """The chosen plan with the search's solver record."""
     chosen, chosen_res = best
@@ -315,20 +384,24 @@ def _finish(search: _Search, best: tuple[Plan, NLPResult]) -> Plan:
 
 
 def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
-    """Name the requirements that block a plan, with the smallest relaxation found.
+    """Name every requirement whose relaxation alone makes the request feasible.
 
-    Each tolerance or bound that needs slack in the joint elastic solve is tried alone (the
-    other slacks weighted 10^4 times higher): when that suffices its own smallest relaxation is
-    reported with ``alone=True``; otherwise the joint relaxation's value, ``alone=False``.
+    Each tolerance or bound the request sets (the terminal tolerances always, the head-crossing
+    rule when the head may not cross, the along-line bounds when given) is tried alone in the
+    elastic NLP, the other slacks weighted 10^4 times higher, whether or not the joint elastic
+    solve gave it slack: when that suffices its own smallest relaxation is reported with
+    ``alone=True``. Constant controls are tried off, and the step count is searched. When no
+    single requirement suffices, the joint relaxation's values are reported with ``alone=False``.
+    Every solve is an elastic one of ``solvers_for`` (built by ``warm_up``).
     """
     request, frame = search.request, search.frame
     req, n_max = request.requirements, request.limits.max_steps
     alone_ok: list[Relaxation] = []
-    joint_only: list[Relaxation] = []
-    positive = [name for name in SLACK_NAMES if joint.slacks[name] >= SLACK_FEASIBLE]
-    for name in positive:
-        if len(positive) == 1:  # the joint solve already is that requirement's relaxation alone
-            alone_ok.append(_relaxation(request, name, joint, True))
+    for name in _set_slacks(request):
+        others_zero = all(joint.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name)
+        if others_zero:  # the joint solve already is that requirement's relaxation alone
+            if joint.slacks[name] >= SLACK_FEASIBLE:
+                alone_ok.append(_relaxation(request, name, joint, True))
             continue
         weights = {k: 1.0 if k == name else 1e4 for k in SLACK_NAMES}
         alone = search.elastic(n_max, weights=weights)
@@ -337,50 +410,71 @@ def explain_infeasible(search: _Search, joint: NLPResult) -> PlanInfeasible:
         )
         if works:
             alone_ok.append(_relaxation(request, name, alone, True))
-        else:
-            joint_only.append(_relaxation(request, name, joint, False))
-    # a slack that works only jointly is not needed once one that works alone is relaxed
-    blocking: list[Relaxation] = alone_ok or joint_only
     # requirements that are switches or counts: does dropping them alone make it feasible?
     if req.constant_controls:
         free = replace(frame.bounds, constant_controls=False)
         if _feasible(search.elastic(n_max, free)):
-            blocking.append(
+            alone_ok.append(
                 Relaxation(
                     "requirements.constant_controls",
                     True,
                     False,
                     "",
-                    "feasible with per-step controls",
+                    "constant_controls true: feasible with per-step controls",
                     True,
                 )
             )
-    n_ok, exact = _smallest_feasible_steps(search)
-    if n_ok is not None:
-        at = f"from {n_ok} steps" if exact else f"with at most {n_ok} steps"
-        blocking.append(
+    infeasible_at, feasible_at = _step_count_bracket(search)
+    if feasible_at is not None:
+        if feasible_at - infeasible_at <= 1:
+            need = f"needs {feasible_at} steps (feasible with {feasible_at}, infeasible with "
+        else:
+            need = (
+                f"needs more than {infeasible_at} and at most {feasible_at} steps (feasible "
+                f"with {feasible_at}, infeasible with "
+            )
+        alone_ok.append(
             Relaxation(
                 "limits.max_steps",
                 n_max,
-                n_ok,
+                feasible_at,
                 "steps",
-                f"step-count limit {n_max}: feasible {at}",
+                f"step-count limit {n_max}: {need}{infeasible_at})",
                 True,
             )
         )
-    elif exact and n_max < MAX_STEPS_CAP:
+    # a slack that works only jointly is not needed once one that works alone is relaxed
+    blocking = alone_ok or [
+        _relaxation(request, name, joint, False)
+        for name in SLACK_NAMES
+        if joint.slacks[name] >= SLACK_FEASIBLE
+    ]
+    if feasible_at is None and n_max < MAX_STEPS_CAP:
         blocking.append(
             Relaxation(
                 "limits.max_steps",
                 n_max,
                 None,
                 "steps",
-                f"infeasible even with {MAX_STEPS_CAP} steps",
+                f"step-count limit {n_max}: infeasible even with {MAX_STEPS_CAP} steps",
                 True,
             )
         )
     message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
     return PlanInfeasible(message, tuple(blocking))
+
+
+def _set_slacks(request: PlanRequest) -> tuple[str, ...]:
+    """The elastic slacks whose requirement the request sets (``nlp.SLACK_NAMES`` order)."""
+    req = request.requirements
+    along = req.final_along_min_m is not None or req.final_along_max_m is not None
+    present = {
+        "lateral": True,
+        "heading": True,
+        "head": not req.head_may_cross_centre_line,
+        "along": along,
+    }
+    return tuple(name for name in SLACK_NAMES if present[name])
 
 
 def limits_conflict(request: PlanRequest) -> PlanInfeasible:
@@ -423,7 +517,8 @@ def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) ->
             False,
             True,
             "",
-            f"the head must cross the centre line by {slack:.3f} m{how}",
+            "head_may_cross_centre_line false: feasible when the head may cross the centre "
+            f"line (it crosses by {slack:.3f} m){how}",
             alone,
         )
     if name == "lateral":
@@ -466,9 +561,10 @@ def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) ->
     )
 
 
-def _smallest_feasible_steps(search: _Search) -> tuple[int | None, bool]:
-    """Smallest step count (up to MAX_STEPS_CAP) for which the elastic NLP needs no slack."""
-    return step_count_search(
+def _step_count_bracket(search: _Search) -> tuple[int, int | None]:
+    """(largest step count proven infeasible, smallest proven feasible or None), up to
+    MAX_STEPS_CAP, with the elastic NLP as the feasibility test."""
+    return step_count_bracket(
         search.request.limits.max_steps,
         search.options.diagnosis_bisections,
         lambda n: _feasible(search.elastic(n)),
@@ -517,11 +613,15 @@ PLANNER_NAMES = ("optimal", *BASELINES)
 
 
 def plan_with(
-    request: PlanRequest, planner: str = "optimal", options: PlannerOptions | None = None
+    request: PlanRequest,
+    planner: str = "optimal",
+    options: PlannerOptions | None = None,
+    warm: WarmStart | None = None,
 ) -> Plan:
-    """Plan with the named planner ("optimal" or a key of ``baselines.BASELINES``)."""
+    """Plan with the named planner ("optimal" or a key of ``baselines.BASELINES``); ``warm``
+    is used by the optimiser only (the baselines have no initial guess)."""
     if planner == "optimal":
-        return plan(request, options)
+        return plan(request, options, warm)
     if planner not in BASELINES:
         raise InvalidParameter("planner", f"unknown planner {planner!r}; one of {PLANNER_NAMES}")
     return BASELINES[planner](request)

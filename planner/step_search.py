@@ -33,13 +33,32 @@ def step_count_search(
     >>> step_count_search(15, 1, lambda n: False)
     (None, True)
     """
+    lo, hi = step_count_bracket(n_max, bisections, feasible)
+    if hi is None:
+        return None, True
+    return hi, hi - lo <= 1
+
+
+def step_count_bracket(
+    n_max: int, bisections: int, feasible: Callable[[int], bool]
+) -> tuple[int, int | None]:
+    """What the search proved: ``(lo, hi)``, ``lo`` the largest count found infeasible
+    (``n_max`` at least), ``hi`` the smallest found feasible (None: none up to the cap).
+
+    The probes are those of ``step_count_search``; ``hi - lo == 1`` pins the count exactly.
+
+    >>> step_count_bracket(15, 1, lambda n: n >= 33)  # 30 no, 40 yes, 35 yes
+    (30, 35)
+    >>> step_count_bracket(15, 1, lambda n: False)
+    (40, None)
+    """
     lo = n_max
     for hi in doubling_probes(n_max):
         if feasible(hi):
             break
         lo = hi
     else:
-        return None, True
+        return lo, None
     for _ in range(bisections):
         if hi - lo <= 1:
             break
@@ -48,7 +67,7 @@ def step_count_search(
             hi = mid
         else:
             lo = mid
-    return hi, hi - lo <= 1
+    return lo, hi
 
 
 def doubling_probes(n_max: int) -> tuple[int, ...]:

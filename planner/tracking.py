@@ -43,7 +43,7 @@ from planner.gating import (
     corridor_excess_m,
 )
 from planner.plan import Plan
-from planner.planning import PlannerOptions, plan
+from planner.planning import PlannerOptions, WarmStart, plan
 from planner.problem import MAX_FOLLOW_ON_STEPS, PlanRequest, Pose
 from planner.roadway import wrap_angle
 from planner.ukf import Innovation, UKFState, condition, innovation, predict, repair_floor
@@ -260,20 +260,33 @@ def follow_on_steps_for(covered: int) -> int:
     return min(max(covered - 1, 1), MAX_FOLLOW_ON_STEPS)
 
 
-def _plan_for(config: TrackerConfig, start: ArrayLike, covered: int) -> Plan:
+def _plan_for(
+    config: TrackerConfig, start: ArrayLike, covered: int, warm: WarmStart | None = None
+) -> Plan:
     """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all.
 
     With the tracking margins first; when those leave no feasible plan, with the full limits
-    (the controller then has less authority, but a plan within the limits beats none).
+    (the controller then has less authority, but a plan within the limits beats none). A
+    replan passes the current plan's remaining controls as ``warm`` (docs/tracking.md).
     """
     follow_on = follow_on_steps_for(covered)
     try:
-        return plan(config.planning_request(start, follow_on), PlannerOptions())
+        return plan(config.planning_request(start, follow_on), PlannerOptions(), warm)
     except PlanInfeasible:
         if config.step_margin == 1.0 and config.turn_margin == 1.0:
             raise
         full = replace(config, step_margin=1.0, turn_margin=1.0)
-        return plan(full.planning_request(start, follow_on), PlannerOptions())
+        return plan(full.planning_request(start, follow_on), PlannerOptions(), warm)
+
+
+def warm_start(state: TrackerState) -> WarmStart | None:
+    """The current plan's controls from the reference index on: a replan's warm start (None
+    when the plan is used up). Read from the stored state only, so a session resumed after a
+    restart replans exactly as it would have."""
+    idx = min(state.index, len(state.plan_v))
+    if idx >= len(state.plan_v):
+        return None
+    return WarmStart(state.plan_v[idx:], state.plan_omega[idx:])
 
 
 def start(config: TrackerConfig, initial_plan: Plan | None = None) -> tuple[TrackerState, Plan]:
@@ -702,7 +715,7 @@ def _drive(
     if force_replan or idx >= len(state.plan_v) or _needs_replan(config, state, err):
         try:
             remaining = max(config.horizon_steps - state.steps_driven, 1)
-            new_plan = _plan_for(config, est, remaining)
+            new_plan = _plan_for(config, est, remaining, warm_start(state))
         except PlannerError as exc:
             faults.append(Fault("replan-failed", f"{type(exc).__name__}: {exc}"))
         if new_plan is not None:
@@ -792,4 +805,5 @@ __all__ = [
     "relocalise",
     "start",
     "step",
+    "warm_start",
 ]
