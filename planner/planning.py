@@ -246,11 +246,17 @@ class _Search:
         return res
 
     def best(self) -> tuple[Plan, NLPResult] | None:
+        """The least area bucket, then the fewest steps, then the least area (the last decides
+        only between a warm and a cold candidate of one step count)."""
         if not self.results:
             return None
         return min(
             self.results,
-            key=lambda pr: (round(pr[0].metrics.derived_area_m2 / AREA_TIE_M2), pr[1].v.size),
+            key=lambda pr: (
+                round(pr[0].metrics.derived_area_m2 / AREA_TIE_M2),
+                pr[1].v.size,
+                pr[0].metrics.derived_area_m2,
+            ),
         )
 
 
@@ -270,11 +276,11 @@ def plan(
     by time, so the same request gives the same plan, or the same error, at any load; with a
     warm start, the same (request, warm start) does.
 
-    ``warm``, a previous plan's remaining controls, replaces the initial guesses: the NLP is
-    solved at the same step counts a cold plan solves, from the warm guess; when every one of
-    them verifies, the arc-heuristic and elastic solves are skipped. Otherwise the cold search
-    runs as well and the best of all candidates wins, so a warm start never loses a candidate
-    a cold plan would have had (docs/model.md, "Warm replans").
+    ``warm``, a previous plan's remaining controls, is the initial guess of solves at the step
+    counts a cold plan solves; when they give a verified plan that cuts nothing, that is the
+    answer (no cold candidate can beat it) and the elastic solves are skipped. Otherwise the
+    cold search runs as well and the best of all candidates wins: a warm replan is never
+    worse than the cold plan of the same request (docs/model.md, "Warm replans").
 
     Raises
     ------
@@ -316,6 +322,7 @@ def plan(
         done = _warm_solves(search, warm, counts)
         if done is not None:
             return done
+    warm_plans = len(search.results)  # verified warm candidates (the cold search runs on)
     if arc_valid and m <= few < n_max:
         search.solve(few, "arc", _fit(search.guess_v, few, fill_v), _fit(search.guess_w, few, 0.0))
         early = search.best()
@@ -325,9 +332,11 @@ def plan(
         search.solve(
             n_max, "arc", _fit(search.guess_v, n_max, fill_v), _fit(search.guess_w, n_max, 0.0)
         )
-    if not search.results:
+    if len(search.results) == warm_plans:  # no cold plan yet: the feasibility check decides
         elastic = search.elastic(n_max)
-        if not elastic.success:
+        if warm_plans and not (elastic.success and _feasible(elastic)):
+            pass  # a verified warm plan proves feasibility; the elastic optimum is only local
+        elif not elastic.success:
             if elastic.status == "Infeasible_Problem_Detected":
                 raise limits_conflict(request)
             raise SolverFailed(
@@ -335,9 +344,10 @@ def plan(
                 f"{elastic.status} after {elastic.iterations} iterations",
                 elastic.status,
             )
-        if not _feasible(elastic):
+        elif not _feasible(elastic):
             raise explain_infeasible(search, elastic)
-        search.solve(n_max, "elastic", elastic.v, elastic.omega)
+        else:
+            search.solve(n_max, "elastic", elastic.v, elastic.omega)
     best = search.best()
     if best is None:  # feasible (the elastic NLP needs no slack), yet nothing verified: numerics
         raise SolverFailed(
@@ -349,11 +359,14 @@ def plan(
 
 
 def _warm_solves(search: _Search, warm: WarmStart, counts: tuple[int, ...]) -> Plan | None:
-    """Solve the cold plan's step counts from the warm guess; the plan when all verify.
+    """Solve the cold plan's step counts from the warm guess; the plan when it is final.
 
     ``counts`` are the step counts the cold search would solve, in its order (the tie-breaking
-    count first); the early return on a plan that cuts nothing is the cold search's too. None
-    when some count gave no verified plan: the cold search then runs as well.
+    count first). A warm plan is final when it cuts nothing (the best area bucket, where the
+    cold search's own early return would stop too) and every count verified: no cold
+    candidate can then win. Otherwise None, and the cold search runs as well, so that a warm
+    replan is never worse than a cold one (a warm guess may lead IPOPT to another local
+    optimum; docs/model.md, "Warm replans").
     """
     fill_v = search.request.limits.max_step_m
     gv = np.asarray(warm.v, dtype=float)
@@ -364,11 +377,9 @@ def _warm_solves(search: _Search, warm: WarmStart, counts: tuple[int, ...]) -> P
         if len(search.results) == before:
             return None
         best = search.best()
-        cuts_nothing = best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2
-        if n < counts[-1] and best is not None and cuts_nothing:
+        if best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
             return _finish(search, best)
-    best = search.best()
-    return None if best is None else _finish(search, best)
+    return None
 
 
 def _finish(search: _Search, best: tuple[Plan, NLPResult]) -> Plan:
