@@ -1,5 +1,5 @@
-"""Planner benchmark: solver build time, plan latency, infeasible-request latency, an SLSQP peer,
-and the derived area of the optimised plan against the baselines.
+"""Planner benchmark: solver build time, plan latency, infeasible-request latency, SLSQP peers,
+the derived area of the optimised plan against the baselines, and warm replans.
 
 Run from the repository root::
 
@@ -15,11 +15,14 @@ The SLSQP peer is an independent numpy implementation of the objective and the c
 ``planner/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v, omega): the
 poses are rolled out from the controls instead of being decision variables. It is solved with
 ``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy differentiates the objective
-and the constraints by forward finite differences. Only the constants (softplus sharpness, start
-edge softness, smoothness and step-length weights, sub-steps, head margin) are imported from
-planner/nlp.py. That the two are the same problem is checked on every peer start: the numpy
-objective at the CasADi solution against the objective IPOPT reports, the SLSQP point against the
-compiled CasADi NLP's own constraints and bounds (a warning is printed when they differ).
+and the constraints by forward finite differences. A second, fair peer (bench/slsqp_exact.py)
+gives SLSQP the compiled NLP's objective and constraints in single shooting with CasADi's exact
+gradient and Jacobian, so its ratio to IPOPT measures the solver alone. Only the constants
+(softplus sharpness, start edge softness, smoothness and step-length weights, sub-steps, head
+margin) are imported from planner/nlp.py. That the two are the same problem is checked on every
+peer start: the numpy objective at the CasADi solution against the objective IPOPT reports, the
+SLSQP point against the compiled CasADi NLP's own constraints and bounds (a warning is printed
+when they differ).
 """
 
 from __future__ import annotations
@@ -41,7 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from bench import warm_replans  # noqa: E402
 from bench._common import code_state, pct  # noqa: E402
+from bench.slsqp_exact import ExactSLSQPPeer  # noqa: E402
 
 N_STEPS = 15
 """Step limit of every benchmarked request (the default Limits.max_steps)."""
@@ -342,6 +347,12 @@ def main() -> int:
         "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
     )
     ap.add_argument("--infeasible", type=int, default=20, help="infeasible requests (default 20)")
+    ap.add_argument(
+        "--warm-starts", type=int, default=6, help="starts of the warm-replan section (default 6)"
+    )
+    ap.add_argument(
+        "--warm-rounds", type=int, default=3, help="rounds of the warm-replan section (default 3)"
+    )
     args = ap.parse_args()
     load_start = os.getloadavg()
 
@@ -646,6 +657,8 @@ def main() -> int:
     check_err = 0.0
     max_bdiff = 0.0
     max_viol_in_cas = 0.0
+    exact_ratios: list[float] = []
+    exact_ok = exact_equal = 0
     nlp15 = cnlp.get_nlp(N_STEPS)
     peer_idx = [i for i, p in enumerate(plans) if p is not None][: args.peer_starts]
     for i in peer_idx:
@@ -653,15 +666,22 @@ def main() -> int:
         frame = planning.nlp_frame(req)
         gv, gw = arc_guess(req, frame, N_STEPS)
         peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
+        exact_peer = ExactSLSQPPeer(nlp15, frame.params, frame.bounds)
         # interleaved rounds, best of each: the machine is shared and noise only adds time
-        cas_times, cas_cpu, runs = [], [], []
+        cas_times, cas_cpu, runs, exact_runs = [], [], [], []
         for _ in range(PEER_ROUNDS):
             t0, c0 = time.perf_counter(), time.process_time()
             res = nlp15.solve(frame.params, frame.bounds, gv, gw)
             cas_times.append(time.perf_counter() - t0)
             cas_cpu.append(time.process_time() - c0)
             runs.append(peer.solve(gv, gw))
+            exact_runs.append(exact_peer.solve(gv, gw))
         t_cas = min(cas_times)
+        exact = exact_runs[0]
+        t_exact = min(float(r["time_s"]) for r in exact_runs)
+        exact_ratios.append(t_exact / t_cas)
+        exact_ok += bool(exact["success"])
+        f_exact = float(exact["objective"])
         out = runs[0]
         out["time_s"] = min(float(r["time_s"]) for r in runs)
         out["cpu_s"] = min(float(r["cpu_s"]) for r in runs)
@@ -687,6 +707,7 @@ def main() -> int:
         ratios.append(ratio)
         cpu_ratio = out["cpu_s"] / max(min(cas_cpu), 1e-6)
         cpu_ratios.append(cpu_ratio)
+        exact_equal += bool(res.success and f_cas <= f_exact + tol)
         s, d, h = starts[i]
         peer_rows.append(
             [
@@ -694,9 +715,12 @@ def main() -> int:
                 t_cas * 1e3,
                 out["time_s"] * 1e3,
                 ratio,
+                t_exact * 1e3,
+                t_exact / t_cas,
                 cpu_ratio,
                 f"{f_cas:.6g}",
                 f"{f_peer:.6g}",
+                f"{f_exact:.6g}",
                 f"{f_peer - f_cas:+.1e}",
                 f"{out['violation']:.1e}",
                 f"{viol_cas:.1e}",
@@ -710,12 +734,15 @@ def main() -> int:
             [
                 "start (d, heading)",
                 "CasADi [ms]",
-                "SLSQP [ms]",
-                "ratio",
-                "CPU ratio",
+                "SLSQP FD [ms]",
+                "FD ratio",
+                "SLSQP exact [ms]",
+                "exact ratio",
+                "FD CPU ratio",
                 "f CasADi",
-                "f SLSQP",
-                "f SLSQP-CasADi",
+                "f SLSQP FD",
+                "f SLSQP exact",
+                "f FD-CasADi",
                 "SLSQP viol",
                 "CasADi viol",
                 "SLSQP converged",
@@ -724,10 +751,17 @@ def main() -> int:
             ],
             peer_rows,
             title=(
-                f"4. SLSQP peer (numpy, single shooting, finite differences) vs the cached "
-                f"CasADi NLP get_nlp({N_STEPS}).solve, same params/bounds/guess"
+                f"4. SLSQP peers (single shooting; finite differences, and CasADi's exact "
+                f"gradient and Jacobian) vs the cached CasADi NLP get_nlp({N_STEPS}).solve, "
+                "same params/bounds/guess"
             ),
         )
+    )
+    print(
+        "SLSQP FD: numpy objective and constraints, scipy's forward differences; SLSQP exact: "
+        "the compiled NLP's own oracle in single shooting, CasADi gradient and Jacobian "
+        f"(bench/slsqp_exact.py); exact peer converged {exact_ok}/{len(peer_idx)}, IPOPT's "
+        f"objective equal or better on {exact_equal}/{len(peer_idx)}"
     )
     print(
         f"numpy objective at the CasADi solution vs IPOPT's reported objective: max |diff| = "
@@ -822,6 +856,26 @@ def main() -> int:
     )
     print()
 
+    # ---- 6. warm replans -------------------------------------------------------------------
+    warm_starts = [
+        starts[i]
+        for i, p in enumerate(plans)
+        if p is not None and p.metrics.transition_steps > 1  # type: ignore[attr-defined]
+    ][: args.warm_starts]
+    replans = warm_replans.run(warm_starts, args.warm_rounds)
+    print(
+        table(
+            ["replan from 1 cm / 0.1 deg off the previous path", "p50 [ms]", "p95 [ms]", "n"],
+            warm_replans.rows(replans),
+            title=(
+                f"6. Warm replans: from the pose after every transition step of the plans of "
+                f"{len(warm_starts)} starts, cold and warm interleaved, {args.warm_rounds} rounds"
+            ),
+        )
+    )
+    print(warm_replans.areas_note(replans))
+    print()
+
     # ---- summary -----------------------------------------------------------------------------
     def verdict(ok: bool) -> str:
         return "PASS" if ok else "MISS"
@@ -903,10 +957,16 @@ def main() -> int:
             ),
         ],
         [
-            "SLSQP / CasADi wall time, median (min) [x]",
+            "SLSQP FD / CasADi wall time, median (min) [x]",
             f"{ratio_med:.1f} ({min(ratios) if ratios else math.nan:.1f})",
             ">= 30",
             verdict(ratio_med >= 30),
+        ],
+        [
+            "SLSQP exact-derivative / CasADi wall time, median (min) [x] (info: the solver)",
+            f"{median(exact_ratios):.1f} ({min(exact_ratios) if exact_ratios else math.nan:.1f})",
+            "-",
+            "-",
         ],
         [
             "CasADi objective equal or better",
@@ -938,6 +998,26 @@ def main() -> int:
             f"{base_ratio.get('pure_pursuit', math.nan):.2f}",
             "(info)",
             "-",
+        ],
+    ]
+    rows += [
+        [
+            "warm replan p50 / p95 [ms]",
+            f"{pct(replans.warm_ms, 50):.1f} / {pct(replans.warm_ms, 95):.1f}",
+            "<= 5 / <= 10",
+            verdict(pct(replans.warm_ms, 50) <= 5 and pct(replans.warm_ms, 95) <= 10),
+        ],
+        [
+            "warm / cold replan p50 [x] (info)",
+            f"{warm_replans.median_ratio(replans):.2f}",
+            "-",
+            "-",
+        ],
+        [
+            "warm replan never worse than cold (exact area, 1e-6 m^2)",
+            f"{replans.cases - replans.worse}/{replans.cases}",
+            "all",
+            verdict(replans.worse == 0),
         ],
     ]
     print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
