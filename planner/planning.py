@@ -276,9 +276,9 @@ def plan(
     by time, so the same request gives the same plan, or the same error, at any load; with a
     warm start, the same (request, warm start) does.
 
-    ``warm``, a previous plan's remaining controls, is the initial guess of solves at the step
-    counts a cold plan solves; when they give a verified plan that cuts nothing, that is the
-    answer (no cold candidate can beat it) and the elastic solves are skipped. Otherwise the
+    ``warm``, a previous plan's remaining controls, is the initial guess of a solve at the step
+    count a cold plan solves first; when it gives a verified plan that cuts nothing, that is
+    the answer (no cold candidate can beat it) and the cold solves are skipped. Otherwise the
     cold search runs as well and the best of all candidates wins: a warm replan is never
     worse than the cold plan of the same request (docs/model.md, "Warm replans").
 
@@ -318,8 +318,7 @@ def plan(
     # no N-step plan can beat it and the N-step solve is skipped.
     few = fewer_steps(n_max, options)
     if warm is not None and warm.v:
-        counts = (few, n_max) if arc_valid and m <= few < n_max else (n_max,)
-        done = _warm_solves(search, warm, counts)
+        done = _warm_solve(search, warm, few if arc_valid and m <= few < n_max else n_max)
         if done is not None:
             return done
     warm_plans = len(search.results)  # verified warm candidates (the cold search runs on)
@@ -358,27 +357,22 @@ def plan(
     return _finish(search, best)
 
 
-def _warm_solves(search: _Search, warm: WarmStart, counts: tuple[int, ...]) -> Plan | None:
-    """Solve the cold plan's step counts from the warm guess; the plan when it is final.
+def _warm_solve(search: _Search, warm: WarmStart, n: int) -> Plan | None:
+    """Solve the cold search's first step count ``n`` from the warm guess; the plan when it
+    is final.
 
-    ``counts`` are the step counts the cold search would solve, in its order (the tie-breaking
-    count first). A warm plan is final when it cuts nothing (the best area bucket, where the
-    cold search's own early return would stop too) and every count verified: no cold
-    candidate can then win. Otherwise None, and the cold search runs as well, so that a warm
-    replan is never worse than a cold one (a warm guess may lead IPOPT to another local
-    optimum; docs/model.md, "Warm replans").
+    A warm plan is final when it verifies and cuts nothing: the best area bucket, at the count
+    the cold search solves first and would stop at too (a tie goes to fewer steps), so no cold
+    candidate can win. Otherwise None, and the cold search runs as well, so that a warm replan
+    is never worse than a cold one (a warm guess may lead IPOPT to another local optimum;
+    docs/model.md, "Warm replans").
     """
-    fill_v = search.request.limits.max_step_m
     gv = np.asarray(warm.v, dtype=float)
     gw = search.sign * np.asarray(warm.omega, dtype=float)
-    for n in counts:
-        before = len(search.results)
-        search.solve(n, WARM_GUESS, _fit(gv, n, fill_v), _fit(gw, n, 0.0))
-        if len(search.results) == before:
-            return None
-        best = search.best()
-        if best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
-            return _finish(search, best)
+    search.solve(n, WARM_GUESS, _fit(gv, n, search.request.limits.max_step_m), _fit(gw, n, 0.0))
+    best = search.best()
+    if best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
+        return _finish(search, best)
     return None
 
 
