@@ -97,7 +97,7 @@ def rows(res: WarmReplanResult) -> list[list[object]]:
         row("cold plan (same requests)", res.cold_ms),
         row("warm replan, all", res.warm_ms),
         row("  warm, fast path (cuts nothing: warm solves only)", res.fast_ms),
-        row("  warm, cold search too (the replan cuts something)", res.fallback_ms),
+        row("  warm, then cold search (warm solve cut something)", res.fallback_ms),
         row("  NLP solves inside the fast path", res.warm_nlp_ms),
         [
             "ratio warm / cold, all",
