@@ -4,12 +4,16 @@ the derived area of the optimised plan against the baselines, and warm replans.
 Run from the repository root::
 
     .venv/bin/python bench/plan_bench.py [--starts 100] [--seed 0] [--peer-starts 10]
+        [--warm-starts 6] [--warm-rounds 3]
 
 Everything is measured in this one process, in this order: the solver builds first (a fresh
 process, nothing else imported but numpy and the planner's NLP module), then the plan latency over
-``--starts`` random start poses, the infeasible requests (cold, then warm), the SLSQP peer on the
-first ``--peer-starts`` of the random starts, and the baselines. The results are printed as plain
-text tables and a final summary table with each measured number next to its target.
+``--starts`` random start poses, the infeasible requests (cold, then warm), the SLSQP peers on the
+first ``--peer-starts`` of the random starts, the baselines, and warm replans along the plans of
+the first ``--warm-starts`` (bench/warm_replans.py). On a shared machine run it with
+``OPENBLAS_NUM_THREADS=1``: SLSQP's BLAS threads otherwise fight other processes for the cores.
+The results are printed as plain text tables and a final summary table with each measured number
+next to its target.
 
 The SLSQP peer is an independent numpy implementation of the objective and the constraints of
 ``planner/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v, omega): the
