@@ -42,9 +42,11 @@ class Settings(BaseSettings):
     tracking_queue_limit: Annotated[int, Field(ge=0, le=10_000)] = 16
     """Most measurements admitted at once in the tracking lane (running and waiting); more
     get 503 overloaded."""
-    solver_nice: Annotated[int, Field(ge=0, le=19)] = 10
-    """CPU niceness added to the solver workers (not the tracking ones), so that on a busy
-    machine a measurement gets a core ahead of a long solve (0 leaves it unchanged)."""
+    solver_nice: Annotated[int, Field(ge=0, le=19)] = 0
+    """CPU niceness added to the solver workers (not the tracking ones), so that a measurement
+    gets a core ahead of a long solve (0 leaves it unchanged, the default: a niced solver worker
+    starves behind the other programs of a busy machine, and the tracking lane meets its latency
+    target without it, docs/benchmarks.md)."""
     solve_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 5.0
     """Wall-time budget of one plan, compare variant, session start or measurement [s]; past it
     the worker is killed and replaced, and the request gets 503 solver-timeout."""

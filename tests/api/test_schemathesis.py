@@ -222,6 +222,9 @@ def positive_data_accepted(ctx: Any, response: Any, case: Any) -> bool | None:
         raise
 
 
+REQUEST_TIMEOUT_S = 300.0
+"""Client-side read timeout of one generated request [s]: a request for a step limit the worker has
+not built first waits for that build (seconds, tens of them on a loaded machine)."""
 SLOW_AND_FILTERED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large]
 """Solves take 50-500 ms, and schemathesis filters its own draws (negative data, unique items)."""
 
@@ -236,7 +239,9 @@ SLOW_AND_FILTERED = [HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCh
 )
 def test_every_operation_conforms_to_the_schema(case: Any, running_app: None) -> None:
     case.call_and_validate(
-        excluded_checks=[positive_data_acceptance], additional_checks=[positive_data_accepted]
+        excluded_checks=[positive_data_acceptance],
+        additional_checks=[positive_data_accepted],
+        timeout=REQUEST_TIMEOUT_S,
     )
 
 
@@ -290,5 +295,7 @@ def test_measurements_of_a_live_session_conform(case: Any, live_sessions: LiveSe
     ):
         case.body["sequence"] = sequence
     case.call_and_validate(
-        excluded_checks=[positive_data_acceptance], additional_checks=[positive_data_accepted]
+        excluded_checks=[positive_data_acceptance],
+        additional_checks=[positive_data_accepted],
+        timeout=REQUEST_TIMEOUT_S,
     )
