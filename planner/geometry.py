@@ -242,10 +242,33 @@ def swept_region(
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
         # one strip per corner first: its quads share edges exactly, which GEOS unions fast
         strips = [
-            shapely.union_all(quads[i][~redundant[i]], grid_size=grid) for i in range(len(CORNERS))
+            _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
+            for i in range(len(CORNERS))
         ]
-        swept: Region = shapely.union_all(np.concatenate([body, strips]), grid_size=grid)
+        swept = _polygonal(shapely.union_all(np.concatenate([body, strips]), grid_size=grid))
     return swept
+
+
+def _polygonal(geom: shapely.Geometry) -> Region:
+    """The polygonal part of an overlay result, as a Polygon or MultiPolygon.
+
+    Snap-rounding can collapse a sliver thinner than the grid into a line, so an overlay of
+    polygons may return a GeometryCollection of polygons and lines; GEOS refuses such mixed
+    input to the next overlay ("Overlay input is mixed-dimension"). The lines have no area.
+
+    >>> line = shapely.LineString([(2, 0), (3, 0)])
+    >>> mixed = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), line])
+    >>> _polygonal(mixed).geom_type, float(_polygonal(mixed).area)
+    ('Polygon', 1.0)
+    """
+    if isinstance(geom, shapely.Polygon | shapely.MultiPolygon):
+        return geom
+    parts = shapely.get_parts(geom)
+    polys = [p for p in parts if isinstance(p, shapely.Polygon) and not p.is_empty]
+    polys += [q for p in parts if isinstance(p, shapely.MultiPolygon) for q in p.geoms]
+    if len(polys) == 1:
+        return polys[0]
+    return shapely.MultiPolygon(polys)
 
 
 def _band(roadway: Roadway, s_lo: float, s_hi: float, d_lo: float, d_hi: float) -> shapely.Polygon:
@@ -293,8 +316,10 @@ def area_metrics(
     # nanometre of the start footprint's, where the floating-point overlay can fail.
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        excavated = shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
-        derived = shapely.difference(region, excavated, grid_size=grid)
+        excavated = _polygonal(
+            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
+        )
+        derived = _polygonal(shapely.difference(region, excavated, grid_size=grid))
         left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth), grid_size=grid)
         right = shapely.intersection(
             derived, _band(roadway, s_lo, s_hi, -depth, 0.0), grid_size=grid

@@ -404,3 +404,82 @@ def test_swept_region_rejects_malformed_input(
 ) -> None:
     with pytest.raises(InvalidParameter, match=field):
         swept_region((0.0, 0.0, 0.0), v, omega, VEHICLE, samples)
+
+
+# --- near-degenerate controls (issue 9: "Overlay input is mixed-dimension") ---------------------
+
+MIN_STEP = 0.2  # default min step [m/step]
+_DEGENERATE_TURNS = st.one_of(
+    st.sampled_from([0.0, 1e-10, -1e-10, 1e-10 * (1 + 1e-9), 1e-13, TURN, -TURN]),
+    st.floats(-1e-9, 1e-9),
+    st.floats(-TURN, TURN),
+)
+_DEGENERATE_STEPS = st.one_of(
+    st.sampled_from([MIN_STEP, MIN_STEP * (1 + 1e-12), MIN_STEP + 1e-9, STEP]),
+    st.floats(MIN_STEP, STEP),
+)
+
+
+def dense_reference(start: tuple[float, float, float], v: list[float], omega: list[float]) -> float:
+    """Area [m^2] of the union of the body rectangles at 40 sub-poses per step (closed-form
+    arcs, independent of planner/): it misses only the scallops beside each corner's path."""
+    poses = [start]
+    x, y, th = start
+    for vk, wk in zip(v, omega, strict=True):
+        for j in range(1, 41):
+            f = j / 40
+            half = wk * f / 2
+            chord = vk * f * (math.sin(half) / half if half else 1.0)
+            poses.append(
+                (x + chord * math.cos(th + half), y + chord * math.sin(th + half), th + wk * f)
+            )
+        x, y, th = poses[-1]
+    rects = shapely.polygons([rectangle(p) for p in poses])
+    return float(shapely.union_all(rects, grid_size=2.0**-30).area)
+
+
+@settings(max_examples=60, deadline=None)
+@example(  # the issue's repro: 0.9 m off the line, turns of 1e-10 rad mixed with 3 deg turns
+    steps=[
+        (0.2, TURN),
+        (0.8, 1e-10 * (1 + 1e-9)),
+        (0.8, 1e-10),
+        (0.2, 0.0),
+        (0.5, -1e-10),
+        (0.2, TURN),
+        (0.8, 0.0),
+        (0.5, -1e-10),
+        (0.2, TURN),
+        (0.5, -TURN),
+        (0.2, TURN),
+        (0.2, 1e-10),
+        (0.5, 1e-10),
+        (0.8, 0.0),
+        (0.8, -TURN),
+    ],
+    offset=(-0.9, 97.2),
+    repeat=1,
+)
+@given(
+    steps=st.lists(st.tuples(_DEGENERATE_STEPS, _DEGENERATE_TURNS), min_size=1, max_size=8),
+    offset=st.tuples(st.sampled_from([-0.9, 0.9, -1.2, 1.5]), st.floats(82.0, 98.0)),
+    repeat=st.integers(1, 3),
+)
+def test_geometry_is_total_over_near_degenerate_controls(
+    steps: list[tuple[float, float]], offset: tuple[float, float], repeat: int
+) -> None:
+    """Tiny turns, repeated identical steps and minimum steps score finitely and correctly."""
+    d, heading_deg = offset
+    start = (ROADWAY.point_x_m - d, 0.0, math.radians(heading_deg))  # line x = 2: left is -x
+    v = [s for s, _ in steps] * repeat
+    omega = [w for _, w in steps] * repeat
+    _, m = score(start, v, omega, VEHICLE, ROADWAY)
+    values = (m.swept_area_m2, m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2)
+    assert all(math.isfinite(a) and a >= 0.0 for a in values)
+    assert m.swept_area_m2 >= L * W - 1e-7  # the snap-rounding slack of the test above
+    assert m.overcut_left_m2 + m.overcut_right_m2 == pytest.approx(m.derived_area_m2, abs=1e-6)
+    if len(v) <= 8:  # the dense union costs ~40x the score: only on short paths
+        reference = dense_reference(start, v, omega)
+        # the dense rectangles miss scallops of ~1e-3 relative at 40 per step; the score's quads
+        # fill them, so it is at least the reference and at most that error above it
+        assert reference - 1e-6 <= m.swept_area_m2 <= reference * (1 + 2e-3) + 1e-6
