@@ -342,8 +342,16 @@ def main() -> int:
         "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
     )
     ap.add_argument("--infeasible", type=int, default=20, help="infeasible requests (default 20)")
+    ap.add_argument(
+        "--gap-starts", type=int, default=30, help="starts of the exact-area gap (default 30)"
+    )
+    ap.add_argument(
+        "--gap-only", action="store_true", help="run only section 6, the exact-area gap"
+    )
     args = ap.parse_args()
     load_start = os.getloadavg()
+    if args.gap_only:
+        return gap_only(args)
 
     # ---- 1. solver build, before anything else -------------------------------------------------
     t0 = time.perf_counter()
@@ -940,10 +948,34 @@ def main() -> int:
             "-",
         ],
     ]
+    print()
+    from bench.exact_gap import gap_section
+
+    rows += gap_section(args.gap_starts, args.seed, table)
+    print()
     print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
     load_end = os.getloadavg()
     print(
         f"total bench wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
+        f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
+    )
+    return 0
+
+
+def gap_only(args: argparse.Namespace) -> int:
+    """Section 6 alone (``--gap-only``)."""
+    from bench.exact_gap import gap_section
+
+    load_start = os.getloadavg()
+    print(f"Planner benchmark, section 6 only; code: {code_state('planner')}")
+    print(f"args: --gap-starts {args.gap_starts} --seed {args.seed}; load avg {load_start[0]:.2f}")
+    print()
+    rows = gap_section(args.gap_starts, args.seed, table)
+    print()
+    print(table(["metric", "measured", "target", "verdict"], rows, title="Summary, section 6"))
+    load_end = os.getloadavg()
+    print(
+        f"total wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
         f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
     )
     return 0

@@ -82,6 +82,12 @@ class SolverInfo:
     iterations: int
     solve_time_ms: float
     candidates: tuple[Candidate, ...]
+    refine_scores: int = 0
+    """Exact scores the exact-area refinement evaluated (0: not run, ``quality="fast"``)."""
+    refine_time_ms: float = 0.0
+    """Wall time of the refinement, part of ``solve_time_ms`` (report only) [ms]."""
+    refined: bool = False
+    """Whether the refinement found a strictly better verified plan (and it is this one)."""
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from planner.errors import InvalidParameter, PlanInfeasible, Relaxation, SolverF
 from planner.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, Variant, get_nlp
 from planner.plan import Candidate, Plan, SolverInfo
 from planner.problem import MAX_STEPS_CAP, PlanRequest
+from planner.refine import refined_plan
 from planner.step_search import diagnosis_step_counts, step_count_search
 from planner.vehicle import FloatArray, inverse_kinematics, max_wheel_speed_rad_per_step, rollout
 
@@ -303,13 +304,20 @@ def plan(request: PlanRequest, options: PlannerOptions | None = None) -> Plan:
 
 
 def _finish(search: _Search, best: tuple[Plan, NLPResult]) -> Plan:
-    """The chosen plan with the search's solver record."""
+    """The chosen plan, refined on the exact area when asked, with the search's solver record."""
     chosen, chosen_res = best
+    # exact-area refinement (planner/refine.py): kept only if verified and strictly better
+    chosen, ref = refined_plan(
+        search.request, chosen, lambda v, w: not violations(search.request, v, w)
+    )
     info = SolverInfo(
         status=chosen_res.status,
         iterations=sum(c.iterations for c in search.candidates),
         solve_time_ms=(time.perf_counter() - search.t0) * 1e3,
         candidates=tuple(search.candidates),
+        refine_scores=ref.scores,
+        refine_time_ms=ref.time_ms,
+        refined=ref.improved,
     )
     return replace(chosen, solver=info)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 from planner._checks import finite, in_range, positive
 from planner.errors import InvalidGeometry, InvalidParameter
@@ -17,6 +18,8 @@ MAX_STEPS_CAP = 40
 """Largest step-count limit a request may ask for (one cached solver per step count)."""
 MAX_FOLLOW_ON_STEPS = 200
 """Largest number of follow-on steps along the line a request may ask for."""
+Quality = Literal["fast", "best"]
+QUALITIES: tuple[Quality, ...] = ("fast", "best")
 
 
 @dataclass(frozen=True)
@@ -119,8 +122,13 @@ class PlanRequest:
     """Nominal slip used for the wheel-speed limit and the wheel speeds of the plan."""
     follow_on_steps: int = 5
     """Steps along the centre line after the transition (the paper's displacement section)."""
+    quality: Quality = "fast"
+    """``"fast"``: the NLP's plan (tens of ms); ``"best"``: that plan refined on the exact
+    derived area (planner/refine.py; docs/model.md, "Exact-area refinement"), never worse."""
 
     def __post_init__(self) -> None:
+        if self.quality not in QUALITIES:
+            raise InvalidParameter("quality", f"must be one of {QUALITIES}, got {self.quality!r}")
         if isinstance(self.follow_on_steps, bool) or not isinstance(self.follow_on_steps, int):
             raise InvalidParameter(
                 "follow_on_steps", f"must be an integer, got {self.follow_on_steps!r}"
