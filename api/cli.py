@@ -51,6 +51,7 @@ from planner.errors import (
     SolverFailed,
 )
 from planner.planning import PLANNER_NAMES, plan_with, warm_up
+from planner.problem import Quality
 from planner.simulation import (
     RUN_METRICS,
     SCENARIOS,
@@ -158,6 +159,13 @@ def within(deadline: Deadline, what: str, work: Callable[[], T]) -> T:
 
 # --- plan --------------------------------------------------------------------------------------
 
+QUALITY_CHOICES = ("fast", "best")
+QUALITY_HELP = (
+    "best (default): refine the NLP's plan on the exact derived area, never worse, about 1-3 s; "
+    "fast: the NLP's plan alone (tens of ms, the HTTP default). Overrides the --config body's "
+    "quality."
+)
+
 
 def run_plan(body: PlanRequestModel, planner: str) -> PlanOut:
     """Plan a validated body; planner errors become CliError with their exit code."""
@@ -201,8 +209,16 @@ def format_plan(out: PlanOut) -> str:
     return "\n".join(rows)
 
 
+def with_quality(body: PlanRequestModel, quality: Quality | None) -> PlanRequestModel:
+    """``body`` with ``--quality`` applied: the flag wins, then the body's own field, then
+    "best" (the CLI's default; the HTTP default is "fast", docs/api.md)."""
+    if quality is None and "quality" in body.model_fields_set:
+        return body
+    return body.model_copy(update={"quality": quality or "best"})
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
-    body = build_request(args.start, args.config)
+    body = with_quality(build_request(args.start, args.config), args.quality)
     deadline = deadline_of(args)
     if args.planner == "optimal":  # the baselines need no solver
         build_solvers(deadline, [body.limits.max_steps])
@@ -461,7 +477,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise CliError(f"--out: cannot create {out_dir}: {exc.strerror or exc}") from exc
     count = 0 if args.no_sim else args.seeds or scenario.seeds or DEFAULT_COMPARE_SEEDS
     seeds = list(range(count))
-    variants = scenario.variants
+    quality: Quality = args.quality or "best"
+    variants = compare.with_default_quality(scenario.variants, quality)
     deadline = deadline_of(args)
     build_solvers(
         deadline, [v.request.limits.max_steps for v in variants if v.planner == "optimal"]
@@ -519,6 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="JSON file with a POST /v1/plans body")
     p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
     p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
+    p.add_argument("--quality", choices=QUALITY_CHOICES, help=QUALITY_HELP)
     _add_time_budget(p, "the plan")
     p.set_defaults(func=_cmd_plan)
 
@@ -607,6 +625,11 @@ def build_parser() -> argparse.ArgumentParser:
         f"{DEFAULT_COMPARE_SEEDS})",
     )
     cp.add_argument("--no-sim", action="store_true", help="plan only, no closed-loop runs")
+    cp.add_argument(
+        "--quality",
+        choices=QUALITY_CHOICES,
+        help="quality of the variants that do not set one (default best; see plan --quality)",
+    )
     _add_time_budget(cp, "planning and simulating every variant (writing the report excluded)")
     cp.set_defaults(func=_cmd_compare)
     return parser

@@ -51,7 +51,7 @@ from planner.errors import InvalidGeometry, InvalidParameter, PlannerError
 from planner.plan import Plan
 from planner.planning import plan_with
 from planner.plant import NoiseModel
-from planner.problem import PlanRequest
+from planner.problem import PlanRequest, Quality
 from planner.simulation import (
     NOISY_BAND,
     PAPER_FILTER,
@@ -99,6 +99,18 @@ class Variant:
         return plan_id_for(self.body, self.planner)
 
 
+def with_default_quality(variants: Sequence[Variant], quality: Quality) -> list[Variant]:
+    """``variants`` with ``quality`` wherever their body (base and overrides) leaves it unset."""
+    out = []
+    for v in variants:
+        if "quality" in v.body.model_fields_set:
+            out.append(v)
+            continue
+        body = v.body.model_copy(update={"quality": quality})
+        out.append(replace(v, body=body, request=replace(v.request, quality=quality)))
+    return out
+
+
 def variants(body: CompareRequestModel) -> list[Variant]:
     """Every variant of ``body``, its overrides deep-merged onto the base, validated.
 
@@ -126,7 +138,10 @@ def variants(body: CompareRequestModel) -> list[Variant]:
             )
         seen.add(variant.name)
         try:
-            model = PlanRequestModel.model_validate(merge(base, variant.overrides()))
+            merged = merge(base, variant.overrides())
+            if "quality" not in body.base.model_fields_set and variant.quality is None:
+                merged.pop("quality", None)  # unset: with_default_quality may fill it in
+            model = PlanRequestModel.model_validate(merged)
             out.append(Variant(variant.name, variant.planner, model, model.to_planner()))
         except ValidationError as exc:
             errors += field_errors(exc.errors(), ("variants", i))

@@ -116,6 +116,15 @@ class PlanRequestModel(Wire):
     requirements: RequirementsModel = RequirementsModel()
     slip: SlipModel = SlipModel()
     follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] = 5
+    quality: Literal["fast", "best"] = Field(
+        "fast",
+        description=(
+            "fast: the NLP's plan (p50 ~25 ms). best: that plan refined on the exact derived "
+            "area (docs/model.md, 'Exact-area refinement'); never a larger derived area, 4 % "
+            "smaller summed over the benchmark's starts, about 1-3 s per plan with a non-zero "
+            "area. The CLI's plan and compare default to best."
+        ),
+    )
 
     def to_planner(self) -> pp.PlanRequest:
         """The planner's request; raises planner InvalidParameter/InvalidGeometry."""
@@ -149,6 +158,7 @@ class PlanRequestModel(Wire):
             ),
             slip=Slip(self.slip.left, self.slip.right),
             follow_on_steps=self.follow_on_steps,
+            quality=self.quality,
         )
 
 
@@ -324,6 +334,9 @@ class VariantModel(Wire):
     requirements: RequirementsPatch | None = None
     slip: SlipPatch | None = None
     follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
+    quality: Literal["fast", "best"] | None = Field(
+        None, description="The variant's plan quality; unset: the base's (the CLI: best)."
+    )
 
     def overrides(self) -> dict[str, Any]:
         """The fields this variant sets, as nested dicts (what it merges onto the base).
