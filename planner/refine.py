@@ -278,14 +278,18 @@ def refine(
     for _ in range(budget.gradients):
         iterations += 1
         z = x / scale
-        g = np.empty(2 * n)
-        for i in range(2 * n):  # forward differences in scaled units
-            zi = z.copy()
-            zi[i] += FD_STEP
-            g[i] = (prob.area(zi * scale) - f) / FD_STEP
-        if budget.quasi_newton and last is not None:
-            hess = _bfgs_update(hess, z - last[0], g - last[1])
-        last = (z, g)
+        if last is None or not np.array_equal(z, last[0]):
+            g = np.empty(2 * n)
+            for i in range(2 * n):  # forward differences in scaled units
+                zi = z.copy()
+                zi[i] += FD_STEP
+                g[i] = (prob.area(zi * scale) - f) / FD_STEP
+            if budget.quasi_newton and last is not None:
+                hess = _bfgs_update(hess, z - last[0], g - last[1])
+            last = (z, g)
+        else:  # the last quasi-Newton step failed here: retry along the projected gradient
+            hess = None
+            radius = budget.radius
         c, jac = prob.constraints(x)
         jac_s = jac * scale[None, :]
         norms = np.linalg.norm(jac_s, axis=1)
@@ -316,7 +320,7 @@ def refine(
             radius /= 4.0
             if alpha_max < radius / size:
                 alpha_max /= 4.0  # the limit itself cut the step: shorten it too
-        if not improved:
+        if not improved and hess is None:
             break
     if f >= f0:
         return None
