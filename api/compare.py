@@ -190,8 +190,10 @@ def simulation_config(variant: Variant, plan: Plan) -> SimulationConfig:
     differ a little from its compared one.
     """
     n = max(variant.request.limits.max_steps, plan.metrics.transition_steps)
+    # The tracker's plans and replans are online ones: quality "fast", whatever the variant's
+    # (a "best" plan costs seconds, per seed and per replan); the table shows the variant's plan.
     return SimulationConfig(
-        variant.request,
+        replace(variant.request, quality="fast"),
         filter=PAPER_FILTER,
         noise=NoiseModel(),
         band=NOISY_BAND,

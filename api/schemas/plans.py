@@ -210,6 +210,11 @@ class SolverOut(BaseModel):
     iterations: int
     solve_time_ms: float
     candidates: list[CandidateOut]
+    refine_scores: int = Field(
+        0, description="Exact scores of the exact-area refinement (0: quality fast)."
+    )
+    refine_time_ms: float = Field(0.0, description="Its time, part of solve_time_ms.")
+    refined: bool = Field(False, description="Whether it found a strictly better plan.")
 
 
 class PlanOut(BaseModel):
@@ -250,7 +255,9 @@ def _candidate_out(c: Candidate) -> CandidateOut:
 
 def plan_id_for(body: PlanRequestModel, planner: str) -> str:
     """A content id: the same request to the same planner always has the same id."""
-    digest = hashlib.sha256((planner + body.model_dump_json()).encode()).hexdigest()
+    # the default quality is left out, so that a request's id is what it was before the field
+    dump = body.model_dump_json(exclude={"quality"} if body.quality == "fast" else None)
+    digest = hashlib.sha256((planner + dump).encode()).hexdigest()
     return f"plan-{digest[:20]}"
 
 
@@ -279,6 +286,9 @@ def plan_out(plan: Plan, plan_id: str) -> PlanOut:
             iterations=plan.solver.iterations,
             solve_time_ms=plan.solver.solve_time_ms,
             candidates=[_candidate_out(c) for c in plan.solver.candidates],
+            refine_scores=plan.solver.refine_scores,
+            refine_time_ms=plan.solver.refine_time_ms,
+            refined=plan.solver.refined,
         ),
     )
 

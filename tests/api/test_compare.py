@@ -13,6 +13,7 @@ import json
 import re
 import tomllib
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -179,7 +180,8 @@ def test_the_table_equals_the_planners_metrics_for_every_variant(paper_out: Path
     assert [r["name"] for r in rows] == [v["name"] for v in data["variants"]]
     assert [r["head_crossed_centre_line"] for r in rows[:2]] == [True, False]
     for variant, r in zip(data["variants"], rows, strict=True):
-        request = _independent_request(data["base"], variant).to_planner()
+        # compare plans with quality "best" unless the file says otherwise (docs/cli.md)
+        request = replace(_independent_request(data["base"], variant).to_planner(), quality="best")
         planner = variant.get("planner", "optimal")
         assert r["planner"] == planner
         if variant["name"] == "constant controls":
@@ -274,16 +276,18 @@ def test_no_sim_plans_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 
 
 @pytest.mark.anyio
-async def test_the_service_and_the_command_give_the_same_rows(
-    paper_out: Path, tmp_path: Path
-) -> None:
+async def test_the_service_and_the_command_give_the_same_rows(tmp_path: Path) -> None:
     data = tomllib.loads(PAPER.read_text())
     body = {"base": data["base"], "variants": data["variants"]}
     async with service(tmp_path, warm_steps=(20,)) as client:
         response = await raw(client).post("/v1/plans/compare", json=body)
     assert response.status_code == 200, response.text
     served = [table_row(r).as_json() for r in CompareOut.model_validate(response.json()).rows]
-    command = _table(paper_out)["rows"]
+    # the service's default quality is "fast", the command's "best": compare like with like
+    out = tmp_path / "fast"
+    args = ["compare", str(PAPER), "--out", str(out), "--no-sim", "--quality", "fast"]
+    assert main(args) == 0
+    command = _table(out)["rows"]
     assert len(served) == len(command)
     for s, c in zip(served, command, strict=True):
         for key in PLAN_COLUMNS:
