@@ -53,7 +53,7 @@ FD_STEP = 1e-4
 class RefineBudget:
     """Counts that bound the refinement (never wall time)."""
 
-    gradients: int = 12
+    gradients: int = 30
     """Finite-difference gradients of the exact area (each one score per transition control)."""
     trials: int = 4
     """Trial steps per gradient; each failed one shrinks the trust radius."""
