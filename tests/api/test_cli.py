@@ -110,7 +110,9 @@ def _answer(text: str) -> Any:
 
     def strip(node: Any) -> Any:
         if isinstance(node, dict):
-            return {k: strip(v) for k, v in node.items() if k != "solve_time_ms"}
+            return {
+                k: strip(v) for k, v in node.items() if k not in ("solve_time_ms", "refine_time_ms")
+            }
         if isinstance(node, list):
             return [strip(v) for v in node]
         return node
