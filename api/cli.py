@@ -161,7 +161,7 @@ def within(deadline: Deadline, what: str, work: Callable[[], T]) -> T:
 
 QUALITY_CHOICES = ("fast", "best")
 QUALITY_HELP = (
-    "best (default): refine the NLP's plan on the exact derived area, never worse, about 1-3 s; "
+    "best (default): refine the NLP's plan on the exact derived area, never worse, seconds; "
     "fast: the NLP's plan alone (tens of ms, the HTTP default). Overrides the --config body's "
     "quality."
 )

@@ -119,10 +119,10 @@ class PlanRequestModel(Wire):
     quality: Literal["fast", "best"] = Field(
         "fast",
         description=(
-            "fast: the NLP's plan (p50 ~25 ms). best: that plan refined on the exact derived "
-            "area (docs/model.md, 'Exact-area refinement'); never a larger derived area, 4 % "
-            "smaller summed over the benchmark's starts, about 1-3 s per plan with a non-zero "
-            "area. The CLI's plan and compare default to best."
+            "fast: the NLP's plan (tens of ms). best: that plan refined on the exact derived "
+            "area (docs/model.md, 'Exact-area refinement'); never a larger derived area, 16 % "
+            "smaller summed over the benchmark's starts, seconds per plan that cuts anything "
+            "(the solve timeout applies). The CLI's plan and compare default to best."
         ),
     )
 
