@@ -136,9 +136,7 @@ def gap_section(n_starts: int, seed: int, table: object) -> list[list[object]]:
             continue
         t_fast.append((t1 - t0) * 1e3)
         t_best.append((t2 - t1) * 1e3)
-        t_ref.append(
-            best.solver.refine_time_ms if hasattr(best.solver, "refine_time_ms") else math.nan
-        )
+        t_ref.append(best.solver.refine_time_ms)
         a_f, a_b = fast.metrics.derived_area_m2, best.metrics.derived_area_m2
         n = req.limits.max_steps
         k = fast.metrics.transition_steps
@@ -235,6 +233,12 @@ def gap_section(n_starts: int, seed: int, table: object) -> list[list[object]]:
         [
             "best plan p50 / p95 [ms] (these starts)",
             f"{pct(t_best, 50):.0f} / {pct(t_best, 95):.0f}",
+            "-",
+            "-",
+        ],
+        [
+            "  of which the refinement p50 / p95 [ms]",
+            f"{pct(t_ref, 50):.0f} / {pct(t_ref, 95):.0f}",
             "-",
             "-",
         ],

@@ -10,10 +10,11 @@ module runs a feasible-direction method in the transition controls ``x = (v, ome
   turn change (follow-on step included), the wheel speeds, and the terminal tolerances
   (linearised; their Jacobian is analytic, of the arc rollout); a limit whose multiplier says
   the area falls by leaving it is released;
-- a step along that direction, the longest the linear limits allow and within a trust radius,
-  then a Newton correction of the end offset back into its tolerance, a full re-simulation
-  and check (``planning.violations``) and the exact score; a step that is not strictly better
-  shrinks the radius.
+- a projected BFGS step (the quasi-Newton step in the null space of the active limits), the
+  longest the linear limits allow and within a trust radius, then a Newton correction of the
+  end offset back into its tolerance, a full re-simulation and check (``planning.violations``)
+  and the exact score; a step that is not strictly better shrinks the radius, and when none
+  is, the projected gradient is tried once from the same point before the method stops.
 
 Every loop is bounded by counts (``RefineBudget``), never by time, so the same plan always
 refines to the same plan. The caller keeps the result only if it verifies and is strictly
