@@ -79,7 +79,9 @@ def closed_loop() -> tuple[Any, ...]:
 
 def _untimed(node: Any) -> Any:
     if isinstance(node, dict):
-        return {k: _untimed(v) for k, v in node.items() if k != "solve_time_ms"}
+        return {
+            k: _untimed(v) for k, v in node.items() if k not in ("solve_time_ms", "refine_time_ms")
+        }
     if isinstance(node, list):
         return [_untimed(v) for v in node]
     return node
