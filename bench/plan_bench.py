@@ -357,8 +357,16 @@ def main() -> int:
     ap.add_argument(
         "--warm-rounds", type=int, default=3, help="rounds of the warm-replan section (default 3)"
     )
+    ap.add_argument(
+        "--gap-starts", type=int, default=30, help="starts of the exact-area gap (default 30)"
+    )
+    ap.add_argument(
+        "--gap-only", action="store_true", help="run only section 7, the exact-area gap"
+    )
     args = ap.parse_args()
     load_start = os.getloadavg()
+    if args.gap_only:
+        return gap_only(args)
 
     # ---- 1. solver build, before anything else -------------------------------------------------
     t0 = time.perf_counter()
@@ -1024,10 +1032,34 @@ def main() -> int:
             verdict(replans.worse == 0),
         ],
     ]
+    print()
+    from bench.exact_gap import gap_section
+
+    rows += gap_section(args.gap_starts, args.seed, table)
+    print()
     print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
     load_end = os.getloadavg()
     print(
         f"total bench wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
+        f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
+    )
+    return 0
+
+
+def gap_only(args: argparse.Namespace) -> int:
+    """Section 7 alone (``--gap-only``)."""
+    from bench.exact_gap import gap_section
+
+    load_start = os.getloadavg()
+    print(f"Planner benchmark, section 7 only; code: {code_state('planner')}")
+    print(f"args: --gap-starts {args.gap_starts} --seed {args.seed}; load avg {load_start[0]:.2f}")
+    print()
+    rows = gap_section(args.gap_starts, args.seed, table)
+    print()
+    print(table(["metric", "measured", "target", "verdict"], rows, title="Summary, section 7"))
+    load_end = os.getloadavg()
+    print(
+        f"total wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
         f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
     )
     return 0

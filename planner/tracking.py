@@ -261,22 +261,35 @@ def follow_on_steps_for(covered: int) -> int:
 
 
 def _plan_for(
-    config: TrackerConfig, start: ArrayLike, covered: int, warm: WarmStart | None = None
+    config: TrackerConfig,
+    start: ArrayLike,
+    covered: int,
+    warm: WarmStart | None = None,
+    *,
+    online: bool = False,
 ) -> Plan:
     """Plan from ``start`` with enough follow-on steps to cover ``covered`` steps in all.
 
     With the tracking margins first; when those leave no feasible plan, with the full limits
     (the controller then has less authority, but a plan within the limits beats none). A
-    replan passes the current plan's remaining controls as ``warm`` (docs/tracking.md).
+    replan passes the current plan's remaining controls as ``warm`` (docs/tracking.md) and is
+    ``online``: it plans with quality "fast" whatever the request asks, since the machine waits
+    for it (the exact-area refinement of "best" takes seconds).
     """
     follow_on = follow_on_steps_for(covered)
+
+    def request_of(c: TrackerConfig) -> PlanRequest:
+        r = c.planning_request(start, follow_on)
+        return replace(r, quality="fast") if online else r
+
     try:
-        return plan(config.planning_request(start, follow_on), PlannerOptions(), warm)
+        return plan(request_of(config), PlannerOptions(), warm)
     except PlanInfeasible:
         if config.step_margin == 1.0 and config.turn_margin == 1.0:
             raise
-        full = replace(config, step_margin=1.0, turn_margin=1.0)
-        return plan(full.planning_request(start, follow_on), PlannerOptions(), warm)
+        return plan(
+            request_of(replace(config, step_margin=1.0, turn_margin=1.0)), PlannerOptions(), warm
+        )
 
 
 def warm_start(state: TrackerState) -> WarmStart | None:
@@ -715,7 +728,7 @@ def _drive(
     if force_replan or idx >= len(state.plan_v) or _needs_replan(config, state, err):
         try:
             remaining = max(config.horizon_steps - state.steps_driven, 1)
-            new_plan = _plan_for(config, est, remaining, warm_start(state))
+            new_plan = _plan_for(config, est, remaining, warm_start(state), online=True)
         except PlannerError as exc:
             faults.append(Fault("replan-failed", f"{type(exc).__name__}: {exc}"))
         if new_plan is not None:

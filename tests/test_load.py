@@ -93,7 +93,15 @@ def closed_loop() -> tuple[Any, ...]:
     return (run.metrics, *(s.true_pose.tobytes() for s in run.steps))
 
 
-_RUN_KEYS = {"solve_time_ms", "session_id", "plan_id", "created_at", "updated_at", "recorded_at"}
+_RUN_KEYS = {
+    "solve_time_ms",
+    "refine_time_ms",
+    "session_id",
+    "plan_id",
+    "created_at",
+    "updated_at",
+    "recorded_at",
+}
 """Answer fields that identify or time one run, not what it answers."""
 
 

@@ -116,6 +116,15 @@ class PlanRequestModel(Wire):
     requirements: RequirementsModel = RequirementsModel()
     slip: SlipModel = SlipModel()
     follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] = 5
+    quality: Literal["fast", "best"] = Field(
+        "fast",
+        description=(
+            "fast: the NLP's plan (tens of ms). best: that plan refined on the exact derived "
+            "area (docs/model.md, 'Exact-area refinement'); never a larger derived area, 16 % "
+            "smaller summed over the benchmark's starts, seconds per plan that cuts anything "
+            "(the solve timeout applies). The CLI's plan and compare default to best."
+        ),
+    )
 
     def to_planner(self) -> pp.PlanRequest:
         """The planner's request; raises planner InvalidParameter/InvalidGeometry."""
@@ -149,6 +158,7 @@ class PlanRequestModel(Wire):
             ),
             slip=Slip(self.slip.left, self.slip.right),
             follow_on_steps=self.follow_on_steps,
+            quality=self.quality,
         )
 
 
@@ -200,6 +210,11 @@ class SolverOut(BaseModel):
     iterations: int
     solve_time_ms: float
     candidates: list[CandidateOut]
+    refine_scores: int = Field(
+        0, description="Exact scores of the exact-area refinement (0: quality fast)."
+    )
+    refine_time_ms: float = Field(0.0, description="Its time, part of solve_time_ms.")
+    refined: bool = Field(False, description="Whether it found a strictly better plan.")
 
 
 class PlanOut(BaseModel):
@@ -240,7 +255,9 @@ def _candidate_out(c: Candidate) -> CandidateOut:
 
 def plan_id_for(body: PlanRequestModel, planner: str) -> str:
     """A content id: the same request to the same planner always has the same id."""
-    digest = hashlib.sha256((planner + body.model_dump_json()).encode()).hexdigest()
+    # the default quality is left out, so that a request's id is what it was before the field
+    dump = body.model_dump_json(exclude={"quality"} if body.quality == "fast" else None)
+    digest = hashlib.sha256((planner + dump).encode()).hexdigest()
     return f"plan-{digest[:20]}"
 
 
@@ -269,6 +286,9 @@ def plan_out(plan: Plan, plan_id: str) -> PlanOut:
             iterations=plan.solver.iterations,
             solve_time_ms=plan.solver.solve_time_ms,
             candidates=[_candidate_out(c) for c in plan.solver.candidates],
+            refine_scores=plan.solver.refine_scores,
+            refine_time_ms=plan.solver.refine_time_ms,
+            refined=plan.solver.refined,
         ),
     )
 
@@ -324,6 +344,9 @@ class VariantModel(Wire):
     requirements: RequirementsPatch | None = None
     slip: SlipPatch | None = None
     follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
+    quality: Literal["fast", "best"] | None = Field(
+        None, description="The variant's plan quality; unset: the base's (the CLI: best)."
+    )
 
     def overrides(self) -> dict[str, Any]:
         """The fields this variant sets, as nested dicts (what it merges onto the base).

@@ -391,3 +391,13 @@ def test_the_noisy_scenarios_reject_no_good_measurement(name: str) -> None:
     else:
         assert 1.2 < float(np.median(distances)) < 1.9
         assert max(distances) < math.sqrt(GateConfig().innovation_threshold)
+
+
+def test_online_replans_plan_fast_whatever_the_request_asks(plan: Plan) -> None:
+    """The machine waits for a replan: no exact-area refinement (seconds) on the way."""
+    best = replace(UKF, request=replace(UKF.request, quality="best"))
+    state, _ = start(best, plan)
+    state, out = relocalise(best, state, plan.poses[1])
+    assert out.plan is not None and out.status == "executing"
+    assert out.plan.request.quality == "fast"
+    assert out.plan.solver.refine_scores == 0  # no exact score spent on a refinement
