@@ -35,7 +35,8 @@ from planner.simulation import scenario, simulate
 from planner.vehicle import Vehicle
 from tests.api.conftest import (
     PLAN_BODY,
-    TRACKING_PLAN_REQUEST,
+    SESSION_BODY,
+    STEP_S,
     WORKED_START,
     pose_json,
     raw,
@@ -121,7 +122,6 @@ def cli_answer() -> Any:
 
 
 SESSION_STEPS = 12
-STEP_S = 300.0  # the default step duration [s]
 
 
 async def _over_http() -> Any:
@@ -135,8 +135,7 @@ async def _over_http() -> Any:
             http = raw(client)
             planned = await http.post("/v1/plans", json=PLAN_BODY)
             assert planned.status_code == 200, planned.text
-            body = {"plan_request": TRACKING_PLAN_REQUEST, "horizon_steps": 30}
-            created = await http.post("/v1/sessions", json=body)
+            created = await http.post("/v1/sessions", json=SESSION_BODY)
             assert created.status_code == 201, created.text
             session_id = created.json()["session_id"]
             start = np.array([WORKED_START["x_m"], WORKED_START["y_m"], np.radians(95.0)])

@@ -32,6 +32,14 @@ TRACKING_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_
 """The tracking scenarios' request (their plans keep a margin on the step and turn limits, which
 the default 15 steps cannot fit from the worked example's start)."""
 
+SESSION_BODY: dict[str, Any] = {
+    "plan_request": TRACKING_PLAN_REQUEST,
+    "filter": {"kind": "svd-ukf"},
+    "horizon_steps": 30,
+}
+"""A tracking session of the worked example with the SVD-UKF, over 30 steps."""
+STEP_S = 300.0  # the default step duration [s]
+
 BASE_URL = "http://roadheader.test"
 
 

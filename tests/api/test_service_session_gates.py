@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -16,7 +15,8 @@ from api.schemas import MeasurementOut
 from planner.plant import NoiseModel, Plant
 from planner.vehicle import Vehicle
 from tests.api.conftest import (
-    TRACKING_PLAN_REQUEST,
+    SESSION_BODY,
+    STEP_S,
     WORKED_START,
     pose_json,
     raw,
@@ -25,13 +25,6 @@ from tests.api.conftest import (
 )
 
 pytestmark = pytest.mark.anyio
-
-SESSION_BODY: dict[str, Any] = {
-    "plan_request": TRACKING_PLAN_REQUEST,
-    "filter": {"kind": "svd-ukf"},
-    "horizon_steps": 30,
-}
-STEP_S = 300.0  # the default step duration [s]
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,8 @@ from planner.plant import NoiseModel, Plant
 from planner.tracking import start, step
 from planner.vehicle import Vehicle
 from tests.api.conftest import (
+    SESSION_BODY,
+    STEP_S,
     TRACKING_PLAN_REQUEST,
     WORKED_START,
     pose_json,
@@ -31,12 +33,6 @@ from tests.api.conftest import (
 
 pytestmark = pytest.mark.anyio
 
-SESSION_BODY: dict[str, Any] = {
-    "plan_request": TRACKING_PLAN_REQUEST,
-    "filter": {"kind": "svd-ukf"},
-    "horizon_steps": 30,
-}
-STEP_S = 300.0  # the default step duration [s]
 MEASUREMENT_KEYS = {
     "sequence",
     "estimate",
