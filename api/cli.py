@@ -42,17 +42,17 @@ from tqdm import tqdm
 from api.deadline import Deadline, OutOfTime
 from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
 from api.sim_wire import simulation_json
-from planner import tuning
-from planner.errors import (
+from planner.model.errors import (
     FilterDiverged,
     InvalidGeometry,
     InvalidParameter,
     PlanInfeasible,
     SolverFailed,
 )
-from planner.planning import PLANNER_NAMES, plan_with, warm_up
-from planner.problem import Quality
-from planner.simulation import (
+from planner.model.problem import Quality
+from planner.planning.search import PLANNER_NAMES, plan_with, warm_up
+from planner.sim import tuning
+from planner.sim.simulation import (
     RUN_METRICS,
     SCENARIOS,
     SimulationConfig,
@@ -62,7 +62,7 @@ from planner.simulation import (
     scenario,
     summarise,
 )
-from planner.tuning import Trial
+from planner.sim.tuning import Trial
 
 EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = 2, 3, 4, 5
 EXIT_CODES = (
@@ -375,7 +375,7 @@ def tune(
     quiet: bool = False,
     deadline: Deadline | None = None,
 ) -> list[Trial]:
-    """The gain search of planner.tuning with a progress bar and CLI error mapping, within the
+    """The gain search of planner.sim.tuning with a progress bar and CLI error mapping, within the
     deadline (none: wait)."""
     deadline = deadline or Deadline(None)
     build_solvers(deadline, [config.request.limits.max_steps])

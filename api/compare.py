@@ -47,12 +47,13 @@ from api.schemas import (
     plan_out,
     prefixed_errors,
 )
-from planner.errors import InvalidGeometry, InvalidParameter, PlannerError
-from planner.plan import Plan
-from planner.planning import plan_with
-from planner.plant import NoiseModel
-from planner.problem import PlanRequest, Quality
-from planner.simulation import (
+from planner.control.tracking import follow_on_steps_for
+from planner.model.errors import InvalidGeometry, InvalidParameter, PlannerError
+from planner.model.plan import Plan
+from planner.model.problem import PlanRequest, Quality
+from planner.planning.search import plan_with
+from planner.sim.plant import NoiseModel
+from planner.sim.simulation import (
     NOISY_BAND,
     PAPER_FILTER,
     SimulationConfig,
@@ -61,7 +62,6 @@ from planner.simulation import (
     summarise,
     tracker_config,
 )
-from planner.tracking import follow_on_steps_for
 
 # --- errors ------------------------------------------------------------------------------------
 

@@ -27,8 +27,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backend_bases import FigureCanvasBase
 
-from planner.simulation import RESIDUAL_WINDOW, SimulationResult
-from planner.vehicle import FloatArray, arc_step
+from planner.model.units import FloatArray
+from planner.model.vehicle import arc_step
+from planner.sim.simulation import RESIDUAL_WINDOW, SimulationResult
 
 _RAD_PER_STEP_TO_RPM = 60.0 / (2.0 * math.pi)  # divided by the step duration [s] below
 

@@ -48,7 +48,7 @@ from api.store import (
     StoreError,
 )
 from api.workers import WorkerCrashed, WorkerError, WorkerOverloaded, WorkerTimeout
-from planner.errors import (
+from planner.model.errors import (
     FilterDiverged,
     InvalidGeometry,
     InvalidParameter,

@@ -43,10 +43,11 @@ from matplotlib.patches import PathPatch, Rectangle
 from matplotlib.path import Path as MplPath
 
 from api.compare import TABLE_COLUMNS, Outcome, Scenario, TableRow, yes_no
-from planner.geometry import footprints
-from planner.plan import Plan
-from planner.simulation import NOISY_BAND
-from planner.vehicle import FloatArray, body_points, subposes
+from planner.model.plan import Plan
+from planner.model.units import FloatArray
+from planner.model.vehicle import body_points, subposes
+from planner.planning.geometry import footprints
+from planner.sim.simulation import NOISY_BAND
 
 PNG_DPI = 110
 """Resolution of the PNG figures: sharp on screen and in print, < 300 kB each."""

@@ -20,7 +20,7 @@ from api.schemas import (
 )
 from api.settings import Settings
 from api.workers import WorkerError, WorkerPool
-from planner.errors import PlannerError
+from planner.model.errors import PlannerError
 
 JSON = "application/json"
 

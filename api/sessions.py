@@ -50,8 +50,15 @@ from api.store import (
     SessionStore,
 )
 from api.workers import WorkerPool
-from planner.plan import Plan
-from planner.tracking import TrackerConfig, TrackerOutput, TrackerState, relocalise, start, step
+from planner.control.tracking import (
+    TrackerConfig,
+    TrackerOutput,
+    TrackerState,
+    relocalise,
+    start,
+    step,
+)
+from planner.model.plan import Plan
 
 T = TypeVar("T")
 

@@ -15,7 +15,7 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from planner.problem import MAX_STEPS_CAP
+from planner.model.problem import MAX_STEPS_CAP
 
 LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
 

@@ -16,7 +16,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from planner.simulation import RUN_METRICS, SimulationResult, Summary, summarise
+from planner.sim.simulation import RUN_METRICS, SimulationResult, Summary, summarise
 
 RUN_KEYS = ("seed", *RUN_METRICS)
 """Keys of one run object, in order."""

@@ -65,7 +65,7 @@ from typing import Any, TypeVar
 from pebble import ProcessExpired, ProcessPool
 
 from api.schemas import plan_out, simulation_out
-from planner.errors import (
+from planner.model.errors import (
     FilterDiverged,
     InvalidGeometry,
     InvalidParameter,
@@ -73,9 +73,9 @@ from planner.errors import (
     PlannerError,
     SolverFailed,
 )
-from planner.planning import plan_with, warm_up
-from planner.problem import PlanRequest
-from planner.simulation import SimulationConfig, simulate
+from planner.model.problem import PlanRequest
+from planner.planning.search import plan_with, warm_up
+from planner.sim.simulation import SimulationConfig, simulate
 
 T = TypeVar("T")
 log = logging.getLogger("api.workers")

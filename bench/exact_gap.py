@@ -5,7 +5,7 @@ The yardstick is multistart SLSQP (scipy) directly on the exact derived area
 (``geometry.score`` of the transition and its follow-on steps), with every limit of the
 default request as a constraint: step and turn bounds, turn change (the first follow-on step
 included), wheel speeds, terminal offset and heading. Its constraints are written here from
-the rollout (not taken from planner/refine.py); its objective is differentiated by scipy's
+the rollout (not taken from planner/planning/refine.py); its objective is differentiated by scipy's
 finite differences. It starts from today's NLP plan (``quality="fast"``), from the refined plan
 (``quality="best"``) and from ``RANDOM_GUESSES`` random perturbations of the NLP plan, and
 keeps the least exact area among its results that ``planning.violations`` accepts (the NLP plan
@@ -27,9 +27,9 @@ YARD_MAXITER = 50
 
 
 def _yard_problem(req: object) -> tuple[object, object, list[tuple[float, float]]]:
-    from planner.assemble import follow_on_controls
-    from planner.geometry import score
-    from planner.vehicle import max_wheel_speed_rad_per_step, rollout
+    from planner.model.vehicle import max_wheel_speed_rad_per_step, rollout
+    from planner.planning.assemble import follow_on_controls
+    from planner.planning.geometry import score
 
     lim, veh, rq = req.limits, req.vehicle, req.requirements
     start = req.start.as_tuple()
@@ -73,7 +73,7 @@ def yardstick(
     frame, padded to N steps) and the number of exact scores it took."""
     from scipy.optimize import minimize
 
-    from planner.planning import violations
+    from planner.planning.search import violations
 
     area, ineq, bounds = _yard_problem(req)
     n = req.limits.max_steps
@@ -111,8 +111,8 @@ def _pad(v: np.ndarray, w: np.ndarray, n: int, fill: float) -> np.ndarray:
 
 def gap_section(n_starts: int, seed: int, table: object) -> list[list[object]]:
     """Print the gap table; return the summary rows (metric, measured, target, verdict)."""
-    from planner import planning
-    from planner.errors import PlannerError
+    from planner.model.errors import PlannerError
+    from planner.planning import search as planning
     from tests.common import request_in_road_frame
 
     rng = np.random.default_rng(seed + 9)

@@ -16,16 +16,16 @@ The results are printed as plain text tables and a final summary table with each
 next to its target.
 
 The SLSQP peer is an independent numpy implementation of the objective and the constraints of
-``planner/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v, omega): the
-poses are rolled out from the controls instead of being decision variables. It is solved with
-``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy differentiates the objective
-and the constraints by forward finite differences. A second, fair peer (bench/slsqp_exact.py)
-gives SLSQP the compiled NLP's objective and constraints in single shooting with CasADi's exact
-gradient and Jacobian, so its ratio to IPOPT measures the solver alone. Only the constants
-(softplus sharpness, start edge softness, smoothness and step-length weights, sub-steps, head
-margin) are imported from planner/nlp.py. That the two are the same problem is checked on every
-peer start: the numpy objective at the CasADi solution against the objective IPOPT reports, the
-SLSQP point against the compiled CasADi NLP's own constraints and bounds (a warning is printed
+``planner/planning/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v,
+omega): the poses are rolled out from the controls instead of being decision variables. It is solved
+with ``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy differentiates the
+objective and the constraints by forward finite differences. A second, fair peer
+(bench/slsqp_exact.py) gives SLSQP the compiled NLP's objective and constraints in single shooting
+with CasADi's exact gradient and Jacobian, so its ratio to IPOPT measures the solver alone. Only the
+constants (softplus sharpness, start edge softness, smoothness and step-length weights, sub-steps,
+head margin) are imported from planner/planning/nlp.py. That the two are the same problem is checked
+on every peer start: the numpy objective at the CasADi solution against the objective IPOPT reports,
+the SLSQP point against the compiled CasADi NLP's own constraints and bounds (a warning is printed
 when they differ).
 """
 
@@ -113,11 +113,11 @@ def median(values: list[float]) -> float:
 
 
 # ------------------------------------------------------------------------------------------------
-# the SLSQP peer: the main NLP of planner/nlp.py in numpy, single shooting over (v, omega)
+# the SLSQP peer: the main NLP of planner/planning/nlp.py in numpy, single shooting over (v, omega)
 
 
 class NumpyCorrectionNLP:
-    """The ``main`` NLP of planner/nlp.py for ``steps`` steps, in numpy, single shooting.
+    """The ``main`` NLP of planner/planning/nlp.py for ``steps`` steps, in numpy, single shooting.
 
     Decision vector x = (v_0..v_{n-1}, omega_0..omega_{n-1}) in the NLP frame (shifted, mirrored
     roadway frame: the start is at s = 0, d = d0, heading th0 relative to the line). The poses
@@ -126,7 +126,7 @@ class NumpyCorrectionNLP:
     """
 
     def __init__(self, steps: int, params: np.ndarray, bounds: object) -> None:
-        from planner import nlp as cnlp
+        from planner.planning import nlp as cnlp
 
         self.n = steps
         self.m = cnlp.NLP_SUBSTEPS
@@ -140,7 +140,7 @@ class NumpyCorrectionNLP:
         self.beta = cnlp.SOFTPLUS_SHARPNESS
         self.edge = cnlp.START_EDGE_SOFTNESS_M
         self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
-        # reward of the mean step length, if this version of planner/nlp.py has one
+        # reward of the mean step length, if this version of planner/planning/nlp.py has one
         self.w_progress = float(getattr(cnlp, "PROGRESS_WEIGHT", 0.0))
         self.head_margin = cnlp.HEAD_MARGIN_M
         self.tol_margin = cnlp.TOL_MARGIN
@@ -336,7 +336,7 @@ def _fit(values: np.ndarray, n: int, fill: float) -> np.ndarray:
 def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The initial guess planning.plan() gives the first n-step solve: the arc heuristic's
     controls, truncated or padded to n (full steps, no turn), mirrored into the NLP frame."""
-    from planner.baselines import arc_policy, controls
+    from planner.planning.baselines import arc_policy, controls
 
     gv, gw = controls(request, arc_policy(request))
     sign = -1.0 if frame.mirror else 1.0
@@ -370,7 +370,7 @@ def main() -> int:
 
     # ---- 1. solver build, before anything else -------------------------------------------------
     t0 = time.perf_counter()
-    from planner import nlp as cnlp
+    from planner.planning import nlp as cnlp
 
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -384,10 +384,10 @@ def main() -> int:
     t0 = time.perf_counter()
     import shapely
 
-    from planner import assemble, planning
-    from planner.baselines import BASELINES
-    from planner.errors import PlanInfeasible, SolverFailed
-    from planner.problem import Requirements
+    from planner.model.errors import PlanInfeasible, SolverFailed
+    from planner.model.problem import Requirements
+    from planner.planning import assemble, planning
+    from planner.planning.baselines import BASELINES
     from tests.common import ROADWAY, request_in_road_frame
 
     t_import_rest = time.perf_counter() - t0
@@ -408,7 +408,7 @@ def main() -> int:
         table(
             ["what", "wall [s]"],
             [
-                ["import planner.nlp (casadi)", t_import],
+                ["import planner.planning.nlp (casadi)", t_import],
                 [f"get_nlp({N_STEPS}) first call (build main)", t_build_main],
                 [f'get_nlp({N_STEPS}, "elastic") first call (build elastic)', t_build_elastic],
                 ["import shapely + rest of planner", t_import_rest],
@@ -427,7 +427,7 @@ def main() -> int:
     requests = [request_in_road_frame(s, d, h, roadway=ROADWAY) for s, d, h in starts]
 
     # Time spent inside the exact scoring that plan() does for every verified candidate
-    # (planner.assemble.make_plan -> score): wrapped here for the breakdown only.
+    # (planner.planning.assemble.make_plan -> score): wrapped here for the breakdown only.
     score_clock = {"t": 0.0, "calls": 0}
     _score = assemble.score
 
@@ -837,7 +837,7 @@ def main() -> int:
     peer_same = check_err <= 1e-6 and max_bdiff <= 1e-12 and max_viol_in_cas <= 1e-6
     if not peer_same:
         print(
-            "WARNING: the numpy peer no longer poses the same NLP as planner/nlp.py "
+            "WARNING: the numpy peer no longer poses the same NLP as planner/planning/nlp.py "
             "(objective, bounds or constraints differ): update NumpyCorrectionNLP"
         )
     n_plans = sum(p is not None for p in plans)

@@ -14,12 +14,13 @@ What it does, in one process:
    ``|heading| <= 12 deg`` from the default centre line, ``s`` in [-5, 5] m, default limits).
    One untimed pass over HTTP and in-process warms both sides (the bench process builds its own
    solvers with ``planning.warm_up``). Then, with 1 client, ``--plan-rounds`` rounds in which each
-   request is planned in-process (``planner.planning.plan``) and then over HTTP, interleaved, so
-   machine load drifts hit both alike; the HTTP overhead is the ratio of the two p50s. Then the
-   same requests from 8 concurrent clients (``--plan-rounds-8`` rounds each).
+   request is planned in-process (``planner.planning.search.plan``) and then
+   over HTTP, interleaved, so machine load drifts hit both alike; the HTTP overhead is the ratio
+   of the two p50s. Then the same requests from 8 concurrent clients (``--plan-rounds-8`` rounds
+   each).
 3. Measurements: tracking sessions of the worked example (``limits.max_steps`` 20, as in the
    tracking scenarios), every session created before the clock starts. Each client drives its own
-   sessions with a seeded ``planner.plant.Plant`` (random slip, UWB noise): sequence 1 is the
+   sessions with a seeded ``planner.sim.plant.Plant`` (random slip, UWB noise): sequence 1 is the
    start pose, then every answer's wheel speeds drive the plant one step and its next measurement
    is sent, until the session closes (about 30 measurements), then the client's next session.
    ``--measurements-1`` measurements with 1 client, ``--measurements-8`` per client with 8.
@@ -63,11 +64,11 @@ sys.path.insert(0, str(ROOT))
 
 from api.schemas import PlanRequestModel, plan_out  # noqa: E402
 from bench._common import code_state, pct  # noqa: E402
-from planner import planning  # noqa: E402
-from planner.plant import NoiseModel, Plant  # noqa: E402
-from planner.problem import PlanRequest  # noqa: E402
-from planner.roadway import Roadway  # noqa: E402
-from planner.vehicle import Vehicle  # noqa: E402
+from planner.model.problem import PlanRequest  # noqa: E402
+from planner.model.roadway import Roadway  # noqa: E402
+from planner.model.vehicle import Vehicle  # noqa: E402
+from planner.planning import search as planning  # noqa: E402
+from planner.sim.plant import NoiseModel, Plant  # noqa: E402
 
 WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
 SESSION_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_steps": 20}}

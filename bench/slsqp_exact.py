@@ -24,7 +24,7 @@ class ExactSLSQPPeer:
     """SLSQP with CasADi's exact gradient and Jacobian on the ``main`` NLP of ``nlp``."""
 
     def __init__(self, nlp: Any, params: np.ndarray, bounds: Any) -> None:
-        from planner.nlp import PARAM_NAMES, ca_arc
+        from planner.planning.nlp import PARAM_NAMES, ca_arc
 
         n = self.n = nlp.steps
         v, om = ca.SX.sym("v", n), ca.SX.sym("om", n)

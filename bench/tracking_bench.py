@@ -26,9 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.plant import NoiseModel
-from planner.problem import Limits, Pose
-from planner.simulation import (
+from planner.control.tracking import StepPolicy, start, step
+from planner.model.problem import Limits, Pose
+from planner.sim.plant import NoiseModel
+from planner.sim.simulation import (
     NOISY_BAND,
     PAPER_FILTER,
     SCENARIOS,
@@ -39,7 +40,6 @@ from planner.simulation import (
     summarise,
     tracker_config,
 )
-from planner.tracking import StepPolicy, start, step
 
 
 def _row(name: str, results: list[SimulationResult]) -> dict[str, float]:

@@ -43,8 +43,8 @@ class WarmReplanResult:
 def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResult:
     """Cold and warm replans from every transition step of the plans from ``starts``
     ((s, d, heading_deg) in the road frame)."""
-    from planner.planning import WARM_GUESS, WarmStart, plan
-    from planner.problem import Pose
+    from planner.model.problem import Pose
+    from planner.planning.search import WARM_GUESS, WarmStart, plan
     from tests.common import request_in_road_frame
 
     cases = []

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from planner.problem import Limits, PlanRequest, Pose, Requirements
-from planner.roadway import Roadway
-from planner.vehicle import Slip, Vehicle
+from planner.model.problem import Limits, PlanRequest, Pose, Requirements
+from planner.model.roadway import Roadway
+from planner.model.vehicle import Slip, Vehicle
 
 VEHICLE = Vehicle()
 ROADWAY = Roadway()

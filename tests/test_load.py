@@ -26,13 +26,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from planner.errors import PlanInfeasible, Relaxation
-from planner.plan import Plan
-from planner.planning import plan
-from planner.plant import NoiseModel, Plant
-from planner.problem import PlanRequest, Requirements
-from planner.simulation import scenario, simulate
-from planner.vehicle import Vehicle
+from planner.model.errors import PlanInfeasible, Relaxation
+from planner.model.plan import Plan
+from planner.model.problem import PlanRequest, Requirements
+from planner.model.vehicle import Vehicle
+from planner.planning.search import plan
+from planner.sim.plant import NoiseModel, Plant
+from planner.sim.simulation import scenario, simulate
 from tests.api.conftest import (
     PLAN_BODY,
     SESSION_BODY,

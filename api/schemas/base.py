@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from planner.vehicle import WheelSpeeds
+from planner.model.vehicle import WheelSpeeds
 
 # Bounded, finite numbers: absurd magnitudes are input errors, not work for the solver.
 Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]

@@ -26,10 +26,10 @@ from api.schemas.base import (
     wheel_speeds_out,
 )
 from api.schemas.problems import ProblemOut
-from planner import problem as pp
-from planner.plan import Candidate, Plan, PlanStep
-from planner.roadway import Roadway
-from planner.vehicle import VEHICLE_RANGES, Slip, Vehicle
+from planner.model import problem as pp
+from planner.model.plan import Candidate, Plan, PlanStep
+from planner.model.roadway import Roadway
+from planner.model.vehicle import VEHICLE_RANGES, Slip, Vehicle
 
 _DEFAULT_VEHICLE = Vehicle()
 _DEFAULT_ROADWAY = Roadway()

@@ -23,12 +23,8 @@ from api.schemas.base import (
     wheel_speeds_out,
 )
 from api.schemas.plans import PlanOut, PlanRequestModel, plan_out
-from planner.control import Command, ControllerGains
-from planner.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
-from planner.gating import GateConfig, MeasurementCheck
-from planner.plant import NoiseModel
-from planner.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
-from planner.tracking import (
+from planner.control.law import Command, ControllerGains
+from planner.control.tracking import (
     Fault,
     FilterConfig,
     ReplanPolicy,
@@ -36,7 +32,11 @@ from planner.tracking import (
     TrackerConfig,
     TrackerOutput,
 )
-from planner.vehicle import WheelSpeeds
+from planner.estimation.gating import GateConfig, MeasurementCheck
+from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
+from planner.model.vehicle import WheelSpeeds
+from planner.sim.plant import NoiseModel
+from planner.sim.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
 
 # --- tracking sessions and simulations: requests -----------------------------------------------
 
@@ -55,7 +55,7 @@ Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
 
 
 class ControllerModel(Wire):
-    """Gains of the sliding-mode tracking law (``planner.control.ControllerGains``), per step."""
+    """Gains of the sliding-mode tracking law, per step (``planner.control.law.ControllerGains``)."""
 
     k1_per_step: Gain = _DEFAULT_GAINS.k1
     k2_per_step: Gain = _DEFAULT_GAINS.k2
@@ -86,7 +86,10 @@ class ControllerModel(Wire):
 
 
 class FilterModel(Wire):
-    """The state estimator and the UWB noise it assumes (``planner.tracking.FilterConfig``)."""
+    """The state estimator and the UWB noise it assumes.
+
+    (``planner.control.tracking.FilterConfig``)
+    """
 
     kind: Literal["svd-ukf", "none"] = "svd-ukf"
     position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = (
@@ -142,7 +145,7 @@ class ReplanModel(Wire):
 
 
 class StepPolicyModel(Wire):
-    """Adaptive step length (``planner.tracking.StepPolicy``)."""
+    """Adaptive step length (``planner.control.tracking.StepPolicy``)."""
 
     adaptive: bool = _DEFAULT_STEP_POLICY.adaptive
     target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = (
@@ -157,7 +160,10 @@ class StepPolicyModel(Wire):
 
 
 class GateModel(Wire):
-    """How each measurement is checked before it is fused (``planner.gating.GateConfig``)."""
+    """How each measurement is checked before it is fused.
+
+    (``planner.estimation.gating.GateConfig``)
+    """
 
     innovation_gate: bool = Field(
         default=_DEFAULT_GATE.innovation_gate,

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from api.cli import EXIT_INVALID, main
-from planner.simulation import RUN_METRICS, SCENARIOS
+from planner.sim.simulation import RUN_METRICS, SCENARIOS
 
 RUN_KEYS = {
     "seed",

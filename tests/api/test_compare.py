@@ -24,10 +24,10 @@ from api.cli import EXIT_INVALID, main
 from api.compare import ScenarioError, load_scenario, parse_scenario, table_row
 from api.problems import PROBLEM_BASE
 from api.schemas import CompareOut, PlanRequestModel
-from planner.errors import PlanInfeasible
-from planner.plan import Plan
-from planner.planning import plan_with
-from planner.simulation import NOISY_BAND, PAPER_FILTER, SimulationConfig, run_seeds
+from planner.model.errors import PlanInfeasible
+from planner.model.plan import Plan
+from planner.planning.search import plan_with
+from planner.sim.simulation import NOISY_BAND, PAPER_FILTER, SimulationConfig, run_seeds
 from tests.api.conftest import raw, service
 
 PAPER = Path(__file__).resolve().parents[2] / "examples" / "paper-trajectories.toml"

@@ -19,7 +19,7 @@ from api import workers
 from api.client import AsyncRoadheaderClient, ProblemError, RoadheaderClient
 from api.main import LazyApp, create_app
 from api.problems import PROBLEM_BASE, PROBLEMS
-from planner.problem import PlanRequest
+from planner.model.problem import PlanRequest
 from tests.api.conftest import BASE_URL, PLAN_BODY, raw, service, settings_for
 
 pytestmark = pytest.mark.anyio

@@ -11,8 +11,8 @@ import pytest
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.problems import PROBLEM_BASE, planner_problem
 from api.schemas import PlannerName
-from planner.errors import SolverFailed
-from planner.planning import PLANNER_NAMES
+from planner.model.errors import SolverFailed
+from planner.planning.search import PLANNER_NAMES
 from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
 from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
 

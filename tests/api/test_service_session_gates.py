@@ -12,8 +12,8 @@ import pytest
 
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.schemas import MeasurementOut
-from planner.plant import NoiseModel, Plant
-from planner.vehicle import Vehicle
+from planner.model.vehicle import Vehicle
+from planner.sim.plant import NoiseModel, Plant
 from tests.api.conftest import (
     SESSION_BODY,
     STEP_S,

@@ -17,9 +17,9 @@ from api.client import AsyncRoadheaderClient, ProblemError
 from api.problems import PROBLEM_BASE
 from api.schemas import MeasurementOut, SessionCreateModel
 from api.sessions import state_from_json, state_to_json, tracker_config
-from planner.plant import NoiseModel, Plant
-from planner.tracking import start, step
-from planner.vehicle import Vehicle
+from planner.control.tracking import start, step
+from planner.model.vehicle import Vehicle
+from planner.sim.plant import NoiseModel, Plant
 from tests.api.conftest import (
     SESSION_BODY,
     STEP_S,

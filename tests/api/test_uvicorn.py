@@ -34,8 +34,8 @@ import numpy as np
 import pytest
 
 from api.client import AsyncRoadheaderClient, ProblemError, RoadheaderClient
-from planner.plant import NoiseModel, Plant
-from planner.vehicle import Vehicle
+from planner.model.vehicle import Vehicle
+from planner.sim.plant import NoiseModel, Plant
 from tests.api.conftest import PLAN_BODY, TRACKING_PLAN_REQUEST, WORKED_START, pose_json
 
 pytestmark = pytest.mark.slow

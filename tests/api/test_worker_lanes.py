@@ -26,8 +26,8 @@ from fastapi import FastAPI
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.main import create_app
 from api.workers import WorkerPool, WorkerTimeout
-from planner.nlp import cached_solvers
-from planner.planning import solvers_for
+from planner.planning.nlp import cached_solvers
+from planner.planning.search import solvers_for
 from tests.api.conftest import (
     PLAN_BODY,
     TRACKING_PLAN_REQUEST,

@@ -1,0 +1,105 @@
+"""Assemble a plan from transition controls and score it exactly: shared by every planner."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.model.plan import Plan, PlanMetrics, PlanStep, SolverInfo
+from planner.model.problem import PlanRequest, Pose
+from planner.model.units import FloatArray
+from planner.model.vehicle import (
+    body_points,
+    longest_step_m,
+    max_wheel_speed_rad_per_step,
+    rollout,
+    subposes,
+    wheel_speeds,
+)
+from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP, score
+
+
+def transition_errors(request: PlanRequest, poses: FloatArray) -> tuple[float, float]:
+    """|d| [m] and |heading error| [rad] of the last pose, against the roadway."""
+    _, d, th = request.roadway.pose_to_road(poses[-1])
+    return abs(float(d)), abs(float(th))
+
+
+def head_clearance_m(request: PlanRequest, v: FloatArray, omega: FloatArray) -> float:
+    """Least lateral clearance of the head H on the side it starts, along every arc [m].
+
+    Negative means the head crossed the centre line by that much. Sampled at
+    ``geometry.DEFAULT_SAMPLES_PER_STEP`` sub-poses per step.
+    """
+    sub = subposes(request.start.as_tuple(), v, omega, DEFAULT_SAMPLES_PER_STEP)
+    head_d = request.roadway.to_road(body_points(sub, request.vehicle)["head"])[:, 1]
+    side = 1.0 if head_d[0] > 0 or (head_d[0] == 0 and _start_offset(request) >= 0) else -1.0
+    return float(np.min(side * head_d))
+
+
+def _start_offset(request: PlanRequest) -> float:
+    return float(request.roadway.to_road(request.start.as_tuple()[:2])[1])
+
+
+def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Controls of the follow-on steps: the longest steps the step and wheel-speed limits allow,
+    along the line, with the residual heading removed in the first step (it is within the
+    terminal tolerance, far inside the turn limit)."""
+    k, lim = request.follow_on_steps, request.limits
+    omega = np.zeros(k)
+    if k:
+        _, _, th = request.roadway.pose_to_road(end_pose)
+        omega[0] = float(np.clip(-th, -lim.max_turn_rad_per_step, lim.max_turn_rad_per_step))
+    w_max = max_wheel_speed_rad_per_step(request.vehicle, lim.step_duration_s)
+    cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
+    v = np.clip(cap, lim.min_step_m, lim.max_step_m)
+    return v, omega
+
+
+def make_plan(
+    request: PlanRequest,
+    v: FloatArray,
+    omega: FloatArray,
+    planner: str,
+    solver: SolverInfo,
+) -> Plan:
+    """Assemble and score a plan from its transition controls (shared by every planner).
+
+    The follow-on steps are appended, poses re-simulated with the exact arc step, wheel speeds
+    computed with the request's nominal slip, and every area scored exactly with shapely.
+    """
+    v = np.asarray(v, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    transition = rollout(request.start.as_tuple(), v, omega)
+    fv, fw = follow_on_controls(request, transition[-1])
+    all_v = np.concatenate([v, fv])
+    all_w = np.concatenate([omega, fw])
+    poses = rollout(request.start.as_tuple(), all_v, all_w)
+    points = body_points(poses, request.vehicle)
+    region, areas = score(request.start.as_tuple(), all_v, all_w, request.vehicle, request.roadway)
+    lat, head_err = transition_errors(request, transition)
+    dt = request.limits.step_duration_s
+    steps = tuple(
+        PlanStep(
+            index=k + 1,
+            section="transition" if k < v.size else "follow_on",
+            v_m_per_step=float(all_v[k]),
+            turn_rad_per_step=float(all_w[k]),
+            pose=Pose(*(float(c) for c in poses[k + 1])),
+            head=(float(points["head"][k + 1, 0]), float(points["head"][k + 1, 1])),
+            rear=(float(points["rear"][k + 1, 0]), float(points["rear"][k + 1, 1])),
+            wheel_speeds=wheel_speeds(all_v[k], all_w[k], request.vehicle, request.slip, dt),
+        )
+        for k in range(all_v.size)
+    )
+    metrics = PlanMetrics(
+        transition_steps=int(v.size),
+        swept_area_m2=areas.swept_area_m2,
+        derived_area_m2=areas.derived_area_m2,
+        overcut_left_m2=areas.overcut_left_m2,
+        overcut_right_m2=areas.overcut_right_m2,
+        max_step_m=float(np.max(all_v)) if all_v.size else 0.0,
+        final_lateral_error_m=lat,
+        final_heading_error_rad=head_err,
+        head_crossed_centre_line=bool(v.size) and head_clearance_m(request, v, omega) < 0.0,
+    )
+    return Plan(request, planner, steps, metrics, region, solver)

@@ -1,0 +1,346 @@
+"""Exact excavation geometry: the region swept by the body along a path, and its areas.
+
+The swept region is the union of the footprints at ``samples_per_step`` sub-poses of every exact
+arc, plus, for every corner and every pair of consecutive sub-poses, the quadrilateral between the
+corner's two positions and the reference point's two positions. The union alone misses thin
+scallops beside each corner's path (an error of first order in the sample spacing); the
+quadrilaterals fill them up to the circular segments under each corner's chord, a second-order
+error (docs/model.md, "Excavation area"). Consecutive footprints are never joined by their convex
+hull: under rotation that hull covers ground the body never touches.
+
+Two shortcuts leave that union unchanged: quads lying inside one of their two footprints are
+dropped, and a quad twisted into a bow-tie is replaced by a triangle that differs from it only
+inside a footprint (see ``_untwisted``). GEOS's floating-point overlay can return wrong areas for
+nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
+area metrics therefore use snap-rounding on a nanometre grid.
+"""
+
+from __future__ import annotations
+
+from typing import TypeAlias
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+
+from planner.model.errors import InvalidParameter
+from planner.model.plan import AreaMetrics
+from planner.model.roadway import Roadway
+from planner.model.units import FloatArray
+from planner.model.vehicle import CORNERS, Vehicle, body_points, subposes
+
+Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
+"""What ``swept_region`` returns (mine frame)."""
+
+# Sub-poses per step, measured (shapely 2.2, GEOS 3.14.1): area error of 15 steps of 0.8 m from
+# the worked example (0.8, 0, 95 deg) against 200 sub-poses per step. It falls as 1/m^2; the
+# footprints alone, without the quads, are first order (swept -1.80 % at m = 2, -0.19 % at 20).
+#   m   swept, +-3 deg/step   swept, S   derived, +3 deg/step   derived, -3   derived, S
+#   1   -0.143 %              -0.127 %   -0.140 %               -0.290 %      -0.728 %
+#   2   -0.035 %              -0.032 %   -0.035 %               -0.071 %      -0.184 %
+#   3   -0.016 %              -0.014 %   -0.016 %               -0.031 %      -0.082 %
+#   4   -0.009 %              -0.008 %   -0.009 %               -0.018 %      -0.046 %
+#   8   -0.002 %              -0.002 %   -0.002 %               -0.005 %      -0.011 %
+# (S: -3 deg/step x 7, 0, +3 deg/step x 7.) m = 2 is the smallest count whose swept area is within
+# 0.1 %; a derived area much smaller than the swept one has a larger relative error (the absolute
+# error is about the same, 0.01-0.03 m^2 at m = 2), and m = 3 is the smallest with both within
+# 0.1 % on all four plans. m = 3 costs about 5.5 ms for 20 steps.
+# Time of `score`, 20 steps of 0.8 m (2-core container, min / median of 50): m = 2: +3 deg/step
+# 4.0 / 4.2 ms, S-curve 3.9 / 4.1 ms, straight 3.2 / 3.4 ms; m = 4: 7.0 / 7.2 ms (+3 deg/step).
+DEFAULT_SAMPLES_PER_STEP = 3
+"""Sub-poses per step of the swept-region union: the smallest count at which both the swept and
+the derived area (what the planner minimises) are within 0.1 % of 200 per step (measured above)."""
+
+_INSIDE_TOL_M = 1e-9
+"""Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out
+of its footprint by at most this much, so the region loses at most this times its perimeter."""
+
+_TINY_MOVE_M = 1e-6
+"""A body point moving by more than 0 and less than this in a sub-step makes the path degenerate:
+its footprints and quads nearly coincide, which GEOS 3.14's floating-point overlay can union
+wrongly (measured: wrong areas at sub-steps of 1e-15 m, none at 1e-12 m and above) [m]."""
+
+_SNAP_GRID_M = 2.0**-30
+"""Snap-rounding grid of the union of a degenerate path, ~0.93 nm (a power of two: exact) [m]."""
+
+_BAND_MARGIN_M = 1.0
+"""How far the corridor and the half-plane bands reach beyond the region's extent [m]."""
+
+
+def _closed_rings(corners: FloatArray) -> FloatArray:
+    """Close rings of shape (..., k, 2) into (..., k+1, 2)."""
+    return np.concatenate([corners, corners[..., :1, :]], axis=-2)
+
+
+def _corner_array(poses: FloatArray, vehicle: Vehicle) -> FloatArray:
+    """Corners at every pose, counter-clockwise, shape (..., 4, 2)."""
+    points = body_points(poses, vehicle)
+    return np.stack([points[name] for name in CORNERS], axis=-2)
+
+
+def footprints(poses: ArrayLike, vehicle: Vehicle) -> NDArray[np.object_]:
+    """The body rectangle at every pose.
+
+    Parameters
+    ----------
+    poses : array, shape (K, 3)
+        Poses of the reference point P: ``(x [m], y [m], theta [rad])``.
+    vehicle : Vehicle
+
+    Returns
+    -------
+    numpy.ndarray of shapely.Polygon, shape (K,)
+        Counter-clockwise rectangles of ``vehicle.length_m`` by ``vehicle.width_m`` [m].
+
+    Examples
+    --------
+    >>> [fp] = footprints([[0.0, 0.0, 0.0]], Vehicle())
+    >>> fp.bounds
+    (-5.0, -1.4, 5.0, 1.4)
+    >>> round(float(shapely.area(fp)), 9)
+    28.0
+    """
+    p = np.asarray(poses, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InvalidParameter("poses", f"must have shape (K, 3), got {p.shape}")
+    rings: NDArray[np.object_] = shapely.polygons(_closed_rings(_corner_array(p, vehicle)))
+    return rings
+
+
+def _controls(v: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    v_arr = np.asarray(v, dtype=float)
+    w_arr = np.asarray(omega, dtype=float)
+    if v_arr.ndim != 1 or w_arr.shape != v_arr.shape:
+        raise InvalidParameter(
+            "controls", f"v and omega must be 1-D of one length, got {v_arr.shape}, {w_arr.shape}"
+        )
+    if not (np.all(np.isfinite(v_arr)) and np.all(np.isfinite(w_arr))):
+        raise InvalidParameter("controls", "v and omega must be finite")
+    return v_arr, w_arr
+
+
+def _inside(points: FloatArray, poses: FloatArray, vehicle: Vehicle) -> NDArray[np.bool_]:
+    """Whether ``points[..., :]`` (..., 2) lie in the footprint at ``poses`` (..., 3), closed."""
+    rel = points - poses[..., :2]
+    cos, sin = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    along = rel[..., 0] * cos + rel[..., 1] * sin
+    lateral = rel[..., 1] * cos - rel[..., 0] * sin
+    tol = _INSIDE_TOL_M
+    return (
+        (along <= vehicle.reference_from_front_m + tol)
+        & (along >= -vehicle.rear_from_reference_m - tol)
+        & (np.abs(lateral) <= vehicle.width_m / 2.0 + tol)
+    )
+
+
+def _untwisted(
+    c0: FloatArray,
+    c1: FloatArray,
+    p0: FloatArray,
+    p1: FloatArray,
+    p0_in_next: NDArray[np.bool_],
+    p1_in_prev: NDArray[np.bool_],
+) -> NDArray[np.object_]:
+    """Valid stand-ins for self-intersecting quads ``c0 c1 p1 p0`` (each (B, 2)), shape (B,).
+
+    A quad c_j c_{j+1} P_{j+1} P_j twists into a bow-tie where the corner's segment to P crosses
+    its next position (the instantaneous centre of rotation lies beside that segment) or the
+    corner crosses P's path. If P_j lies in footprint j+1 (``p0_in_next``), the triangle
+    c_j c_{j+1} P_j covers the bow-tie and differs from it only inside footprint j+1; mirrored
+    with P_{j+1} in footprint j. So the union with the footprints is unchanged. The lobes of
+    ``make_valid`` would touch their neighbours along nearly collinear edges, which GEOS 3.14
+    sometimes unions wrongly (it dropped whole lobes in our tests); the triangles do not.
+    """
+    apex = np.where(p0_in_next[:, None], p0, p1)
+    triangle = (p0_in_next | p1_in_prev)[:, None]
+    # a triangle is a ring with its apex repeated; P leaving both footprints keeps the quad
+    ring = np.stack([c0, c1, np.where(triangle, apex, p1), np.where(triangle, apex, p0)], axis=-2)
+    fixed: NDArray[np.object_] = shapely.polygons(_closed_rings(ring))
+    broken = ~shapely.is_valid(fixed)  # collapsed triangles, and the rare quads kept above
+    fixed[broken] = shapely.make_valid(fixed[broken], method="structure", keep_collapsed=False)
+    return fixed
+
+
+def swept_region(
+    start_pose: ArrayLike,
+    v: ArrayLike,
+    omega: ArrayLike,
+    vehicle: Vehicle,
+    samples_per_step: int = DEFAULT_SAMPLES_PER_STEP,
+) -> Region:
+    """Region swept by the body while P drives the arcs ``(v[k], omega[k])`` from ``start_pose``.
+
+    Parameters
+    ----------
+    start_pose : array, shape (3,)
+        ``(x [m], y [m], theta [rad])`` of P before the first step (mine frame).
+    v : array, shape (n,)
+        Arc length of each step [m/step]; ``n = 0`` gives the start footprint.
+    omega : array, shape (n,)
+        Heading change of each step [rad/step], left turn positive.
+    vehicle : Vehicle
+    samples_per_step : int
+        Sub-poses per step, at equal fractions of each arc (the step's end included).
+
+    Returns
+    -------
+    shapely.Polygon or shapely.MultiPolygon
+        The swept region (mine frame) [m].
+
+    Examples
+    --------
+    A straight step of 2 m sweeps ``L*W + W*2``:
+
+    >>> region = swept_region([0.0, 0.0, 0.0], [2.0], [0.0], Vehicle())
+    >>> round(float(region.area), 9)
+    33.6
+    """
+    v_arr, w_arr = _controls(v, omega)
+    if (
+        isinstance(samples_per_step, bool)
+        or not isinstance(samples_per_step, int | np.integer)
+        or samples_per_step < 1
+    ):
+        raise InvalidParameter(
+            "samples_per_step", f"must be an integer >= 1, got {samples_per_step!r}"
+        )
+    start = np.asarray(start_pose, dtype=float)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise InvalidParameter("start_pose", f"must be 3 finite numbers, got {start!r}")
+    if v_arr.size == 0:
+        region: Region = footprints(start[None, :], vehicle)[0]
+        return region
+
+    poses = subposes(start, v_arr, w_arr, int(samples_per_step))  # (K, 3)
+    points = body_points(poses, vehicle)
+    corners = np.stack([points[name] for name in CORNERS], axis=0)  # (4, K, 2)
+    ref = np.broadcast_to(points["reference"], corners.shape)  # (4, K, 2)
+    c0, c1, p0, p1 = corners[:, :-1], corners[:, 1:], ref[:, :-1], ref[:, 1:]  # (4, K-1, 2)
+    # A quad whose four vertices lie in one of its two footprints lies in it (both are convex), so
+    # it adds nothing: dropping those halves the union's cost and leaves the region unchanged.
+    redundant = (_inside(c1, poses[:-1], vehicle) & _inside(p1, poses[:-1], vehicle)) | (
+        _inside(c0, poses[1:], vehicle) & _inside(p0, poses[1:], vehicle)
+    )
+    quads = shapely.polygons(_closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
+    twisted = ~redundant & ~shapely.is_valid(quads)
+    if np.any(twisted):
+        p_in_next = np.broadcast_to(_inside(p0[0], poses[1:], vehicle), twisted.shape)
+        p_in_prev = np.broadcast_to(_inside(p1[0], poses[:-1], vehicle), twisted.shape)
+        quads[twisted] = _untwisted(
+            c0[twisted],
+            c1[twisted],
+            p0[twisted],
+            p1[twisted],
+            p_in_next[twisted],
+            p_in_prev[twisted],
+        )
+    # Snap-rounding is robust where the floating-point overlay is not, at twice the cost: keep it
+    # for degenerate paths (a body point creeping by far less than the geometry's size).
+    # (max-abs, not a norm: a step of 1e-300 m squared underflows to 0)
+    moved = np.max(np.abs(np.diff(np.concatenate([corners, ref[:1]]), axis=1)), axis=-1)
+    grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
+    body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        # one strip per corner first: its quads share edges exactly, which GEOS unions fast
+        strips = [
+            _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
+            for i in range(len(CORNERS))
+        ]
+        swept = _polygonal(shapely.union_all(np.concatenate([body, strips]), grid_size=grid))
+    return swept
+
+
+def _polygonal(geom: shapely.Geometry) -> Region:
+    """The polygonal part of an overlay result, as a Polygon or MultiPolygon.
+
+    Snap-rounding can collapse a sliver thinner than the grid into a line, so an overlay of
+    polygons may return a GeometryCollection of polygons and lines; GEOS refuses such mixed
+    input to the next overlay ("Overlay input is mixed-dimension"). The lines have no area.
+
+    >>> line = shapely.LineString([(2, 0), (3, 0)])
+    >>> mixed = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), line])
+    >>> _polygonal(mixed).geom_type, float(_polygonal(mixed).area)
+    ('Polygon', 1.0)
+    """
+    if isinstance(geom, shapely.Polygon | shapely.MultiPolygon):
+        return geom
+    parts = shapely.get_parts(geom)
+    polys = [p for p in parts if isinstance(p, shapely.Polygon) and not p.is_empty]
+    polys += [q for p in parts if isinstance(p, shapely.MultiPolygon) for q in p.geoms]
+    if len(polys) == 1:
+        return polys[0]
+    return shapely.MultiPolygon(polys)
+
+
+def _band(roadway: Roadway, s_lo: float, s_hi: float, d_lo: float, d_hi: float) -> shapely.Polygon:
+    """The roadway-frame box ``s_lo <= s <= s_hi``, ``d_lo <= d <= d_hi`` in the mine frame."""
+    ring = np.array([[s_lo, d_lo], [s_hi, d_lo], [s_hi, d_hi], [s_lo, d_hi]])
+    return shapely.Polygon(roadway.to_mine(ring))
+
+
+def area_metrics(
+    region: Region, start_pose: ArrayLike, roadway: Roadway, vehicle: Vehicle
+) -> AreaMetrics:
+    """Swept, derived (undesirable) and left/right overcut areas of a swept region [m^2].
+
+    The derived region is ``region`` minus the designed corridor minus the start footprint (ground
+    already excavated); its part left of the line's direction (``d > 0``) is the left overcut.
+
+    Parameters
+    ----------
+    region : shapely.Polygon or shapely.MultiPolygon
+        A swept region (mine frame), e.g. from ``swept_region``.
+    start_pose : array, shape (3,)
+        Pose of P where the path starts (mine frame, radians).
+    roadway : Roadway
+    vehicle : Vehicle
+
+    Examples
+    --------
+    Driving 2 m along the default line with P on the corridor's left edge (x = -0.5) leaves
+    half the body, 1.4 m wide, outside on the left:
+
+    >>> import math
+    >>> start = [-0.5, 0.0, math.pi / 2]
+    >>> m = area_metrics(swept_region(start, [2.0], [0.0], Vehicle()), start, Roadway(), Vehicle())
+    >>> [round(a, 6) for a in (m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2)]
+    [2.8, 2.8, 0.0]
+    """
+    start_fp = footprints(np.asarray(start_pose, dtype=float)[None, :], vehicle)[0]
+    x0, y0, x1, y1 = region.bounds
+    # |d| and s are affine in (x, y): their extremes over the region lie at the bounding box corners
+    sd = roadway.to_road(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    s_lo = float(sd[:, 0].min()) - _BAND_MARGIN_M
+    s_hi = float(sd[:, 0].max()) + _BAND_MARGIN_M
+    depth = max(float(np.abs(sd[:, 1]).max()), roadway.half_width_m) + _BAND_MARGIN_M
+    # Snap-rounded overlays: a region unioned on the grid (a degenerate path) has edges within a
+    # nanometre of the start footprint's, where the floating-point overlay can fail.
+    grid = _SNAP_GRID_M
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        excavated = _polygonal(
+            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
+        )
+        derived = _polygonal(shapely.difference(region, excavated, grid_size=grid))
+        left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth), grid_size=grid)
+        right = shapely.intersection(
+            derived, _band(roadway, s_lo, s_hi, -depth, 0.0), grid_size=grid
+        )
+    return AreaMetrics(
+        swept_area_m2=float(shapely.area(region)),
+        derived_area_m2=float(shapely.area(derived)),
+        overcut_left_m2=float(shapely.area(left)),
+        overcut_right_m2=float(shapely.area(right)),
+    )
+
+
+def score(
+    start_pose: ArrayLike,
+    v: ArrayLike,
+    omega: ArrayLike,
+    vehicle: Vehicle,
+    roadway: Roadway,
+    samples_per_step: int = DEFAULT_SAMPLES_PER_STEP,
+) -> tuple[Region, AreaMetrics]:
+    """Swept region of a path and its area metrics: ``swept_region`` then ``area_metrics``."""
+    region = swept_region(start_pose, v, omega, vehicle, samples_per_step)
+    return region, area_metrics(region, start_pose, roadway, vehicle)

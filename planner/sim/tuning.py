@@ -1,0 +1,106 @@
+"""Controller-gain search by closed-loop simulation over seeds (``roadheader tune``).
+
+The paper picked its gains by trial and error; this is the same search, done by machine: the
+default gains, then seeded uniform draws from ``GAIN_BOUNDS`` (draws that violate the
+discrete-time stability condition ``k + eps/delta < 1`` are redrawn), each scored over the same
+seeds. Reproducible: the same seed gives the same candidates and scores.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planner.control.law import ControllerGains
+from planner.model.errors import InvalidParameter, PlannerError
+from planner.sim.simulation import SimulationConfig, SimulationMetrics, initial_plan_for, simulate
+
+GAIN_BOUNDS: dict[str, tuple[float, float]] = {
+    "k1": (0.3, 0.98),  # [1/step]
+    "k2": (0.3, 0.98),  # [1/step]
+    "k_lateral": (0.25, 3.0),  # [1/m]
+    "eps1": (0.0, 0.05),  # [m/step]
+    "eps2": (0.0, 0.01),  # [rad/step]
+}
+"""The box the random search draws ControllerGains from (the boundary layers keep defaults)."""
+
+NOT_CONVERGED_PENALTY_M = 0.5
+"""Score added per unit share of runs that never converged [m] (0.5 m if none converged)."""
+
+SCORE_HELP = (
+    "score [m] = mean residual_lateral_m + mean residual_along_m "
+    f"+ {NOT_CONVERGED_PENALTY_M:g} m x the share of runs that never converged "
+    "(a candidate whose filter diverges or whose plan fails scores inf); lower is better"
+)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One candidate of the gain search and its score over the seeds."""
+
+    index: int
+    """0 is the default gains; 1.. are random draws."""
+    gains: ControllerGains
+    lateral_m: float
+    """Mean residual_lateral_m over the seeds [m]."""
+    along_m: float
+    """Mean residual_along_m over the seeds [m]."""
+    converged_share: float
+    score: float
+    """See ``SCORE_HELP`` [m]."""
+
+
+def gain_candidates(trials: int, seed: int) -> list[ControllerGains]:
+    """The default gains, then ``trials - 1`` valid uniform draws from ``GAIN_BOUNDS``."""
+    rng = np.random.default_rng(seed)
+    out = [ControllerGains()]
+    while len(out) < trials:
+        draw = {name: float(rng.uniform(lo, hi)) for name, (lo, hi) in GAIN_BOUNDS.items()}
+        try:
+            out.append(replace(ControllerGains(), **draw))
+        except InvalidParameter:  # k + eps/delta >= 1 would overshoot: draw again
+            continue
+    return out
+
+
+def score_runs(metrics: Sequence[SimulationMetrics]) -> tuple[float, float, float, float]:
+    """(mean residual lateral [m], mean residual along [m], converged share, score [m])."""
+    lat = float(np.mean([m.residual_lateral_m for m in metrics]))
+    along = float(np.mean([m.residual_along_m for m in metrics]))
+    share = float(np.mean([m.converged_step is not None for m in metrics]))
+    return lat, along, share, lat + along + NOT_CONVERGED_PENALTY_M * (1.0 - share)
+
+
+def tune(
+    config: SimulationConfig,
+    seeds: Sequence[int],
+    trials: int,
+    seed: int,
+    on_run: Callable[[], None] | None = None,
+) -> list[Trial]:
+    """Score every candidate of ``gain_candidates``; the list is in candidate order.
+
+    The initial plan does not depend on the gains, so it is planned once and shared by every
+    run of every trial; replans still happen inside the runs. ``on_run`` is called after each
+    simulated run (progress).
+    """
+    first = initial_plan_for(config)
+    out = []
+    for i, gains in enumerate(gain_candidates(trials, seed)):
+        metrics: list[SimulationMetrics] = []
+        failed = False
+        for s in seeds:
+            try:
+                metrics.append(simulate(replace(config, gains=gains, seed=s), first).metrics)
+            except PlannerError:
+                failed = True
+            if on_run is not None:
+                on_run()
+        if failed or not metrics:
+            out.append(Trial(i, gains, math.inf, math.inf, 0.0, math.inf))
+            continue
+        out.append(Trial(i, gains, *score_runs(metrics)))
+    return out
