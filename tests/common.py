@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 
+import numpy as np
+
+from planner.control.tracking import TrackerState
 from planner.model.problem import Limits, PlanRequest, Pose, Requirements
 from planner.model.roadway import Roadway
 from planner.model.vehicle import Slip, Vehicle
@@ -106,3 +111,22 @@ PLAN_METRIC_KEYS = frozenset(
     }
 )
 """Fields of the plan's metrics, fixed by the contract."""
+
+
+def offset(pose: np.ndarray, along: float = 0.0, lateral: float = 0.0, heading: float = 0.0):
+    """``pose`` moved in its own frame (lateral > 0: to the left)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.array(
+        [pose[0] + along * c - lateral * s, pose[1] + along * s + lateral * c, pose[2] + heading]
+    )
+
+
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def json_round_trip(state: TrackerState) -> TrackerState:
+    """What the HTTP service's persistence does: asdict -> JSON text -> TrackerState."""
+    text = json.dumps(dataclasses.asdict(state))
+    raw = json.loads(text)
+    return TrackerState(**{name: _tuples(value) for name, value in raw.items()})

@@ -55,7 +55,7 @@ Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
 
 
 class ControllerModel(Wire):
-    """Gains of the sliding-mode tracking law, per step (``planner.control.law.ControllerGains``)."""
+    """Gains of the sliding-mode tracking law, per step (planner.control.law.ControllerGains)."""
 
     k1_per_step: Gain = _DEFAULT_GAINS.k1
     k2_per_step: Gain = _DEFAULT_GAINS.k2

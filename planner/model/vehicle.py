@@ -208,11 +208,14 @@ def rollout(start: ArrayLike, v: ArrayLike, omega: ArrayLike) -> FloatArray:
     """Poses after each step of controls ``v[k], omega[k]``, start included: shape (n+1, 3)."""
     v_arr = np.atleast_1d(np.asarray(v, dtype=float))
     w_arr = np.atleast_1d(np.asarray(omega, dtype=float))
-    poses = np.empty((v_arr.size + 1, 3))
-    poses[0] = np.asarray(start, dtype=float)
-    for k in range(v_arr.size):  # sequential by nature: each pose depends on the previous one
-        poses[k + 1] = arc_step(poses[k], v_arr[k], w_arr[k])
-    return poses
+    x0, y0, th0 = np.asarray(start, dtype=float)
+    # np.add.accumulate adds in order, so these are bit for bit the step-by-step arc_step sums
+    theta = np.add.accumulate(np.concatenate([[th0], w_arr]))
+    chord = v_arr * sinc(w_arr / 2.0)
+    mid = theta[:-1] + w_arr / 2.0
+    x = np.add.accumulate(np.concatenate([[x0], chord * np.cos(mid)]))
+    y = np.add.accumulate(np.concatenate([[y0], chord * np.sin(mid)]))
+    return np.stack([x, y, theta], axis=1)
 
 
 def subposes(start: ArrayLike, v: ArrayLike, omega: ArrayLike, per_step: int) -> FloatArray:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 from dataclasses import replace
 
@@ -16,7 +14,6 @@ from planner.control.tracking import (
     ReplanPolicy,
     TrackerConfig,
     TrackerOutput,
-    TrackerState,
     reference_error,
     start,
     step,
@@ -27,7 +24,7 @@ from planner.model.plan import Plan
 from planner.model.problem import Limits
 from planner.model.vehicle import Slip, max_wheel_speed_rad_per_step
 from planner.sim.plant import NoiseModel, Plant
-from tests.common import VEHICLE, request
+from tests.common import VEHICLE, json_round_trip, offset, request
 
 REQUEST = request(0.8, 0.0, 95.0, limits=Limits(max_steps=20))
 POLICY = ReplanPolicy(
@@ -46,26 +43,7 @@ def plan() -> Plan:
     return start(UKF)[1]
 
 
-def offset(pose: np.ndarray, along: float = 0.0, lateral: float = 0.0, heading: float = 0.0):
-    """``pose`` moved in its own frame (lateral > 0: to the left)."""
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.array(
-        [pose[0] + along * c - lateral * s, pose[1] + along * s + lateral * c, pose[2] + heading]
-    )
-
-
 # --- the state is plain data ---------------------------------------------------------------------
-
-
-def _tuples(value):
-    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
-
-
-def json_round_trip(state: TrackerState) -> TrackerState:
-    """What the HTTP service's persistence does: asdict -> JSON text -> TrackerState."""
-    text = json.dumps(dataclasses.asdict(state))
-    raw = json.loads(text)
-    return TrackerState(**{name: _tuples(value) for name, value in raw.items()})
 
 
 def assert_same_output(a: TrackerOutput, b: TrackerOutput) -> None:

@@ -29,8 +29,7 @@ from planner.model.problem import Limits
 from planner.model.roadway import Roadway
 from planner.sim.plant import NoiseModel, Plant
 from planner.sim.simulation import run_seeds, scenario
-from tests.common import VEHICLE, request
-from tests.planner.test_tracking import json_round_trip, offset
+from tests.common import VEHICLE, json_round_trip, offset, request
 
 REQUEST = request(0.8, 0.0, 95.0, limits=Limits(max_steps=20))
 UKF = TrackerConfig(request=REQUEST, filter=FilterConfig(kind="svd-ukf"), horizon_steps=30)

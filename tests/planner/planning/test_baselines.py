@@ -18,7 +18,7 @@ from tests.common import (
     request_with_slip,
     request_with_vehicle,
 )
-from tests.planner.test_planning import (
+from tests.oracle import (
     check_plan,
     head_clearance,
     resimulate,

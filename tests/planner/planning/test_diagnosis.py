@@ -12,7 +12,7 @@ from planner.model.errors import PlanInfeasible, Relaxation
 from planner.model.problem import Limits, PlanRequest, Requirements
 from planner.planning.search import PlannerOptions, plan
 from tests.common import request
-from tests.planner.test_planning import check_plan, relaxed
+from tests.oracle import check_plan, relaxed
 
 NO_CROSSING = request(1.25, 0.0, 95.8, requirements=Requirements(head_may_cross_centre_line=False))
 """0.75 m left of the line, 5.8 deg away, and the head may not cross: infeasible in 15 steps."""

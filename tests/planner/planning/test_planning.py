@@ -1,17 +1,14 @@
 """The optimal planner against an independent re-simulation of every plan it returns.
 
-The oracle in this module (``resimulate``, ``check_plan``) shares no code with ``planner/``: it
-integrates the unicycle ODE ``x' = v cos th, y' = v sin th, th' = omega`` over each step in closed
-form (checked against ``scipy.integrate.solve_ivp`` below), recomputes the wheel speeds from the
-inverse kinematics of docs/model.md, and works out the roadway coordinates from the roadway's
-point and heading. ``tests/planner/planning/test_baselines.py`` uses the same oracle.
+The oracle (``resimulate``, ``check_plan``) lives in tests/oracle.py and shares no code with
+``planner/``; its closed-form arc is checked against ``scipy.integrate.solve_ivp`` below.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,7 +18,7 @@ from scipy.integrate import solve_ivp
 
 from planner.model.errors import PlanInfeasible, Relaxation
 from planner.model.plan import Plan
-from planner.model.problem import MAX_STEPS_CAP, Limits, PlanRequest, Requirements
+from planner.model.problem import MAX_STEPS_CAP, Limits, Requirements
 from planner.model.roadway import Roadway
 from planner.planning.baselines import BASELINES
 from planner.planning.search import plan
@@ -33,202 +30,15 @@ from tests.common import (
     request_with_slip,
     request_with_vehicle,
 )
-
-BOUND_TOL = 1e-7
-"""[m/step, rad/step] IPOPT relaxes simple bounds by ``bound_relax_factor`` = 1e-8 and
-converges to ``tol`` = 1e-8; a plan may touch a limit within a few times that, never more."""
-WHEEL_REL_TOL = 1e-6
-"""Relative tolerance of the wheel-speed limit (a general constraint, converged to 1e-8)."""
-TERMINAL_TOL = 1e-6
-"""[m, rad] margin on the terminal tolerances (the NLP meets them to ~1e-8)."""
-POSE_TOL_M = 1e-6
-"""[m] the plan's poses against the re-simulated ones."""
-HEAD_SAMPLES_PER_STEP = 50
-"""Dense sub-poses per step at which the head's side of the centre line is checked."""
-
-
-# --- the independent oracle ------------------------------------------------------------------
-
-
-def exact_arc(
-    x: np.ndarray, y: np.ndarray, th: np.ndarray, v: np.ndarray, w: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed-form solution of the unicycle ODE over one step of constant (v, w).
-
-    With radius R = v/w: x' = x + R(sin(th + w) - sin th), y' = y - R(cos(th + w) - cos th).
-    For |w| < 1e-6 the second-order expansion x' = x + v(cos th - (w/2) sin th) is used (its
-    error v w^2 / 6 < 1e-12 m); above it the cancellation error is R * 1e-16 < 1e-9 m.
-    """
-    x, y, th, v, w = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (x, y, th, v, w)))
-    small = np.abs(w) < 1e-6
-    w_safe = np.where(small, 1.0, w)
-    radius = v / w_safe
-    dx = np.where(
-        small,
-        v * (np.cos(th) - 0.5 * w * np.sin(th)),
-        radius * (np.sin(th + w) - np.sin(th)),
-    )
-    dy = np.where(
-        small,
-        v * (np.sin(th) + 0.5 * w * np.cos(th)),
-        -radius * (np.cos(th + w) - np.cos(th)),
-    )
-    return x + dx, y + dy, th + w
-
-
-@dataclass(frozen=True)
-class Resim:
-    """A plan re-simulated by the oracle."""
-
-    poses: np.ndarray
-    """(n+1, 3) poses of P, start included, transition and follow-on (mine frame)."""
-    n_transition: int
-    road_end: tuple[float, float, float]
-    """(s [m], d [m], heading error [rad]) of P at the end of the transition."""
-    head_clearance_m: float
-    """Least clearance of the head on its starting side along the transition (negative:
-    crossed), from HEAD_SAMPLES_PER_STEP sub-poses per step; +inf without transition."""
-
-
-def resimulate(start: tuple[float, float, float], v: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Poses (n+1, 3) after each step of controls (v[k], w[k]), start included."""
-    poses = np.empty((v.size + 1, 3))
-    poses[0] = start
-    for k in range(v.size):
-        poses[k + 1] = np.array(exact_arc(*poses[k], v[k], w[k]))
-    return poses
-
-
-def road_coords(roadway: Roadway, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(s, d) of mine-frame points, from the roadway's point and heading."""
-    ex, ey = x - roadway.point_x_m, y - roadway.point_y_m
-    c, s = math.cos(roadway.heading_rad), math.sin(roadway.heading_rad)
-    return ex * c + ey * s, -ex * s + ey * c
-
-
-def heading_error(roadway: Roadway, th: float) -> float:
-    """Heading relative to the line, wrapped to [-pi, pi] [rad]."""
-    return math.remainder(th - roadway.heading_rad, 2.0 * math.pi)
-
-
-def head_road_d(req: PlanRequest, poses: np.ndarray) -> np.ndarray:
-    """Lateral offset d of the head H = P + a (cos th, sin th) at the given poses."""
-    a = req.vehicle.reference_from_front_m
-    hx = poses[..., 0] + a * np.cos(poses[..., 2])
-    hy = poses[..., 1] + a * np.sin(poses[..., 2])
-    return road_coords(req.roadway, hx, hy)[1]
-
-
-def head_clearance(req: PlanRequest, v: np.ndarray, w: np.ndarray) -> float:
-    """Least d of the head on the side it starts, over dense sub-poses of every arc [m]."""
-    if v.size == 0:
-        return math.inf
-    step_starts = resimulate(req.start.as_tuple(), v, w)[:-1]
-    frac = np.linspace(0.0, 1.0, HEAD_SAMPLES_PER_STEP + 1)
-    sx, sy, sth = exact_arc(
-        step_starts[:, 0:1],
-        step_starts[:, 1:2],
-        step_starts[:, 2:3],
-        v[:, None] * frac,
-        w[:, None] * frac,
-    )
-    head_d = head_road_d(req, np.stack([sx, sy, sth], axis=-1))
-    side = 1.0 if head_d[0, 0] > 0.0 else -1.0
-    return float(np.min(side * head_d))
-
-
-def wheel_rpm(req: PlanRequest, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Wheel speeds [rpm] of per-step controls: docs/model.md's inverse kinematics in SI units.
-
-    wL = (2v - omega B) / (2r(1 - iL)), wR = (2v + omega B) / (2r(1 - iR)), v [m/s], omega
-    [rad/s], w [rad/s]; 1 rad/s = 60 / (2 pi) rpm.
-    """
-    dt = req.limits.step_duration_s
-    B, r = req.vehicle.track_gauge_m, req.vehicle.wheel_radius_m
-    v_si, w_si = v / dt, w / dt
-    left = (2.0 * v_si - w_si * B) / (2.0 * r * (1.0 - req.slip.left))
-    right = (2.0 * v_si + w_si * B) / (2.0 * r * (1.0 - req.slip.right))
-    to_rpm = 60.0 / (2.0 * math.pi)
-    return left * to_rpm, right * to_rpm
-
-
-def check_plan(p: Plan, *, step_cap: int | None = None, requirements: bool = True) -> Resim:
-    """Assert that a plan meets every limit, and (``requirements``) every requirement of its
-    request, by re-simulating it with the oracle; return the re-simulation.
-
-    ``step_cap`` replaces ``limits.max_steps`` as the bound on the transition steps (the
-    baselines may take more); ``requirements=False`` skips the head-crossing, along-line and
-    constant-control requirements, which the baselines ignore by design.
-    """
-    req, lim, veh, road = p.request, p.request.limits, p.request.vehicle, p.request.roadway
-    sections = [s.section for s in p.steps]
-    n_tr = sections.count("transition")
-    assert sections == ["transition"] * n_tr + ["follow_on"] * req.follow_on_steps
-    assert [s.index for s in p.steps] == list(range(1, len(p.steps) + 1))
-    assert n_tr <= (lim.max_steps if step_cap is None else step_cap)
-    assert p.metrics.transition_steps == n_tr
-
-    v, w = p.v, p.omega
-    # limits, on every step the machine drives (transition and follow-on)
-    assert np.all(v >= lim.min_step_m - BOUND_TOL), v.min()
-    assert np.all(v <= lim.max_step_m + BOUND_TOL), v.max()
-    assert np.all(np.abs(w) <= lim.max_turn_rad_per_step + BOUND_TOL), np.abs(w).max()
-    if v.size > 1:
-        change = np.abs(np.diff(w))
-        assert np.all(change <= lim.max_turn_change_rad_per_step + BOUND_TOL), change.max()
-    left, right = wheel_rpm(req, v, w)
-    limit = veh.max_wheel_speed_rpm * (1.0 + WHEEL_REL_TOL)
-    assert np.all(np.abs(left) <= limit) and np.all(np.abs(right) <= limit), (left, right)
-    reported = np.array([(s.wheel_speeds.left_rpm, s.wheel_speeds.right_rpm) for s in p.steps])
-    if v.size:
-        np.testing.assert_allclose(reported, np.stack([left, right], axis=1), rtol=1e-9)
-
-    # poses, head and rear points against the re-simulation
-    poses = resimulate(req.start.as_tuple(), v, w)
-    plan_poses = np.array([s.pose.as_tuple() for s in p.steps]).reshape(-1, 3)
-    np.testing.assert_allclose(plan_poses[:, :2], poses[1:, :2], rtol=0.0, atol=POSE_TOL_M)
-    dth = np.mod(plan_poses[:, 2] - poses[1:, 2] + math.pi, 2.0 * math.pi) - math.pi
-    np.testing.assert_allclose(dth, 0.0, atol=1e-9)
-    a, rear = veh.reference_from_front_m, veh.length_m - veh.reference_from_front_m
-    u = np.stack([np.cos(poses[1:, 2]), np.sin(poses[1:, 2])], axis=1)
-    heads = np.array([s.head for s in p.steps]).reshape(-1, 2)
-    rears = np.array([s.rear for s in p.steps]).reshape(-1, 2)
-    np.testing.assert_allclose(heads, poses[1:, :2] + a * u, rtol=0.0, atol=POSE_TOL_M)
-    np.testing.assert_allclose(rears, poses[1:, :2] - rear * u, rtol=0.0, atol=POSE_TOL_M)
-
-    # terminal conditions at the end of the transition
-    end = poses[n_tr]
-    s_end, d_end = (float(c) for c in road_coords(road, end[0], end[1]))
-    th_end = heading_error(road, float(end[2]))
-    rq = req.requirements
-    assert abs(d_end) <= rq.terminal_lateral_tol_m + TERMINAL_TOL, d_end
-    assert abs(th_end) <= rq.terminal_heading_tol_rad + TERMINAL_TOL, math.degrees(th_end)
-
-    v_tr, w_tr = v[:n_tr], w[:n_tr]
-    clearance = head_clearance(req, v_tr, w_tr)
-    if requirements:
-        if not rq.head_may_cross_centre_line:
-            # The NLP keeps 1 mm clearance at 5 sub-poses per step; between them the head's d
-            # dips by at most (|v w| + a w^2) / (8 * 5^2) < 2e-4 m, so it never reaches 0.
-            assert clearance >= 0.0, clearance
-        if rq.final_along_min_m is not None:
-            assert s_end >= rq.final_along_min_m - TERMINAL_TOL, s_end
-        if rq.final_along_max_m is not None:
-            assert s_end <= rq.final_along_max_m + TERMINAL_TOL, s_end
-        if rq.constant_controls and n_tr > 1:
-            assert np.ptp(v_tr) <= 1e-6 and np.ptp(w_tr) <= 1e-7, (v_tr, w_tr)
-
-    # the metrics agree with the re-simulation
-    m = p.metrics
-    assert m.final_lateral_error_m == pytest.approx(abs(d_end), abs=1e-9)
-    assert m.final_heading_error_rad == pytest.approx(abs(th_end), abs=1e-9)
-    assert m.max_step_m == pytest.approx(float(v.max()) if v.size else 0.0, abs=1e-12)
-    if abs(clearance) > 1e-3:  # the planner samples the head more coarsely; skip grazing cases
-        assert m.head_crossed_centre_line == (clearance < 0.0)
-    assert m.derived_area_m2 >= 0.0
-    assert m.overcut_left_m2 + m.overcut_right_m2 == pytest.approx(m.derived_area_m2, abs=1e-6)
-    assert m.swept_area_m2 >= veh.length_m * veh.width_m * (1.0 - 1e-9)
-    return Resim(poses, n_tr, (s_end, d_end, th_end), clearance)
+from tests.oracle import (
+    TERMINAL_TOL,
+    check_plan,
+    exact_arc,
+    heading_error,
+    relaxed,
+    road_coords,
+    wheel_rpm,
+)
 
 
 def test_oracle_arc_matches_numerical_integration() -> None:
@@ -375,28 +185,6 @@ def test_plan_is_unchanged_by_a_rigid_motion_of_the_scene(
 
 
 # --- requirements ------------------------------------------------------------------------------
-
-
-def relaxed(req: PlanRequest, relaxation: Relaxation) -> PlanRequest:
-    """``req`` with one named relaxation applied (tolerances with a 1 % margin, since the
-    reported value is rounded; along-line bounds with 1 cm)."""
-    field, value = relaxation.requirement, relaxation.feasible_from
-    assert value is not None
-    rq, lim = req.requirements, req.limits
-    if field == "limits.max_steps":
-        return replace(req, limits=replace(lim, max_steps=int(value)))
-    changes: dict[str, object] = {
-        "requirements.terminal_lateral_tol_m": {"terminal_lateral_tol_m": 1.01 * float(value)},
-        "requirements.terminal_heading_tol_deg": {
-            "terminal_heading_tol_rad": math.radians(1.01 * float(value))
-        },
-        "requirements.final_along_max_m": {"final_along_max_m": float(value) + 0.01},
-        "requirements.final_along_min_m": {"final_along_min_m": float(value) - 0.01},
-        "requirements.constant_controls": {"constant_controls": bool(value)},
-        "requirements.head_may_cross_centre_line": {"head_may_cross_centre_line": bool(value)},
-    }[field]
-    assert isinstance(changes, dict)
-    return replace(req, requirements=replace(rq, **changes))
 
 
 INFEASIBLE = {
