@@ -3,6 +3,7 @@
 Everything the other roles exchange is defined here, and this package imports none of them.
 """
 
+from planner.model.centre_line import ArcElement, CentreLine, Element, LineElement
 from planner.model.errors import (
     FilterDiverged,
     InvalidGeometry,
@@ -19,13 +20,17 @@ from planner.model.units import FloatArray, wrap_angle
 from planner.model.vehicle import Slip, Vehicle, WheelSpeeds
 
 __all__ = [
+    "ArcElement",
     "AreaMetrics",
     "Candidate",
+    "CentreLine",
+    "Element",
     "FilterDiverged",
     "FloatArray",
     "InvalidGeometry",
     "InvalidParameter",
     "Limits",
+    "LineElement",
     "Plan",
     "PlanInfeasible",
     "PlanMetrics",

@@ -274,8 +274,7 @@ def _polygonal(geom: shapely.Geometry) -> Region:
 
 def _band(roadway: Roadway, s_lo: float, s_hi: float, d_lo: float, d_hi: float) -> shapely.Polygon:
     """The roadway-frame box ``s_lo <= s <= s_hi``, ``d_lo <= d <= d_hi`` in the mine frame."""
-    ring = np.array([[s_lo, d_lo], [s_hi, d_lo], [s_hi, d_hi], [s_lo, d_hi]])
-    return shapely.Polygon(roadway.to_mine(ring))
+    return roadway.band(s_lo, s_hi, d_lo, d_hi)
 
 
 def area_metrics(

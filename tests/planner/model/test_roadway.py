@@ -11,7 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from planner.model.errors import InvalidParameter
+from planner.model.centre_line import ArcElement, CentreLine, LineElement
+from planner.model.errors import InvalidGeometry, InvalidParameter
 from planner.model.roadway import Roadway
 from planner.model.units import wrap_angle
 from tests.common import ROADWAY
@@ -134,3 +135,90 @@ def test_corridor_and_left_side_in_the_mine_frame() -> None:
 def test_roadway_rejects_a_non_positive_width() -> None:
     with pytest.raises(InvalidParameter, match="width_m"):
         Roadway(width_m=0.0)
+
+
+# --- roadways with bends (planner/model/centre_line.py) ---------------------------------------
+
+BENT = Roadway.from_centre_line(
+    CentreLine(2.0, 0.0, math.pi / 2, (LineElement(10.0), ArcElement(30.0, 30.0, "right"))), 5.0
+)
+"""The default roadway, bending right by 1 rad (radius 30 m) after 10 m."""
+
+boxes = st.tuples(
+    st.floats(-50.0, 50.0), st.floats(0.1, 80.0), st.floats(-20.0, 20.0), st.floats(0.1, 20.0)
+)
+
+
+@given(road=roadways, box=boxes)
+def test_a_straight_band_is_todays_rectangle_bit_for_bit(
+    road: Roadway, box: tuple[float, float, float, float]
+) -> None:
+    s_lo, ds, d_lo, dd = box
+    s_hi, d_hi = s_lo + ds, d_lo + dd
+    ring = np.array([[s_lo, d_lo], [s_hi, d_lo], [s_hi, d_hi], [s_lo, d_hi]])
+    before = shapely.Polygon(road.to_mine(ring))  # what geometry._band and corridor built
+    assert shapely.equals_exact(road.band(s_lo, s_hi, d_lo, d_hi), before, tolerance=0.0)
+    hw = road.half_width_m
+    today = shapely.Polygon(road.to_mine([[s_lo, -hw], [s_hi, -hw], [s_hi, hw], [s_lo, hw]]))
+    assert shapely.equals_exact(road.corridor(s_lo, s_hi), today, tolerance=0.0)
+    np.testing.assert_array_equal(road.tangent_heading_at([s_lo, s_hi]), road.heading_rad)
+    np.testing.assert_array_equal(road.curvature_at([s_lo, s_hi]), 0.0)
+
+
+@given(road=roadways, xy=points, heading=st.floats(-10.0, 10.0))
+def test_one_line_element_gives_todays_roadway_frame(
+    road: Roadway, xy: np.ndarray, heading: float
+) -> None:
+    line = CentreLine(road.point_x_m, road.point_y_m, road.heading_rad, (LineElement(7.0),))
+    bent = Roadway.from_centre_line(line, road.width_m)
+    np.testing.assert_allclose(bent.to_road(xy), road.to_road(xy), rtol=0, atol=1e-8)
+    poses = np.column_stack([xy, np.full(len(xy), heading)])
+    np.testing.assert_allclose(bent.pose_to_road(poses), road.pose_to_road(poses), atol=1e-8)
+    sd = road.to_road(xy)
+    np.testing.assert_allclose(bent.to_mine(sd), road.to_mine(sd), rtol=0, atol=1e-8)
+    s_lo, s_hi = float(sd[:, 0].min()) - 1.0, float(sd[:, 0].max()) + 1.0
+    assert bent.corridor(s_lo, s_hi).area == pytest.approx(road.corridor(s_lo, s_hi).area, rel=1e-9)
+
+
+def test_a_bent_roadway_goes_through_its_centre_line() -> None:
+    # on the first tangent the default roadway's numbers; then the right bend of radius 30 m
+    np.testing.assert_allclose(BENT.to_road([0.8, 3.0]), [3.0, 1.2], atol=1e-12)
+    # centre of the bend: (32, 10); a point 2 m outside (left of) the arc, 0.5 rad round
+    xy = [32.0 - 32.0 * math.cos(0.5), 10.0 + 32.0 * math.sin(0.5)]
+    np.testing.assert_allclose(BENT.to_road(xy), [25.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(BENT.to_mine([25.0, 2.0]), xy, atol=1e-12)
+    assert BENT.tangent_heading_at(25.0) == pytest.approx(math.pi / 2 - 0.5, abs=1e-12)
+    assert BENT.curvature_at(25.0) == pytest.approx(-1 / 30.0, abs=1e-15)
+    assert BENT.curvature_at(5.0) == 0.0
+    # a pose heading along the tangent there, turned 0.1 rad left
+    s, d, rel = BENT.pose_to_road([*xy, math.pi / 2 - 0.4])
+    assert (s, d, rel) == pytest.approx((25.0, 2.0, 0.1), abs=1e-12)
+    back = BENT.pose_to_mine([25.0, 2.0, 0.1])
+    np.testing.assert_allclose(back, [*xy, math.pi / 2 - 0.4], atol=1e-12)
+    # the wrapped relative heading: the tangent's reverse is +pi, never -pi
+    assert BENT.pose_to_road([*xy, -math.pi / 2 - 0.5])[2] == pytest.approx(math.pi, abs=1e-12)
+    corridor = BENT.corridor(-5.0, 45.0)
+    assert abs(corridor.area - 5.0 * 5.0 - 5.0 * 10.0 - 5.0 * 30.0 - 5.0 * 5.0) <= 32.5 * 1e-4
+    assert BENT.left_side(-5.0, 45.0, 2.5).area > BENT.band(-5.0, 45.0, -2.5, 0.0).area
+
+
+def test_the_straight_only_vectors_refuse_a_bent_roadway() -> None:
+    np.testing.assert_allclose(ROADWAY.direction, [0.0, 1.0], atol=1e-16)
+    np.testing.assert_allclose(ROADWAY.normal, [-1.0, 0.0], atol=1e-16)
+    with pytest.raises(InvalidGeometry, match="tangent_heading_at"):
+        _ = BENT.direction
+    with pytest.raises(InvalidGeometry, match="tangent_heading_at"):
+        _ = BENT.normal
+    assert BENT.heading_rad == math.pi / 2  # the first tangent's heading, at s = 0
+
+
+def test_a_bent_roadway_checks_its_centre_line() -> None:
+    line = CentreLine(0.0, 0.0, 0.0, (ArcElement(10.0, 2.0, "left"),))
+    with pytest.raises(InvalidParameter, match=r"roadway\.centre_line\.start"):
+        Roadway(centre_line=line)  # the default point (2, 0) is not the line's start
+    with pytest.raises(InvalidParameter, match=r"roadway\.width_m.*smallest radius"):
+        Roadway.from_centre_line(line, 4.0)
+    assert Roadway.from_centre_line(line, 3.9).centre_line is line
+    with pytest.raises(InvalidParameter, match=r"roadway\.centre_line"):
+        Roadway(centre_line="x = 2")  # type: ignore[arg-type]
+    assert hash(BENT) == hash(Roadway.from_centre_line(BENT.centre_line, 5.0))  # type: ignore[arg-type]
