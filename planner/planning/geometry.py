@@ -306,21 +306,10 @@ def area_metrics(
     >>> [round(a, 6) for a in (m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2)]
     [2.8, 2.8, 0.0]
     """
-    start_fp = footprints(np.asarray(start_pose, dtype=float)[None, :], vehicle)[0]
-    x0, y0, x1, y1 = region.bounds
-    # |d| and s are affine in (x, y): their extremes over the region lie at the bounding box corners
-    sd = roadway.to_road(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
-    s_lo = float(sd[:, 0].min()) - _BAND_MARGIN_M
-    s_hi = float(sd[:, 0].max()) + _BAND_MARGIN_M
-    depth = max(float(np.abs(sd[:, 1]).max()), roadway.half_width_m) + _BAND_MARGIN_M
-    # Snap-rounded overlays: a region unioned on the grid (a degenerate path) has edges within a
-    # nanometre of the start footprint's, where the floating-point overlay can fail.
+    s_lo, s_hi, depth = _road_extent(region, roadway)
+    derived = derived_region(region, start_pose, roadway, vehicle)
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        excavated = _polygonal(
-            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
-        )
-        derived = _polygonal(shapely.difference(region, excavated, grid_size=grid))
         left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth), grid_size=grid)
         right = shapely.intersection(
             derived, _band(roadway, s_lo, s_hi, -depth, 0.0), grid_size=grid
@@ -344,3 +333,62 @@ def score(
     """Swept region of a path and its area metrics: ``swept_region`` then ``area_metrics``."""
     region = swept_region(start_pose, v, omega, vehicle, samples_per_step)
     return region, area_metrics(region, start_pose, roadway, vehicle)
+
+
+def _road_extent(region: Region, roadway: Roadway) -> tuple[float, float, float]:
+    """``(s_lo, s_hi, depth)`` [m]: the region's extent along the line and its largest ``|d|``
+    (at least the corridor's half width), each widened by ``_BAND_MARGIN_M``."""
+    x0, y0, x1, y1 = region.bounds
+    # |d| and s are affine in (x, y): their extremes over the region lie at the bounding box corners
+    sd = roadway.to_road(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    s_lo = float(sd[:, 0].min()) - _BAND_MARGIN_M
+    s_hi = float(sd[:, 0].max()) + _BAND_MARGIN_M
+    depth = max(float(np.abs(sd[:, 1]).max()), roadway.half_width_m) + _BAND_MARGIN_M
+    return s_lo, s_hi, depth
+
+
+def derived_region(
+    region: Region, start_pose: ArrayLike, roadway: Roadway, vehicle: Vehicle
+) -> Region:
+    """The derived (undesirable) part of a swept region: outside the corridor and the start
+    footprint, the ground the path excavates that the design did not ask for.
+
+    Parameters
+    ----------
+    region : shapely.Polygon or shapely.MultiPolygon
+        A swept region (mine frame), e.g. from ``swept_region``.
+    start_pose : array, shape (3,)
+        Pose of P where the path starts (mine frame, radians): its footprint is already
+        excavated.
+    roadway : Roadway
+    vehicle : Vehicle
+
+    Returns
+    -------
+    shapely.Polygon or shapely.MultiPolygon
+        ``region`` minus the corridor minus the start footprint (mine frame) [m], on the
+        nanometre snap-rounding grid; its area is ``area_metrics``'s ``derived_area_m2``.
+
+    Examples
+    --------
+    P on the corridor's left edge (x = -0.5) drives 2 m along the default line (x = 2, north):
+    the body, 2.8 m wide, sticks 1.4 m out on the left, and only the 2 m beyond the start
+    footprint's front edge (y = 5) are new ground:
+
+    >>> import math
+    >>> start = [-0.5, 0.0, math.pi / 2]
+    >>> region = swept_region(start, [2.0], [0.0], Vehicle())
+    >>> derived = derived_region(region, start, Roadway(), Vehicle())
+    >>> [round(c, 6) for c in derived.bounds], round(float(derived.area), 6)
+    ([-1.9, 5.0, -0.5, 7.0], 2.8)
+    """
+    start_fp = footprints(np.asarray(start_pose, dtype=float)[None, :], vehicle)[0]
+    s_lo, s_hi, _ = _road_extent(region, roadway)
+    # Snap-rounded overlays: a region unioned on the grid (a degenerate path) has edges within a
+    # nanometre of the start footprint's, where the floating-point overlay can fail.
+    grid = _SNAP_GRID_M
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        excavated = _polygonal(
+            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
+        )
+        return _polygonal(shapely.difference(region, excavated, grid_size=grid))
