@@ -28,10 +28,8 @@ from matplotlib.axes import Axes
 from matplotlib.backend_bases import FigureCanvasBase
 
 from planner.model.units import FloatArray
-from planner.model.vehicle import arc_step
+from planner.model.vehicle import RAD_S_TO_RPM, arc_step
 from planner.sim.simulation import RESIDUAL_WINDOW, SimulationResult
-
-_RAD_PER_STEP_TO_RPM = 60.0 / (2.0 * math.pi)  # divided by the step duration [s] below
 
 
 def _true_path(result: SimulationResult) -> FloatArray:
@@ -42,7 +40,8 @@ def _true_path(result: SimulationResult) -> FloatArray:
     return np.vstack([poses, end])
 
 
-def _panel_path(ax: Axes, result: SimulationResult) -> None:
+def _panel_planned_and_true_path(ax: Axes, result: SimulationResult) -> None:
+    """Panel (a): the plan, the step references and the true path of P, mine frame."""
     road = result.config.request.roadway
     true_path = _true_path(result)
     planned = result.plan.poses[: len(result.steps) + 1]  # the plan as far as the run went
@@ -76,7 +75,7 @@ def _panel_path(ax: Axes, result: SimulationResult) -> None:
 
 def _panel_wheels(ax: Axes, result: SimulationResult) -> None:
     req = result.config.request
-    to_rpm = _RAD_PER_STEP_TO_RPM / req.limits.step_duration_s
+    to_rpm = RAD_S_TO_RPM / req.limits.step_duration_s  # the commands are per step [rad/step]
     left = np.array([s.output.command.wheel_left_rad_per_step for s in result.steps]) * to_rpm
     right = np.array([s.output.command.wheel_right_rad_per_step for s in result.steps]) * to_rpm
     edges = np.arange(1, left.size + 2)  # step k's command is held from k to k + 1
@@ -165,7 +164,7 @@ def plot_simulation(result: SimulationResult, path: str | Path) -> Path:
     fig = plt.figure(figsize=(14.0, 9.0), layout="constrained")
     grid = fig.add_gridspec(2, 2, width_ratios=(0.6, 2.0))
     try:
-        _panel_path(fig.add_subplot(grid[:, 0]), result)
+        _panel_planned_and_true_path(fig.add_subplot(grid[:, 0]), result)
         _panel_wheels(fig.add_subplot(grid[0, 1]), result)
         _panel_errors(fig.add_subplot(grid[1, 1]), result)
         cfg = result.config

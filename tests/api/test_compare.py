@@ -1,4 +1,4 @@
-"""Trajectory comparison (api/compare.py, api/report.py, ``roadheader compare``).
+"""Trajectory comparison (api/compare*.py, api/report*.py, ``roadheader compare``).
 
 The scenario parser names the line and field of what is wrong; the table's numbers equal the
 planner's own metrics for every variant, planned independently; the figures and the report are
@@ -14,6 +14,8 @@ import re
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import replace
+from datetime import UTC, datetime
+from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +23,10 @@ import numpy as np
 import pytest
 
 from api.cli import EXIT_INVALID, main
-from api.compare import ScenarioError, load_scenario, parse_scenario, table_row
+from api.compare_scenario import ScenarioError, load_scenario, parse_scenario
+from api.compare_table import table_row
 from api.problems import PROBLEM_BASE
+from api.report import render_html
 from api.schemas import CompareOut, PlanRequestModel
 from planner.model.errors import PlanInfeasible
 from planner.model.plan import Plan
@@ -253,8 +257,57 @@ def test_the_report_is_self_contained_and_names_every_variant(paper_out: Path) -
     assert all(base64.b64decode(i).startswith(PNG_SIGNATURE) for i in images)
     assert "@media print" in text and "no plan (plan-infeasible)" in text
     assert "roadheader compare" in text and "seeds 0–1" in text
-    assert html.escape('title = "The paper\'s two trajectories"') in text  # the scenario file
+    [scenario_file] = re.findall(r"<pre>(.*?)</pre>", text, re.DOTALL)
+    assert "<" not in scenario_file and html.unescape(scenario_file) == PAPER.read_text()
     assert not re.search(r"(src|href)=['\"]?https?:", text)  # nothing to fetch
+    assert _unbalanced_tags(text) == []
+    for section in ("Comparison", "Figures", "Variants", "Scenario file"):
+        assert f"<h2>{section}</h2>" in text
+
+
+VOID_ELEMENTS = {"meta", "img", "br"}
+
+
+def _unbalanced_tags(text: str) -> list[str]:
+    """End tags that close nothing or the wrong element, and elements left open."""
+
+    class Tags(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.open: list[str] = []
+            self.wrong: list[str] = []
+
+        def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+            if tag not in VOID_ELEMENTS:
+                self.open.append(tag)
+
+        def handle_endtag(self, tag: str) -> None:
+            if self.open and self.open[-1] == tag:
+                self.open.pop()
+            else:
+                self.wrong.append(f"</{tag}> in {'/'.join(self.open)}")
+
+    parser = Tags()
+    parser.feed(text)
+    parser.close()
+    return parser.wrong + [f"<{tag}> not closed" for tag in parser.open]
+
+
+def test_the_report_escapes_what_the_file_says() -> None:
+    text = (
+        'title = "<b>bold</b> & co"\ndescription = "a <script>alert(1)</script>"\n'
+        "[base]\nstart = { x_m = 0.8, y_m = 0.0, heading_deg = 95.0 }\n"
+        '[[variants]]\nname = "<i>x</i>"\n'
+    )
+    scenario = parse_scenario(text, "<s>.toml")
+    created = datetime(2024, 1, 2, 3, 4, tzinfo=UTC)
+    command = "roadheader compare '<s>.toml'"
+    out = render_html(scenario, [], {}, command=command, seeds=[], created=created)
+    assert "<script>" not in out and "<b>" not in out and "<i>" not in out and "<s>" not in out
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in out and "&lt;i&gt;x&lt;/i&gt;" in out
+    assert "<h1>&lt;b&gt;bold&lt;/b&gt; &amp; co</h1>" in out
+    assert "made\n2024-01-02 03:04 UTC" in out
+    assert _unbalanced_tags(out) == []
 
 
 def test_no_sim_plans_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
