@@ -2,10 +2,12 @@
 
 The problem is posed in the roadway frame (s along the line, d lateral, heading relative to the
 line), shifted so the start has s = 0 and mirrored so the start head is on the d >= 0 side; the
-caller (planner/planning/search.py) maps requests into this frame. That makes the NLP independent of
-where the roadway lies: only the start offset, the vehicle, the slip and the corridor are NLP
-parameters, and every limit or requirement is a bound passed per request. Multiple shooting: the
-poses after every step are decision variables next to the per-step controls (v, omega).
+caller (planner/planning/candidates.py) maps requests into this frame. That makes the NLP
+independent of where the roadway lies: only the start offset, the vehicle, the slip and the
+corridor are NLP parameters (``NLPParams``), and every limit or requirement is a bound passed per
+request (``NLPBounds``). Multiple shooting: the poses after every step are decision variables
+next to the per-step controls (v, omega). Where each variable, parameter and constraint row lies
+is named once, in the solver's ``NLPLayout``.
 
 Two variants share one construction:
 
@@ -22,7 +24,9 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import astuple, dataclass, fields
+from types import MappingProxyType
 from typing import Any, Literal
 
 import casadi as ca
@@ -37,7 +41,12 @@ NLP_SUBSTEPS = 3
 SOFTPLUS_SHARPNESS = 20.0  # [1/m] softplus(beta*x)/beta ~ max(x, 0) with 5 cm rounding
 START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicator
 SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-change penalty
-PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step (per 0.8 m): long steps when area ties
+PROGRESS_WEIGHT = (
+    0.05  # [m^2] reward of the mean step (per STEP_SCALE_M): long steps when area ties
+)
+TURN_SCALE_RAD = math.radians(3.0)  # [rad/step] turn-change normaliser (the default turn limit)
+STEP_SCALE_M = 0.8  # [m/step] step normaliser of smoothness and progress (the default max step)
+ELASTIC_SURROGATE_WEIGHT = 1e-4  # [1/m^2] the main objective's share of the elastic one
 HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
 TOL_MARGIN = 1e-6  # [m or rad] tolerances are tightened by this so re-simulation verifies them
 MAX_ITERATIONS = 300
@@ -45,25 +54,146 @@ MAX_ITERATIONS = 300
 same answer at any load (a wall-time cap would not; deadlines belong to the caller's edge)."""
 SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "along": 0.1}
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
+SLACK_NAMES = tuple(SLACK_SCALE)
+"""The elastic slacks, in their order in the decision vector."""
 
-#: order of the NLP parameter vector
-PARAM_NAMES = (
-    "d0",  # [m] start lateral offset (mirrored so the start head has d >= 0)
-    "th0",  # [rad] start heading relative to the line
-    "front",  # [m] a, reference point to front
-    "rear",  # [m] L - a, reference point to rear
-    "half_width",  # [m] W / 2 of the body
-    "gauge",  # [m] track gauge B
-    "radius",  # [m] drive-wheel radius r
-    "slip_left",  # [-] nominal slip of the (mirrored) left track
-    "slip_right",  # [-] nominal slip of the (mirrored) right track
-    "corridor_half_width",  # [m]
-    "weight_lateral",  # [1] elastic: weight of the terminal lateral slack
-    "weight_heading",  # [1] elastic: weight of the terminal heading slack
-    "weight_head",  # [1] elastic: weight of the head-crossing slack
-    "weight_along",  # [1] elastic: weight of the final along-line slack
-)
-SLACK_NAMES = ("lateral", "heading", "head", "along")
+
+@dataclass(frozen=True)
+class NLPParams:
+    """The NLP's parameters for one request, in the NLP frame; field order is vector order."""
+
+    d0: float  # [m] start lateral offset (mirrored so the start head has d >= 0)
+    th0: float  # [rad] start heading relative to the line
+    front: float  # [m] a, reference point to front
+    rear: float  # [m] L - a, reference point to rear
+    half_width: float  # [m] W / 2 of the body
+    gauge: float  # [m] track gauge B
+    radius: float  # [m] drive-wheel radius r
+    slip_left: float  # [1] nominal slip of the (mirrored) left track
+    slip_right: float  # [1] nominal slip of the (mirrored) right track
+    corridor_half_width: float  # [m]
+    weight_lateral: float = 1.0  # [1] elastic: weight of the terminal lateral slack
+    weight_heading: float = 1.0  # [1] elastic: weight of the terminal heading slack
+    weight_head: float = 1.0  # [1] elastic: weight of the head-crossing slack
+    weight_along: float = 1.0  # [1] elastic: weight of the final along-line slack
+
+    def vector(self) -> FloatArray:
+        """The parameter vector p, shape (len(PARAM_NAMES),)."""
+        return np.array(astuple(self), dtype=float)
+
+
+PARAM_NAMES = tuple(f.name for f in fields(NLPParams))
+"""Order of the NLP parameter vector."""
+
+
+@dataclass(frozen=True)
+class NLPBounds:
+    """Per-request bounds of the NLP, in the NLP's (shifted, mirrored) roadway frame."""
+
+    v_min: float  # [m/step]
+    v_max: float  # [m/step]
+    turn_max: float  # [rad/step]
+    turn_change_max: float  # [rad/step per step]
+    wheel_max: float  # [rad/step]
+    lateral_tol: float  # [m]
+    heading_tol: float  # [rad]
+    head_may_cross: bool
+    follow_on: bool
+    """Whether follow-on steps come after the transition (bounds the last turn change)."""
+    along_min: float  # [m] relative to the start's s; -inf when unbounded
+    along_max: float  # [m] relative to the start's s; +inf when unbounded
+    constant_controls: bool
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Named consecutive blocks of one vector: ``vector[blocks[name]]`` is the block ``name``."""
+
+    slices: Mapping[str, slice]
+    size: int
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+
+class _Stack:
+    """Builds a CasADi column block by block, remembering where each block lies."""
+
+    def __init__(self) -> None:
+        self._parts: list[ca.SX] = []
+        self._slices: dict[str, slice] = {}
+        self._size = 0
+
+    def push(self, name: str, block: ca.SX) -> ca.SX:
+        start, self._size = self._size, self._size + int(block.numel())
+        self._parts.append(block)
+        self._slices[name] = slice(start, self._size)
+        return block
+
+    def column(self) -> ca.SX:
+        return ca.vertcat(*self._parts)
+
+    def blocks(self) -> Blocks:
+        return Blocks(MappingProxyType(dict(self._slices)), self._size)
+
+
+@dataclass(frozen=True)
+class NLPLayout:
+    """Where everything lies in the NLP's vectors, for one (steps, variant).
+
+    ``x`` (decision variables): ``v`` [m/step], ``omega`` [rad/step], the poses after each step
+    ``s`` [m], ``d`` [m], ``th`` [rad], and the elastic ``slack`` (``SLACK_NAMES``; empty in
+    ``main``). ``g`` (constraint rows): ``dynamics``, ``wheels``, ``follow_on_turn``,
+    ``turn_change``, ``constant``, ``head``, ``along`` and, elastic only, ``terminal_lateral``
+    and ``terminal_heading``. The parameters ``p`` are ``NLPParams.vector()``.
+    """
+
+    steps: int
+    variant: Variant
+    x: Blocks
+    g: Blocks
+
+
+@dataclass(frozen=True)
+class NLPBox:
+    """Numeric bounds of one solve: ``lbx <= x <= ubx`` and ``lbg <= g(x, p) <= ubg``."""
+
+    lbx: FloatArray
+    ubx: FloatArray
+    lbg: FloatArray
+    ubg: FloatArray
+
+
+class _Interval:
+    """``lo <= vector <= hi`` by named block: ``box["v"] = lo, hi``, ``box["d", -1] = lo, hi``."""
+
+    def __init__(self, blocks: Blocks, lo: float, hi: float) -> None:
+        self.blocks = blocks
+        self.lo = np.full(blocks.size, lo)
+        self.hi = np.full(blocks.size, hi)
+
+    def __setitem__(
+        self, key: str | tuple[str, int], bounds: tuple[float | FloatArray, float | FloatArray]
+    ) -> None:
+        name, index = key if isinstance(key, tuple) else (key, None)
+        rows = self.blocks[name]
+        where: slice | int = rows if index is None else range(rows.start, rows.stop)[index]
+        self.lo[where], self.hi[where] = bounds
+
+
+@dataclass(frozen=True)
+class NLPResult:
+    """One IPOPT solve: controls and poses (NLP frame), status and effort."""
+
+    status: str
+    success: bool
+    v: FloatArray  # (n,) [m/step]
+    omega: FloatArray  # (n,) [rad/step]
+    poses: FloatArray  # (n, 3) (s, d, heading) after each step
+    objective: float
+    slacks: dict[str, float]  # elastic variant only: the relaxation of each requirement
+    iterations: int
+    solve_time_ms: float
 
 
 def ca_sinc(u: ca.SX) -> ca.SX:
@@ -90,38 +220,20 @@ def _sigmoid(x: ca.SX) -> ca.SX:
     return 0.5 * (1.0 + ca.tanh(x / (2.0 * START_EDGE_SOFTNESS_M)))
 
 
-@dataclass(frozen=True)
-class NLPBounds:
-    """Per-request bounds of the NLP, in the NLP's (shifted, mirrored) roadway frame."""
-
-    v_min: float  # [m/step]
-    v_max: float  # [m/step]
-    turn_max: float  # [rad/step]
-    turn_change_max: float  # [rad/step per step]
-    wheel_max: float  # [rad/step]
-    lateral_tol: float  # [m]
-    heading_tol: float  # [rad]
-    head_may_cross: bool
-    follow_on: bool
-    """Whether follow-on steps come after the transition (bounds the last turn change)."""
-    along_min: float  # [m] relative to the start's s; -inf when unbounded
-    along_max: float  # [m] relative to the start's s; +inf when unbounded
-    constant_controls: bool
-
-
-@dataclass(frozen=True)
-class NLPResult:
-    """One IPOPT solve: controls and poses (NLP frame), status and effort."""
-
-    status: str
-    success: bool
-    v: FloatArray  # (n,) [m/step]
-    omega: FloatArray  # (n,) [rad/step]
-    poses: FloatArray  # (n, 3) (s, d, heading) after each step
-    objective: float
-    slacks: dict[str, float]  # elastic variant only: the relaxation of each requirement
-    iterations: int
-    solve_time_ms: float
+def shooting_poses(
+    params: NLPParams, v: FloatArray, omega: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The poses ``(s, d, th)`` after each step of the controls, rolled out from the start with
+    the NLP's arc step: the multiple-shooting point whose dynamics rows vanish."""
+    n = v.size
+    gs, gd, gth = np.zeros(n), np.zeros(n), np.zeros(n)
+    s, d, th = 0.0, float(params.d0), float(params.th0)
+    for k in range(n):
+        chord = v[k] * float(np.sinc(omega[k] / 2.0 / np.pi))
+        mid = th + omega[k] / 2.0
+        s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + omega[k]
+        gs[k], gd[k], gth[k] = s, d, th
+    return gs, gd, gth
 
 
 class CorrectionNLP:
@@ -143,29 +255,22 @@ class CorrectionNLP:
 
         # --- parameters ---------------------------------------------------------------------
         p = ca.SX.sym("p", len(PARAM_NAMES))
-        d0, th0, front, rear, half_w, gauge, radius, slip_l, slip_r, hw = ca.vertsplit(p[:10])
-        slack_weights = ca.vertsplit(p[10:14])
+        par = dict(zip(PARAM_NAMES, ca.vertsplit(p), strict=True))
+        d0, th0, front, rear = par["d0"], par["th0"], par["front"], par["rear"]
+        half_w, hw = par["half_width"], par["corridor_half_width"]
 
         # --- decision variables -------------------------------------------------------------
-        v = ca.SX.sym("v", n)  # [m/step]
-        om = ca.SX.sym("om", n)  # [rad/step]
-        S = ca.SX.sym("S", n)  # [m] along-line coordinate of P after each step
-        D = ca.SX.sym("D", n)  # [m] lateral offset of P after each step
-        TH = ca.SX.sym("TH", n)  # [rad] heading after each step
-        parts = [v, om, S, D, TH]
-        slack = ca.SX.sym("slack", 4) if variant == "elastic" else ca.SX.sym("slack", 0)
-        if variant == "elastic":
-            parts.append(slack)
-        x = ca.vertcat(*parts)
-        self._n_x = x.numel()
+        x = _Stack()
+        v = x.push("v", ca.SX.sym("v", n))  # [m/step]
+        om = x.push("omega", ca.SX.sym("om", n))  # [rad/step]
+        S = x.push("s", ca.SX.sym("S", n))  # [m] along-line coordinate of P after each step
+        D = x.push("d", ca.SX.sym("D", n))  # [m] lateral offset of P after each step
+        TH = x.push("th", ca.SX.sym("TH", n))  # [rad] heading after each step
+        n_slack = len(SLACK_NAMES) if variant == "elastic" else 0
+        slack_x = x.push("slack", ca.SX.sym("slack", n_slack))  # [m, rad, m, m] elastic only
+        slack = dict(zip(SLACK_NAMES[:n_slack], ca.vertsplit(slack_x), strict=True))
 
-        g: list[ca.SX] = []
-        self._rows: dict[str, tuple[int, int]] = {}
-
-        def add(name: str, rows: list[ca.SX]) -> None:
-            start = sum(int(r.numel()) for r in g)
-            g.extend(rows)
-            self._rows[name] = (start, start + sum(int(r.numel()) for r in rows))
+        g = _Stack()
 
         # --- dynamics (multiple shooting) ---------------------------------------------------
         prev = (ca.SX(0.0), d0, th0)
@@ -201,56 +306,55 @@ class CorrectionNLP:
                 )
                 area += v[k] * (_softplus(cd - hw) + _softplus(-cd - hw)) * (1.0 - inside0)
             prev = (S[k], D[k], TH[k])
-        add("dynamics", [ca.vertcat(*dyn)])
+        g.push("dynamics", ca.vertcat(*dyn))
 
         # --- wheel speeds through the inverse kinematics with the nominal slip --------------
-        wheel_l = (2.0 * v - om * gauge) / (2.0 * radius * (1.0 - slip_l))
-        wheel_r = (2.0 * v + om * gauge) / (2.0 * radius * (1.0 - slip_r))
-        add("wheels", [wheel_l, wheel_r])
+        gauge, radius = par["gauge"], par["radius"]
+        wheel_l = (2.0 * v - om * gauge) / (2.0 * radius * (1.0 - par["slip_left"]))
+        wheel_r = (2.0 * v + om * gauge) / (2.0 * radius * (1.0 - par["slip_right"]))
+        g.push("wheels", ca.vertcat(wheel_l, wheel_r))
 
         # --- smoothness and constant controls ----------------------------------------------
         # the first follow-on step turns by -TH_n (removing the residual heading), so the change
         # from the last transition turn is om_n + TH_n
-        add("follow_on_turn", [om[-1] + TH[-1]])
-        if n > 1:
-            add("turn_change", [om[1:] - om[:-1]])
-            add("constant", [v[1:] - v[0], om[1:] - om[0]])
+        g.push("follow_on_turn", om[-1] + TH[-1])
+        none = ca.SX(0, 1)  # one step has no change between steps
+        g.push("turn_change", om[1:] - om[:-1] if n > 1 else none)
+        g.push("constant", ca.vertcat(v[1:] - v[0], om[1:] - om[0]) if n > 1 else none)
 
         # --- operational requirements -------------------------------------------------------
         head = ca.vertcat(*head_d)
         if variant == "elastic":
-            s_lat, s_th, s_head, s_along = ca.vertsplit(slack)
-            add("head", [head + s_head])
-            add("terminal_lateral", [D[-1] - s_lat, D[-1] + s_lat])
-            add("terminal_heading", [TH[-1] - s_th, TH[-1] + s_th])
-            add("along", [S[-1] + s_along, S[-1] - s_along])
-        else:
-            add("head", [head])
-            add("along", [S[-1]])
+            g.push("head", head + slack["head"])
+            g.push(
+                "terminal_lateral", ca.vertcat(D[-1] - slack["lateral"], D[-1] + slack["lateral"])
+            )
+            g.push(
+                "terminal_heading", ca.vertcat(TH[-1] - slack["heading"], TH[-1] + slack["heading"])
+            )
+            g.push("along", ca.vertcat(S[-1] + slack["along"], S[-1] - slack["along"]))
+        else:  # the terminal tolerances are bounds on the last pose (NLPLayout x: d, th)
+            g.push("head", head)
+            g.push("along", S[-1])
 
         # --- objective ----------------------------------------------------------------------
         om_prev = ca.vertcat(om[0], om[:-1])
         v_prev = ca.vertcat(v[0], v[:-1])
         smooth = (
             SMOOTHNESS_WEIGHT
-            * (ca.sumsqr((om - om_prev) / math.radians(3.0)) + ca.sumsqr((v - v_prev) / 0.8))
+            * (ca.sumsqr((om - om_prev) / TURN_SCALE_RAD) + ca.sumsqr((v - v_prev) / STEP_SCALE_M))
             / max(n, 1)
         )
-        progress = -PROGRESS_WEIGHT * ca.sum1(v) / (0.8 * max(n, 1))
+        progress = -PROGRESS_WEIGHT * ca.sum1(v) / (STEP_SCALE_M * max(n, 1))
         if variant == "elastic":
-            scales = [
-                SLACK_SCALE["lateral"],
-                SLACK_SCALE["heading"],
-                SLACK_SCALE["head"],
-                SLACK_SCALE["along"],
-            ]
-            relax = sum(slack_weights[i] * slack[i] / scales[i] for i in range(4))
-            f = relax + 1e-4 * (area + smooth + progress)
+            relax = sum(
+                par[f"weight_{name}"] * slack[name] / SLACK_SCALE[name] for name in SLACK_NAMES
+            )
+            f = relax + ELASTIC_SURROGATE_WEIGHT * (area + smooth + progress)
         else:
             f = area + smooth + progress
 
-        g_all = ca.vertcat(*g)
-        self._n_g = g_all.numel()
+        self.layout = NLPLayout(n, variant, x.blocks(), g.blocks())
         opts: dict[str, Any] = {
             "print_time": 0,
             "ipopt.print_level": 0,
@@ -261,63 +365,67 @@ class CorrectionNLP:
             "ipopt.acceptable_iter": 0,  # never accept a merely "acceptable" point as a plan
             "ipopt.mu_strategy": "adaptive",
         }
-        self._solver = ca.nlpsol(
-            f"correction_{variant}_{n}", "ipopt", {"x": x, "p": p, "f": f, "g": g_all}, opts
-        )
+        problem = {"x": x.column(), "p": p, "f": f, "g": g.column()}
+        self._solver = ca.nlpsol(f"correction_{variant}_{n}", "ipopt", problem, opts)
         self._lock = threading.Lock()
         self.build_time_s = time.perf_counter() - t0
 
+    @property
+    def oracle(self) -> ca.Function:
+        """The compiled ``(x, p) -> (f, g)`` of this NLP (for peers that check against it)."""
+        return self._solver.oracle()
+
     # ------------------------------------------------------------------------------------------
-    def _bounds(self, b: NLPBounds) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        n, inf = self.steps, np.inf
-        lbx = np.concatenate(
-            [
-                np.full(n, b.v_min),  # v_min <= v <= v_max
-                np.full(n, -b.turn_max),  # -turn_max <= omega <= turn_max
-                np.full(n, -inf),
-                np.full(n, -inf),
-                np.full(n, -inf),
-            ]
-        )
-        ubx = np.concatenate([np.full(n, b.v_max), np.full(n, b.turn_max), np.full(3 * n, inf)])
-        if self.variant == "elastic":
-            lbx = np.concatenate([lbx, np.zeros(4)])  # 0 <= slack
-            ubx = np.concatenate([ubx, np.full(4, inf)])
-        else:  # terminal tolerances: -tol <= D_n <= tol, -tol <= TH_n <= tol
-            lbx[3 * n - 1], ubx[3 * n - 1] = -inf, inf
+    def box(self, b: NLPBounds) -> NLPBox:
+        """The numeric bounds of a request: every limit and requirement of ``b``."""
+        inf, xs, gs = np.inf, self.layout.x, self.layout.g
+        elastic = self.variant == "elastic"
+
+        # --- decision variables: -inf <= x <= inf unless bounded here ------------------------
+        x = _Interval(xs, -inf, inf)
+        x["v"] = b.v_min, b.v_max  # v_min <= v <= v_max
+        x["omega"] = -b.turn_max, b.turn_max  # -turn_max <= omega <= turn_max
+        x["slack"] = 0.0, inf  # 0 <= slack (elastic)
+        if not elastic:  # terminal tolerances, tightened: -tol <= D_n <= tol, -tol <= TH_n <= tol
             lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
-            lbx[4 * n - 1], ubx[4 * n - 1] = -lat, lat
-            lbx[5 * n - 1], ubx[5 * n - 1] = -head, head
-        lbg = np.zeros(self._n_g)
-        ubg = np.zeros(self._n_g)
+            x["d", -1] = -lat, lat
+            x["th", -1] = -head, head
 
-        def put(name: str, lo: float | FloatArray, hi: float | FloatArray) -> None:
-            if name in self._rows:
-                a, z = self._rows[name]
-                lbg[a:z], ubg[a:z] = lo, hi
-
-        put("dynamics", 0.0, 0.0)
-        put("wheels", -b.wheel_max, b.wheel_max)
-        put("turn_change", -b.turn_change_max, b.turn_change_max)
+        # --- constraint rows: lo <= g <= hi -------------------------------------------------
+        g = _Interval(gs, 0.0, 0.0)
+        g["dynamics"] = 0.0, 0.0  # next pose = arc step of the pose before
+        g["wheels"] = -b.wheel_max, b.wheel_max  # -wheel_max <= wheel speeds <= wheel_max
+        g["turn_change"] = -b.turn_change_max, b.turn_change_max
         change = b.turn_change_max if b.follow_on else inf
-        put("follow_on_turn", -change, change)
-        put("constant", 0.0 if b.constant_controls else -inf, 0.0 if b.constant_controls else inf)
-        put("head", -inf if b.head_may_cross else HEAD_MARGIN_M, inf)
-        if self.variant == "elastic":
-            put(
-                "terminal_lateral", np.array([-inf, -b.lateral_tol]), np.array([b.lateral_tol, inf])
-            )
-            put(
-                "terminal_heading", np.array([-inf, -b.heading_tol]), np.array([b.heading_tol, inf])
-            )
-            put("along", np.array([b.along_min, -inf]), np.array([inf, b.along_max]))
+        g["follow_on_turn"] = -change, change  # -change <= om_n + TH_n <= change
+        # v_k - v_0 = 0 and om_k - om_0 = 0 when the controls are constant, free otherwise
+        g["constant"] = (0.0, 0.0) if b.constant_controls else (-inf, inf)
+        g["head"] = -inf if b.head_may_cross else HEAD_MARGIN_M, inf  # margin <= head's d
+        if elastic:
+            tol = b.lateral_tol
+            g["terminal_lateral"] = np.array([-inf, -tol]), np.array([tol, inf])  # |D_n| - s <= tol
+            tol = b.heading_tol
+            g["terminal_heading"] = (
+                np.array([-inf, -tol]),
+                np.array([tol, inf]),
+            )  # |TH_n| - s <= tol
+            g["along"] = np.array([b.along_min, -inf]), np.array([inf, b.along_max])
         else:
-            put("along", b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN)
-        return lbx, ubx, lbg, ubg
+            g["along"] = b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN  # min <= S_n <= max
+        return NLPBox(x.lo, x.hi, g.lo, g.hi)
+
+    def shooting_point(self, params: NLPParams, v: FloatArray, omega: FloatArray) -> FloatArray:
+        """The decision vector x of the controls ``(v, omega)``: the poses rolled out from the
+        start with the NLP's arc step, no slack."""
+        xs = self.layout.x
+        x = np.zeros(xs.size)
+        x[xs["v"]], x[xs["omega"]] = v, omega
+        x[xs["s"]], x[xs["d"]], x[xs["th"]] = shooting_poses(params, v, omega)
+        return x
 
     def solve(
         self,
-        params: FloatArray,
+        params: NLPParams,
         bounds: NLPBounds,
         guess_v: FloatArray,
         guess_omega: FloatArray,
@@ -326,43 +434,29 @@ class CorrectionNLP:
 
         Parameters
         ----------
-        params : array, shape (len(PARAM_NAMES),)
-            NLP parameters in the order of ``PARAM_NAMES``.
+        params : NLPParams
         bounds : NLPBounds
         guess_v, guess_omega : arrays, shape (n,)
             Initial guess of the controls; the poses are initialised by rolling them out.
         """
-        n = self.steps
-        gs = np.zeros(n)
-        gd = np.zeros(n)
-        gth = np.zeros(n)
-        s, d, th = 0.0, float(params[0]), float(params[1])
-        for k in range(n):  # roll the guess out with the same arc step as the NLP
-            chord = guess_v[k] * float(np.sinc(guess_omega[k] / 2.0 / np.pi))
-            mid = th + guess_omega[k] / 2.0
-            s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + guess_omega[k]
-            gs[k], gd[k], gth[k] = s, d, th
-        x0 = np.concatenate([guess_v, guess_omega, gs, gd, gth])
-        lbx, ubx, lbg, ubg = self._bounds(bounds)
-        if self.variant == "elastic":
-            x0 = np.concatenate([x0, np.zeros(4)])
-        x0 = np.clip(x0, lbx, ubx)
+        xs = self.layout.x
+        box = self.box(bounds)
+        x0 = np.clip(self.shooting_point(params, guess_v, guess_omega), box.lbx, box.ubx)
+        p = params.vector()
         t0 = time.perf_counter()
         with self._lock:  # a compiled casadi Function keeps per-call work memory
-            sol = self._solver(x0=x0, p=params, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            sol = self._solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)
             stats = self._solver.stats()
         elapsed_ms = (time.perf_counter() - t0) * 1e3
-        xs = np.asarray(sol["x"]).ravel()
-        status = str(stats.get("return_status", "unknown"))
-        slacks: dict[str, float] = {}
-        if self.variant == "elastic":
-            slacks = {k: float(val) for k, val in zip(SLACK_NAMES, xs[5 * n :], strict=True)}
+        x = np.asarray(sol["x"]).ravel()
+        names = SLACK_NAMES if self.variant == "elastic" else ()
+        slacks = {k: float(val) for k, val in zip(names, x[xs["slack"]], strict=True)}
         return NLPResult(
-            status=status,
+            status=str(stats.get("return_status", "unknown")),
             success=bool(stats.get("success", False)),
-            v=xs[:n].copy(),
-            omega=xs[n : 2 * n].copy(),
-            poses=np.stack([xs[2 * n : 3 * n], xs[3 * n : 4 * n], xs[4 * n : 5 * n]], axis=1),
+            v=x[xs["v"]].copy(),
+            omega=x[xs["omega"]].copy(),
+            poses=np.stack([x[xs["s"]], x[xs["d"]], x[xs["th"]]], axis=1),
             objective=float(sol["f"]),
             slacks=slacks,
             iterations=int(stats.get("iter_count", 0)),

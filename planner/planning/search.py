@@ -28,7 +28,14 @@ from planner.planning.assemble import (
     transition_errors,
 )
 from planner.planning.baselines import BASELINES, arc_policy, controls
-from planner.planning.nlp import PARAM_NAMES, SLACK_NAMES, NLPBounds, NLPResult, Variant, get_nlp
+from planner.planning.nlp import (
+    SLACK_NAMES,
+    NLPBounds,
+    NLPParams,
+    NLPResult,
+    Variant,
+    get_nlp,
+)
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts, step_count_bracket
 
@@ -87,7 +94,7 @@ class WarmStart:
 class NLPFrame:
     """A request mapped into the NLP's frame."""
 
-    params: FloatArray
+    params: NLPParams
     bounds: NLPBounds
     mirror: bool
     """True when d and the turns are negated (the start head was right of the line)."""
@@ -108,22 +115,18 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
             request.slip.right,
         )
     )
-    values = {
-        "d0": sign * d0,
-        "th0": sign * th0,
-        "front": veh.reference_from_front_m,
-        "rear": veh.rear_from_reference_m,
-        "half_width": veh.width_m / 2.0,
-        "gauge": veh.track_gauge_m,
-        "radius": veh.wheel_radius_m,
-        "slip_left": slip_l,
-        "slip_right": slip_r,
-        "corridor_half_width": road.half_width_m,
-        "weight_lateral": 1.0,
-        "weight_heading": 1.0,
-        "weight_head": 1.0,
-        "weight_along": 1.0,
-    }
+    params = NLPParams(
+        d0=sign * d0,
+        th0=sign * th0,
+        front=veh.reference_from_front_m,
+        rear=veh.rear_from_reference_m,
+        half_width=veh.width_m / 2.0,
+        gauge=veh.track_gauge_m,
+        radius=veh.wheel_radius_m,
+        slip_left=slip_l,
+        slip_right=slip_r,
+        corridor_half_width=road.half_width_m,
+    )
     bounds = NLPBounds(
         v_min=lim.min_step_m,
         v_max=lim.max_step_m,
@@ -138,7 +141,7 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
         along_max=math.inf if req.final_along_max_m is None else req.final_along_max_m - s0,
         constant_controls=req.constant_controls,
     )
-    return NLPFrame(np.array([values[k] for k in PARAM_NAMES]), bounds, mirror)
+    return NLPFrame(params, bounds, mirror)
 
 
 def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[str]:
@@ -241,9 +244,8 @@ class _Search:
     ) -> NLPResult:
         """Solve the elastic NLP; ``weights`` replace slack weights (default 1 each)."""
         b = bounds or self.frame.bounds
-        params = self.frame.params.copy()
-        for name, w in (weights or {}).items():
-            params[PARAM_NAMES.index(f"weight_{name}")] = w
+        named = {f"weight_{name}": w for name, w in (weights or {}).items()}
+        params = replace(self.frame.params, **named)
         res = get_nlp(n, "elastic").solve(
             params, b, _fit(self.guess_v, n, b.v_max), _fit(self.guess_w, n, 0.0)
         )
