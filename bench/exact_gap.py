@@ -73,7 +73,7 @@ def yardstick(
     frame, padded to N steps) and the number of exact scores it took."""
     from scipy.optimize import minimize
 
-    from planner.planning.search import violations
+    from planner.planning.candidates import violations
 
     area, ineq, bounds = _yard_problem(req)
     n = req.limits.max_steps

@@ -7,7 +7,7 @@ independent of where the roadway lies: only the start offset, the vehicle, the s
 corridor are NLP parameters (``NLPParams``), and every limit or requirement is a bound passed per
 request (``NLPBounds``). Multiple shooting: the poses after every step are decision variables
 next to the per-step controls (v, omega). Where each variable, parameter and constraint row lies
-is named once, in the solver's ``NLPLayout``.
+is named once, in the solver's ``layout`` (planner/planning/nlp_layout.py).
 
 Two variants share one construction:
 
@@ -24,15 +24,22 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Mapping
-from dataclasses import astuple, dataclass, fields
-from types import MappingProxyType
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
 from planner.model.units import FloatArray
+from planner.planning.nlp_layout import (
+    PARAM_NAMES,
+    BlockStack,
+    Interval,
+    NLPBounds,
+    NLPBox,
+    NLPLayout,
+    NLPParams,
+)
 
 Variant = Literal["main", "elastic"]
 
@@ -56,129 +63,6 @@ SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "alo
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
 SLACK_NAMES = tuple(SLACK_SCALE)
 """The elastic slacks, in their order in the decision vector."""
-
-
-@dataclass(frozen=True)
-class NLPParams:
-    """The NLP's parameters for one request, in the NLP frame; field order is vector order."""
-
-    d0: float  # [m] start lateral offset (mirrored so the start head has d >= 0)
-    th0: float  # [rad] start heading relative to the line
-    front: float  # [m] a, reference point to front
-    rear: float  # [m] L - a, reference point to rear
-    half_width: float  # [m] W / 2 of the body
-    gauge: float  # [m] track gauge B
-    radius: float  # [m] drive-wheel radius r
-    slip_left: float  # [1] nominal slip of the (mirrored) left track
-    slip_right: float  # [1] nominal slip of the (mirrored) right track
-    corridor_half_width: float  # [m]
-    weight_lateral: float = 1.0  # [1] elastic: weight of the terminal lateral slack
-    weight_heading: float = 1.0  # [1] elastic: weight of the terminal heading slack
-    weight_head: float = 1.0  # [1] elastic: weight of the head-crossing slack
-    weight_along: float = 1.0  # [1] elastic: weight of the final along-line slack
-
-    def vector(self) -> FloatArray:
-        """The parameter vector p, shape (len(PARAM_NAMES),)."""
-        return np.array(astuple(self), dtype=float)
-
-
-PARAM_NAMES = tuple(f.name for f in fields(NLPParams))
-"""Order of the NLP parameter vector."""
-
-
-@dataclass(frozen=True)
-class NLPBounds:
-    """Per-request bounds of the NLP, in the NLP's (shifted, mirrored) roadway frame."""
-
-    v_min: float  # [m/step]
-    v_max: float  # [m/step]
-    turn_max: float  # [rad/step]
-    turn_change_max: float  # [rad/step per step]
-    wheel_max: float  # [rad/step]
-    lateral_tol: float  # [m]
-    heading_tol: float  # [rad]
-    head_may_cross: bool
-    follow_on: bool
-    """Whether follow-on steps come after the transition (bounds the last turn change)."""
-    along_min: float  # [m] relative to the start's s; -inf when unbounded
-    along_max: float  # [m] relative to the start's s; +inf when unbounded
-    constant_controls: bool
-
-
-@dataclass(frozen=True)
-class Blocks:
-    """Named consecutive blocks of one vector: ``vector[blocks[name]]`` is the block ``name``."""
-
-    slices: Mapping[str, slice]
-    size: int
-
-    def __getitem__(self, name: str) -> slice:
-        return self.slices[name]
-
-
-class _Stack:
-    """Builds a CasADi column block by block, remembering where each block lies."""
-
-    def __init__(self) -> None:
-        self._parts: list[ca.SX] = []
-        self._slices: dict[str, slice] = {}
-        self._size = 0
-
-    def push(self, name: str, block: ca.SX) -> ca.SX:
-        start, self._size = self._size, self._size + int(block.numel())
-        self._parts.append(block)
-        self._slices[name] = slice(start, self._size)
-        return block
-
-    def column(self) -> ca.SX:
-        return ca.vertcat(*self._parts)
-
-    def blocks(self) -> Blocks:
-        return Blocks(MappingProxyType(dict(self._slices)), self._size)
-
-
-@dataclass(frozen=True)
-class NLPLayout:
-    """Where everything lies in the NLP's vectors, for one (steps, variant).
-
-    ``x`` (decision variables): ``v`` [m/step], ``omega`` [rad/step], the poses after each step
-    ``s`` [m], ``d`` [m], ``th`` [rad], and the elastic ``slack`` (``SLACK_NAMES``; empty in
-    ``main``). ``g`` (constraint rows): ``dynamics``, ``wheels``, ``follow_on_turn``,
-    ``turn_change``, ``constant``, ``head``, ``along`` and, elastic only, ``terminal_lateral``
-    and ``terminal_heading``. The parameters ``p`` are ``NLPParams.vector()``.
-    """
-
-    steps: int
-    variant: Variant
-    x: Blocks
-    g: Blocks
-
-
-@dataclass(frozen=True)
-class NLPBox:
-    """Numeric bounds of one solve: ``lbx <= x <= ubx`` and ``lbg <= g(x, p) <= ubg``."""
-
-    lbx: FloatArray
-    ubx: FloatArray
-    lbg: FloatArray
-    ubg: FloatArray
-
-
-class _Interval:
-    """``lo <= vector <= hi`` by named block: ``box["v"] = lo, hi``, ``box["d", -1] = lo, hi``."""
-
-    def __init__(self, blocks: Blocks, lo: float, hi: float) -> None:
-        self.blocks = blocks
-        self.lo = np.full(blocks.size, lo)
-        self.hi = np.full(blocks.size, hi)
-
-    def __setitem__(
-        self, key: str | tuple[str, int], bounds: tuple[float | FloatArray, float | FloatArray]
-    ) -> None:
-        name, index = key if isinstance(key, tuple) else (key, None)
-        rows = self.blocks[name]
-        where: slice | int = rows if index is None else range(rows.start, rows.stop)[index]
-        self.lo[where], self.hi[where] = bounds
 
 
 @dataclass(frozen=True)
@@ -260,7 +144,7 @@ class CorrectionNLP:
         half_w, hw = par["half_width"], par["corridor_half_width"]
 
         # --- decision variables -------------------------------------------------------------
-        x = _Stack()
+        x = BlockStack()
         v = x.push("v", ca.SX.sym("v", n))  # [m/step]
         om = x.push("omega", ca.SX.sym("om", n))  # [rad/step]
         S = x.push("s", ca.SX.sym("S", n))  # [m] along-line coordinate of P after each step
@@ -270,7 +154,7 @@ class CorrectionNLP:
         slack_x = x.push("slack", ca.SX.sym("slack", n_slack))  # [m, rad, m, m] elastic only
         slack = dict(zip(SLACK_NAMES[:n_slack], ca.vertsplit(slack_x), strict=True))
 
-        g = _Stack()
+        g = BlockStack()
 
         # --- dynamics (multiple shooting) ---------------------------------------------------
         prev = (ca.SX(0.0), d0, th0)
@@ -354,7 +238,7 @@ class CorrectionNLP:
         else:
             f = area + smooth + progress
 
-        self.layout = NLPLayout(n, variant, x.blocks(), g.blocks())
+        self.layout = NLPLayout(n, x.blocks(), g.blocks())
         opts: dict[str, Any] = {
             "print_time": 0,
             "ipopt.print_level": 0,
@@ -382,7 +266,7 @@ class CorrectionNLP:
         elastic = self.variant == "elastic"
 
         # --- decision variables: -inf <= x <= inf unless bounded here ------------------------
-        x = _Interval(xs, -inf, inf)
+        x = Interval(xs, -inf, inf)
         x["v"] = b.v_min, b.v_max  # v_min <= v <= v_max
         x["omega"] = -b.turn_max, b.turn_max  # -turn_max <= omega <= turn_max
         x["slack"] = 0.0, inf  # 0 <= slack (elastic)
@@ -392,7 +276,7 @@ class CorrectionNLP:
             x["th", -1] = -head, head
 
         # --- constraint rows: lo <= g <= hi -------------------------------------------------
-        g = _Interval(gs, 0.0, 0.0)
+        g = Interval(gs, 0.0, 0.0)
         g["dynamics"] = 0.0, 0.0  # next pose = arc step of the pose before
         g["wheels"] = -b.wheel_max, b.wheel_max  # -wheel_max <= wheel speeds <= wheel_max
         g["turn_change"] = -b.turn_change_max, b.turn_change_max

@@ -14,7 +14,7 @@ import pytest
 
 from planner.model.errors import PlanInfeasible, SolverFailed
 from planner.model.problem import MAX_STEPS_CAP, Requirements
-from planner.planning import search as planning
+from planner.planning import candidates
 from planner.planning.nlp import CorrectionNLP, NLPResult, cached_solvers
 from planner.planning.search import PlannerOptions, fewer_steps, plan, solvers_for, warm_up
 from planner.planning.step_search import diagnosis_step_counts, step_count_search
@@ -114,11 +114,11 @@ def test_solvers_for_covers_every_path_of_the_search(n_max: int) -> None:
 
 
 class _Recorder:
-    """``planning.get_nlp`` that records which solvers a plan asks for."""
+    """``candidates.get_nlp`` that records which solvers a plan asks for."""
 
     def __init__(self) -> None:
         self.used: set[tuple[int, str]] = set()
-        self._get = planning.get_nlp
+        self._get = candidates.get_nlp
 
     def __call__(self, steps: int, variant: Any = "main") -> CorrectionNLP:
         self.used.add((steps, variant))
@@ -140,7 +140,7 @@ def test_after_warm_up_no_plan_or_diagnosis_builds_a_solver(
     warm_up(15)
     before = cached_solvers()
     recorder = _Recorder()
-    monkeypatch.setattr(planning, "get_nlp", recorder)
+    monkeypatch.setattr(candidates, "get_nlp", recorder)
     plan(request())  # feasible: the arc heuristic's path
     plan(request(3.3, 0.0, 86.0))  # feasible, mirrored
     for requirements in INFEASIBLE:

@@ -14,14 +14,15 @@ from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest
 from planner.model.vehicle import rollout
-from planner.planning import search as planning
+from planner.planning.candidates import violations
 from planner.planning.geometry import score
 from planner.planning.refine import _Problem
+from planner.planning.search import plan
 from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request
 
 
 def best(req: PlanRequest) -> Plan:
-    return planning.plan(replace(req, quality="best"))
+    return plan(replace(req, quality="best"))
 
 
 def exact_area(p: Plan) -> float:
@@ -40,7 +41,7 @@ GAP_MARGIN_M2 = 0.05
 @pytest.fixture(scope="module")
 def pairs() -> dict[tuple[float, float, float], tuple[Plan, Plan]]:
     starts = GAP_STARTS + ON_LINE_STARTS[:1]
-    return {s: (planning.plan(request(*s)), best(request(*s))) for s in starts}
+    return {s: (plan(request(*s)), best(request(*s))) for s in starts}
 
 
 def test_best_is_never_worse_and_always_verified(
@@ -48,7 +49,7 @@ def test_best_is_never_worse_and_always_verified(
 ) -> None:
     for start, (fast, refined) in pairs.items():
         k = refined.metrics.transition_steps
-        assert planning.violations(refined.request, refined.v[:k], refined.omega[:k]) == [], start
+        assert violations(refined.request, refined.v[:k], refined.omega[:k]) == [], start
         assert exact_area(refined) == pytest.approx(refined.metrics.derived_area_m2, abs=1e-9)
         assert refined.metrics.derived_area_m2 <= fast.metrics.derived_area_m2, start
         # the refined plan also meets the limits the verification checks, independently here
@@ -91,7 +92,7 @@ def test_nothing_to_refine_on_a_plan_that_cuts_nothing(
 
 def test_fast_is_the_nlp_plan_untouched() -> None:
     req = request(*GAP_STARTS[0])
-    default, fast = planning.plan(req), planning.plan(replace(req, quality="fast"))
+    default, fast = plan(req), plan(replace(req, quality="fast"))
     assert req.quality == "fast"  # the planner's default: today's behaviour
     assert fast.v.tobytes() == default.v.tobytes()
     assert fast.omega.tobytes() == default.omega.tobytes()

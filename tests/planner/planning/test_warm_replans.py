@@ -18,10 +18,11 @@ from planner.control.tracking import ReplanPolicy, TrackerConfig, relocalise, st
 from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
 from planner.model.problem import Limits, PlanRequest, Pose
-from planner.planning import search as planning
+from planner.planning import candidates
+from planner.planning.candidates import violations
 from planner.planning.geometry import score
 from planner.planning.nlp import CorrectionNLP, Variant, cached_solvers
-from planner.planning.search import WARM_GUESS, WarmStart, plan, solvers_for, violations, warm_up
+from planner.planning.search import WARM_GUESS, WarmStart, plan, solvers_for, warm_up
 from tests.common import request
 
 AREA_EQUAL_M2 = 1e-6
@@ -121,13 +122,13 @@ def test_a_warm_replan_builds_no_solver_after_warm_up(monkeypatch: pytest.Monkey
     warm_up(15)
     before = cached_solvers()
     used: set[tuple[int, str]] = set()
-    get = planning.get_nlp
+    get = candidates.get_nlp
 
     def recording(steps: int, variant: Variant = "main") -> CorrectionNLP:
         used.add((steps, variant))
         return get(steps, variant)
 
-    monkeypatch.setattr(planning, "get_nlp", recording)
+    monkeypatch.setattr(candidates, "get_nlp", recording)
     for start_pose in STARTS:
         warm_and_cold(start_pose, 2, OFFSETS[0])
     assert cached_solvers() == before

@@ -1,0 +1,218 @@
+"""One request's candidate solves: the request in the NLP frame, each solution verified.
+
+The request is mapped into the NLP frame (roadway frame, start at s = 0, mirrored so the start
+head is on the d >= 0 side; ``nlp_frame``); candidates are solved with cached solvers
+(planner/planning/nlp.py); every solution is re-simulated with the exact arc step and checked
+against every limit and requirement (``violations``) before it may become a plan, which is then
+scored by the exact shapely metric. Which candidates are solved, and which wins, is the search's
+(planner/planning/search.py); what an infeasible request needs is the diagnosis's
+(planner/planning/diagnosis.py).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planner.model.plan import Candidate, Plan, SolverInfo
+from planner.model.problem import PlanRequest
+from planner.model.units import FloatArray
+from planner.model.vehicle import inverse_kinematics, max_wheel_speed_rad_per_step, rollout
+from planner.planning.assemble import (
+    follow_on_controls,
+    head_clearance_m,
+    make_plan,
+    transition_errors,
+)
+from planner.planning.baselines import arc_policy, controls
+from planner.planning.nlp import NLPResult, get_nlp
+from planner.planning.nlp_layout import NLPBounds, NLPParams
+
+AREA_TIE_M2 = 0.01
+"""Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
+SLACK_FEASIBLE = 1e-6
+"""An elastic slack below this (in its unit, m or rad) counts as zero: feasible."""
+
+
+@dataclass(frozen=True)
+class NLPFrame:
+    """A request mapped into the NLP's frame."""
+
+    params: NLPParams
+    bounds: NLPBounds
+    mirror: bool
+    """True when d and the turns are negated (the start head was right of the line)."""
+
+
+def nlp_frame(request: PlanRequest) -> NLPFrame:
+    """Map a request to the NLP parameters and bounds (see planner/planning/nlp.py)."""
+    veh, lim, req, road = request.vehicle, request.limits, request.requirements, request.roadway
+    s0, d0, th0 = (float(c) for c in road.pose_to_road(request.start.as_tuple()))
+    head_d = d0 + veh.reference_from_front_m * math.sin(th0)
+    mirror = head_d < 0.0 or (head_d == 0.0 and d0 < 0.0)
+    sign = -1.0 if mirror else 1.0
+    slip = request.slip
+    slip_l, slip_r = (slip.right, slip.left) if mirror else (slip.left, slip.right)
+    params = NLPParams(
+        d0=sign * d0,
+        th0=sign * th0,
+        front=veh.reference_from_front_m,
+        rear=veh.rear_from_reference_m,
+        half_width=veh.width_m / 2.0,
+        gauge=veh.track_gauge_m,
+        radius=veh.wheel_radius_m,
+        slip_left=slip_l,
+        slip_right=slip_r,
+        corridor_half_width=road.half_width_m,
+    )
+    bounds = NLPBounds(
+        v_min=lim.min_step_m,
+        v_max=lim.max_step_m,
+        turn_max=lim.max_turn_rad_per_step,
+        turn_change_max=lim.max_turn_change_rad_per_step,
+        wheel_max=max_wheel_speed_rad_per_step(veh, lim.step_duration_s),
+        lateral_tol=req.terminal_lateral_tol_m,
+        heading_tol=req.terminal_heading_tol_rad,
+        head_may_cross=req.head_may_cross_centre_line,
+        follow_on=request.follow_on_steps > 0,
+        along_min=-math.inf if req.final_along_min_m is None else req.final_along_min_m - s0,
+        along_max=math.inf if req.final_along_max_m is None else req.final_along_max_m - s0,
+        constant_controls=req.constant_controls,
+    )
+    return NLPFrame(params, bounds, mirror)
+
+
+def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[str]:
+    """Every limit or requirement the transition controls break, re-simulated exactly.
+
+    An empty list means the controls are a valid plan. Tolerances are those of the NLP solve
+    (1e-8 constraint violation) with margin.
+    """
+    lim, req, veh = request.limits, request.requirements, request.vehicle
+    out: list[str] = []
+    if v.size > lim.max_steps:
+        out.append(f"limits.max_steps: {v.size} steps > {lim.max_steps}")
+    if v.size and (v.min() < lim.min_step_m - 1e-7 or v.max() > lim.max_step_m + 1e-7):
+        out.append("limits.max_step_m: a step length is outside [min_step_m, max_step_m]")
+    if v.size and np.abs(omega).max() > lim.max_turn_rad_per_step + 1e-7:
+        out.append("limits.max_turn_deg_per_step: a turn exceeds the limit")
+    poses = rollout(request.start.as_tuple(), v, omega)
+    _, follow_w = follow_on_controls(request, poses[-1])
+    turns = np.concatenate([omega, follow_w])
+    if turns.size > 1 and np.abs(np.diff(turns)).max() > lim.max_turn_change_rad_per_step + 1e-7:
+        out.append("limits.max_turn_change_deg_per_step: a turn change exceeds the limit")
+    wl, wr = inverse_kinematics(v, omega, veh, request.slip)
+    w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
+    if v.size and max(np.abs(wl).max(), np.abs(wr).max()) > w_max * (1 + 1e-6):
+        out.append("vehicle.max_wheel_speed_rpm: a wheel speed exceeds the limit")
+    lat, head_err = transition_errors(request, poses)
+    if lat > req.terminal_lateral_tol_m + 1e-6:
+        out.append(f"requirements.terminal_lateral_tol_m: ends {lat:.4f} m off the line")
+    if head_err > req.terminal_heading_tol_rad + 1e-6:
+        out.append(
+            f"requirements.terminal_heading_tol_deg: ends {math.degrees(head_err):.3f} deg off"
+        )
+    if not req.head_may_cross_centre_line and v.size and head_clearance_m(request, v, omega) < 0:
+        out.append("requirements.head_may_cross_centre_line: the head crosses the line")
+    s_end = float(request.roadway.to_road(poses[-1, :2])[0])
+    if req.final_along_min_m is not None and s_end < req.final_along_min_m - 1e-6:
+        out.append(f"requirements.final_along_min_m: ends at s = {s_end:.3f} m")
+    if req.final_along_max_m is not None and s_end > req.final_along_max_m + 1e-6:
+        out.append(f"requirements.final_along_max_m: ends at s = {s_end:.3f} m")
+    if req.constant_controls and v.size > 1 and (np.ptp(v) > 1e-6 or np.ptp(omega) > 1e-7):
+        out.append("requirements.constant_controls: the controls vary between steps")
+    return out
+
+
+def fit(values: FloatArray, n: int, fill: float) -> FloatArray:
+    """Truncate or pad a control sequence to length n."""
+    out = np.full(n, fill)
+    k = min(n, values.size)
+    out[:k] = values[:k]
+    return out
+
+
+_PENDING = SolverInfo("pending", 0, 0.0, ())
+"""The solver record of a candidate plan until the search has chosen (``search._finish``)."""
+
+
+class CandidateSearch:
+    """One request's candidate solves and their record. Which solves run is the caller's choice
+    (``search.plan``, ``diagnosis.explain_infeasible``), by counts, never by the clock."""
+
+    def __init__(self, request: PlanRequest) -> None:
+        self.request = request
+        self.frame = nlp_frame(request)
+        self.t0 = time.perf_counter()  # for the reported solve time only
+        self.candidates: list[Candidate] = []
+        self.results: list[tuple[Plan, NLPResult]] = []
+        self.rejected: list[str] = []
+        """Why each main solve that gave no plan did not: its status, or what it violated."""
+        sign = -1.0 if self.frame.mirror else 1.0
+        self.sign = sign
+        self.guess_v, guess_w = controls(request, arc_policy(request))
+        self.guess_w = sign * guess_w
+
+    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult:
+        """Solve the main NLP for n steps; keep the plan if it verifies."""
+        res = get_nlp(n).solve(self.frame.params, self.frame.bounds, gv, gw)
+        # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
+        b = self.frame.bounds
+        v = np.clip(res.v, b.v_min, b.v_max)
+        w = self.sign * np.clip(res.omega, -b.turn_max, b.turn_max)
+        broken = violations(self.request, v, w) if res.success else []
+        ok = res.success and not broken
+        area: float | None = None
+        if ok:
+            plan = make_plan(self.request, v, w, "optimal", _PENDING)
+            area = plan.metrics.derived_area_m2
+            self.results.append((plan, res))
+        elif res.success:
+            self.rejected.append(
+                f"{n} steps from the {guess} guess: {res.status} but not verified ({broken[0]})"
+            )
+        else:
+            self.rejected.append(
+                f"{n} steps from the {guess} guess: {res.status} after {res.iterations} iterations"
+            )
+        self.candidates.append(
+            Candidate(n, guess, res.status, ok, area, res.iterations, res.solve_time_ms)
+        )
+        return res
+
+    def elastic(
+        self, n: int, bounds: NLPBounds | None = None, weights: dict[str, float] | None = None
+    ) -> NLPResult:
+        """Solve the elastic NLP; ``weights`` replace slack weights (default 1 each)."""
+        b = bounds or self.frame.bounds
+        named = {f"weight_{name}": w for name, w in (weights or {}).items()}
+        params = replace(self.frame.params, **named)
+        res = get_nlp(n, "elastic").solve(
+            params, b, fit(self.guess_v, n, b.v_max), fit(self.guess_w, n, 0.0)
+        )
+        self.candidates.append(
+            Candidate(n, "elastic", res.status, False, None, res.iterations, res.solve_time_ms)
+        )
+        return res
+
+    def best(self) -> tuple[Plan, NLPResult] | None:
+        """The least area bucket, then the fewest steps, then the least area (the last decides
+        only between a warm and a cold candidate of one step count)."""
+        if not self.results:
+            return None
+        return min(
+            self.results,
+            key=lambda pr: (
+                round(pr[0].metrics.derived_area_m2 / AREA_TIE_M2),
+                pr[1].v.size,
+                pr[0].metrics.derived_area_m2,
+            ),
+        )
+
+
+def feasible(res: NLPResult) -> bool:
+    """Whether an elastic solve proves feasibility: converged with (numerically) zero slack."""
+    return res.success and all(v < SLACK_FEASIBLE for v in res.slacks.values())

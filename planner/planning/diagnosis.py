@@ -1,0 +1,216 @@
+"""What an infeasible request needs: every requirement whose relaxation alone makes it feasible.
+
+When the elastic NLP (planner/planning/nlp.py) needs slack at the step limit, the request is
+infeasible, and ``explain_infeasible`` names what would make it feasible, each with the value
+it needs (docs/model.md, "Infeasibility"): each tolerance or bound alone, constant controls off,
+and the step count, found by the deterministic search of planner/planning/step_search.py. When
+not even a straight minimum step fits the drive, ``limits_conflict`` says so at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from planner.model.errors import PlanInfeasible, Relaxation
+from planner.model.problem import MAX_STEPS_CAP, PlanRequest
+from planner.model.vehicle import RAD_S_TO_RPM, max_wheel_speed_rad_per_step
+from planner.planning.candidates import SLACK_FEASIBLE, CandidateSearch, feasible
+from planner.planning.nlp import SLACK_NAMES, NLPResult
+from planner.planning.step_search import step_count_bracket
+
+
+def explain_infeasible(
+    search: CandidateSearch, joint: NLPResult, bisections: int
+) -> PlanInfeasible:
+    """Name every requirement whose relaxation alone makes the request feasible.
+
+    Each tolerance or bound the request sets (the terminal tolerances always, the head-crossing
+    rule when the head may not cross, the along-line bounds when given) is tried alone in the
+    elastic NLP, the other slacks weighted 10^4 times higher, whether or not the joint elastic
+    solve gave it slack: when that suffices its own smallest relaxation is reported with
+    ``alone=True``. Constant controls are tried off, and the step count is searched. When no
+    single requirement suffices, the joint relaxation's values are reported with ``alone=False``.
+    Every solve is an elastic one of ``search.solvers_for`` (built by ``warm_up``);
+    ``bisections`` is ``PlannerOptions.diagnosis_bisections``.
+    """
+    request, frame = search.request, search.frame
+    req, n_max = request.requirements, request.limits.max_steps
+    alone_ok: list[Relaxation] = []
+    for name in _set_slacks(request):
+        others_zero = all(joint.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name)
+        if others_zero:  # the joint solve already is that requirement's relaxation alone
+            if joint.slacks[name] >= SLACK_FEASIBLE:
+                alone_ok.append(_relaxation(request, name, joint, True))
+            continue
+        weights = {k: 1.0 if k == name else 1e4 for k in SLACK_NAMES}
+        alone = search.elastic(n_max, weights=weights)
+        works = alone.success and all(
+            alone.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name
+        )
+        if works:
+            alone_ok.append(_relaxation(request, name, alone, True))
+    # requirements that are switches or counts: does dropping them alone make it feasible?
+    if req.constant_controls:
+        free = replace(frame.bounds, constant_controls=False)
+        if feasible(search.elastic(n_max, free)):
+            alone_ok.append(
+                Relaxation(
+                    "requirements.constant_controls",
+                    True,
+                    False,
+                    "",
+                    "constant_controls true: feasible with per-step controls",
+                    True,
+                )
+            )
+    infeasible_at, feasible_at = _step_count_bracket(search, bisections)
+    if feasible_at is not None:
+        if feasible_at - infeasible_at <= 1:
+            need = f"needs {feasible_at} steps (feasible with {feasible_at}, infeasible with "
+        else:
+            need = (
+                f"needs more than {infeasible_at} and at most {feasible_at} steps (feasible "
+                f"with {feasible_at}, infeasible with "
+            )
+        alone_ok.append(
+            Relaxation(
+                "limits.max_steps",
+                n_max,
+                feasible_at,
+                "steps",
+                f"step-count limit {n_max}: {need}{infeasible_at})",
+                True,
+            )
+        )
+    # a slack that works only jointly is not needed once one that works alone is relaxed
+    blocking = alone_ok or [
+        _relaxation(request, name, joint, False)
+        for name in SLACK_NAMES
+        if joint.slacks[name] >= SLACK_FEASIBLE
+    ]
+    if feasible_at is None and n_max < MAX_STEPS_CAP:
+        blocking.append(
+            Relaxation(
+                "limits.max_steps",
+                n_max,
+                None,
+                "steps",
+                f"step-count limit {n_max}: infeasible even with {MAX_STEPS_CAP} steps",
+                True,
+            )
+        )
+    message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
+    return PlanInfeasible(message, tuple(blocking))
+
+
+def _set_slacks(request: PlanRequest) -> tuple[str, ...]:
+    """The elastic slacks whose requirement the request sets (``nlp.SLACK_NAMES`` order)."""
+    req = request.requirements
+    along = req.final_along_min_m is not None or req.final_along_max_m is not None
+    present = {
+        "lateral": True,
+        "heading": True,
+        "head": not req.head_may_cross_centre_line,
+        "along": along,
+    }
+    return tuple(name for name in SLACK_NAMES if present[name])
+
+
+def min_step_wheel_speed(request: PlanRequest) -> float:
+    """The wheel speed [rad/step] a straight minimum step needs on the more slipping track,
+    ``v_min / (r (1 - i))``: above the drive's limit, no step at all is possible."""
+    slip = request.slip
+    return request.limits.min_step_m / (
+        request.vehicle.wheel_radius_m * (1.0 - max(slip.left, slip.right))
+    )
+
+
+def limits_conflict(request: PlanRequest) -> PlanInfeasible:
+    """The control limits themselves admit no step (the elastic NLP is infeasible)."""
+    veh, lim = request.vehicle, request.limits
+    need = min_step_wheel_speed(request)
+    if need > max_wheel_speed_rad_per_step(veh, lim.step_duration_s):
+        rpm = need / lim.step_duration_s * RAD_S_TO_RPM
+        relax = Relaxation(
+            "vehicle.max_wheel_speed_rpm",
+            veh.max_wheel_speed_rpm,
+            round(rpm * 1.001, 4),
+            "rpm",
+            f"a {lim.min_step_m} m step needs {rpm:.4f} rpm, above the "
+            f"{veh.max_wheel_speed_rpm} rpm wheel-speed limit",
+            True,
+        )
+    else:
+        relax = Relaxation(
+            "limits",
+            None,
+            None,
+            "",
+            "the step, turn, turn-change and wheel-speed limits admit no plan together",
+            True,
+        )
+    return PlanInfeasible("no plan meets the requirements: " + relax.message, (relax,))
+
+
+def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) -> Relaxation:
+    """The Relaxation of one slackened requirement, from the elastic solve ``res``."""
+    req = request.requirements
+    slack = res.slacks[name]
+    how = "" if alone else " (together with the others listed)"
+    if name == "head":
+        return Relaxation(
+            "requirements.head_may_cross_centre_line",
+            False,
+            True,
+            "",
+            "head_may_cross_centre_line false: feasible when the head may cross the centre "
+            f"line (it crosses by {slack:.3f} m){how}",
+            alone,
+        )
+    if name == "lateral":
+        tol = req.terminal_lateral_tol_m
+        need = round(tol + slack + 5e-5, 4)  # rounded up: the reported value is feasible
+        return Relaxation(
+            "requirements.terminal_lateral_tol_m",
+            tol,
+            need,
+            "m",
+            f"terminal lateral tolerance {tol} m: feasible from {need:.4f} m{how}",
+            alone,
+        )
+    if name == "heading":
+        tol = math.degrees(req.terminal_heading_tol_rad)
+        need = round(tol + math.degrees(slack) + 5e-4, 3)  # rounded up, as above
+        return Relaxation(
+            "requirements.terminal_heading_tol_deg",
+            tol,
+            need,
+            "deg",
+            f"terminal heading tolerance {tol} deg: feasible from {need:.3f} deg{how}",
+            alone,
+        )
+    s_end = float(res.poses[-1, 0]) + float(
+        request.roadway.to_road(request.start.as_tuple()[:2])[0]
+    )
+    field, bound = (
+        ("final_along_min_m", req.final_along_min_m)
+        if req.final_along_min_m is not None and s_end < req.final_along_min_m
+        else ("final_along_max_m", req.final_along_max_m)
+    )
+    return Relaxation(
+        f"requirements.{field}",
+        bound,
+        round(s_end, 3),
+        "m",
+        f"{field} {bound} m: feasible from {s_end:.3f} m{how}",
+        alone,
+    )
+
+
+def _step_count_bracket(search: CandidateSearch, bisections: int) -> tuple[int, int | None]:
+    """(largest step count proven infeasible, smallest proven feasible or None), up to
+    MAX_STEPS_CAP, with the elastic NLP as the feasibility test."""
+    return step_count_bracket(
+        search.request.limits.max_steps, bisections, lambda n: feasible(search.elastic(n))
+    )

@@ -1,0 +1,143 @@
+"""What the NLP takes and where it lies: its parameters, its per-request bounds, and the named
+blocks of its decision vector x and constraint rows g.
+
+``NLPParams`` is the parameter vector p by name (field order is vector order), ``NLPBounds`` the
+limits and requirements of one request in the NLP frame, ``NLPLayout`` the slices of x and g of
+one compiled solver (planner/planning/nlp.py builds it with ``BlockStack`` while it builds the
+expressions), and ``Interval`` writes bounds by block, ``lo <= x[name] <= hi``, into the
+``NLPBox`` of one solve. A new variable or constraint is one ``push`` and one bound.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import astuple, dataclass, fields
+from types import MappingProxyType
+
+import casadi as ca
+import numpy as np
+
+from planner.model.units import FloatArray
+
+
+@dataclass(frozen=True)
+class NLPParams:
+    """The NLP's parameters for one request, in the NLP frame; field order is vector order."""
+
+    d0: float  # [m] start lateral offset (mirrored so the start head has d >= 0)
+    th0: float  # [rad] start heading relative to the line
+    front: float  # [m] a, reference point to front
+    rear: float  # [m] L - a, reference point to rear
+    half_width: float  # [m] W / 2 of the body
+    gauge: float  # [m] track gauge B
+    radius: float  # [m] drive-wheel radius r
+    slip_left: float  # [1] nominal slip of the (mirrored) left track
+    slip_right: float  # [1] nominal slip of the (mirrored) right track
+    corridor_half_width: float  # [m]
+    weight_lateral: float = 1.0  # [1] elastic: weight of the terminal lateral slack
+    weight_heading: float = 1.0  # [1] elastic: weight of the terminal heading slack
+    weight_head: float = 1.0  # [1] elastic: weight of the head-crossing slack
+    weight_along: float = 1.0  # [1] elastic: weight of the final along-line slack
+
+    def vector(self) -> FloatArray:
+        """The parameter vector p, shape (len(PARAM_NAMES),)."""
+        return np.array(astuple(self), dtype=float)
+
+
+PARAM_NAMES = tuple(f.name for f in fields(NLPParams))
+"""Order of the NLP parameter vector."""
+
+
+@dataclass(frozen=True)
+class NLPBounds:
+    """Per-request bounds of the NLP, in the NLP's (shifted, mirrored) roadway frame."""
+
+    v_min: float  # [m/step]
+    v_max: float  # [m/step]
+    turn_max: float  # [rad/step]
+    turn_change_max: float  # [rad/step per step]
+    wheel_max: float  # [rad/step]
+    lateral_tol: float  # [m]
+    heading_tol: float  # [rad]
+    head_may_cross: bool
+    follow_on: bool
+    """Whether follow-on steps come after the transition (bounds the last turn change)."""
+    along_min: float  # [m] relative to the start's s; -inf when unbounded
+    along_max: float  # [m] relative to the start's s; +inf when unbounded
+    constant_controls: bool
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """Named consecutive blocks of one vector: ``vector[blocks[name]]`` is the block ``name``."""
+
+    slices: Mapping[str, slice]
+    size: int
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+
+class BlockStack:
+    """Builds a CasADi column block by block, remembering where each block lies."""
+
+    def __init__(self) -> None:
+        self._parts: list[ca.SX] = []
+        self._slices: dict[str, slice] = {}
+        self._size = 0
+
+    def push(self, name: str, block: ca.SX) -> ca.SX:
+        start, self._size = self._size, self._size + int(block.numel())
+        self._parts.append(block)
+        self._slices[name] = slice(start, self._size)
+        return block
+
+    def column(self) -> ca.SX:
+        return ca.vertcat(*self._parts)
+
+    def blocks(self) -> Blocks:
+        return Blocks(MappingProxyType(dict(self._slices)), self._size)
+
+
+@dataclass(frozen=True)
+class NLPLayout:
+    """Where everything lies in the NLP's vectors, for one solver (steps and variant).
+
+    ``x`` (decision variables): ``v`` [m/step], ``omega`` [rad/step], the poses after each step
+    ``s`` [m], ``d`` [m], ``th`` [rad], and the elastic ``slack`` (``nlp.SLACK_NAMES``; empty in
+    ``main``). ``g`` (constraint rows): ``dynamics``, ``wheels``, ``follow_on_turn``,
+    ``turn_change``, ``constant``, ``head``, ``along`` and, elastic only, ``terminal_lateral``
+    and ``terminal_heading``. The parameters ``p`` are ``NLPParams.vector()``.
+    """
+
+    steps: int
+    x: Blocks
+    g: Blocks
+
+
+@dataclass(frozen=True)
+class NLPBox:
+    """Numeric bounds of one solve: ``lbx <= x <= ubx`` and ``lbg <= g(x, p) <= ubg``."""
+
+    lbx: FloatArray
+    ubx: FloatArray
+    lbg: FloatArray
+    ubg: FloatArray
+
+
+class Interval:
+    """``lo <= vector <= hi`` by named block: ``x["v"] = lo, hi``; ``x["d", -1] = lo, hi`` bounds
+    the last element of block ``d``. Blocks not set keep the bounds it was made with."""
+
+    def __init__(self, blocks: Blocks, lo: float, hi: float) -> None:
+        self.blocks = blocks
+        self.lo = np.full(blocks.size, lo)
+        self.hi = np.full(blocks.size, hi)
+
+    def __setitem__(
+        self, key: str | tuple[str, int], bounds: tuple[float | FloatArray, float | FloatArray]
+    ) -> None:
+        name, index = key if isinstance(key, tuple) else (key, None)
+        rows = self.blocks[name]
+        where: slice | int = rows if index is None else range(rows.start, rows.stop)[index]
+        self.lo[where], self.hi[where] = bounds
