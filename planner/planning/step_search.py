@@ -2,9 +2,9 @@
 
 When a request is infeasible at its step limit N, the diagnosis looks for the smallest step count
 that would do: elastic solves at 2N, 4N, ... up to ``MAX_STEPS_CAP``, then a few bisection steps
-(planner/planning/diagnosis.py runs it with the elastic NLP as the feasibility test). Which counts it
-asks about depends only on the answers, so ``diagnosis_step_counts`` can list every count it may
-ask, whatever they are: the solvers ``planning.warm_up`` builds in advance.
+(planner/planning/diagnosis.py runs it with the elastic NLP as the feasibility test). Which
+counts it asks about depends only on the answers, so ``diagnosis_step_counts`` can list every
+count it may ask, whatever they are: the solvers ``planning.warm_up`` builds in advance.
 """
 
 from __future__ import annotations
