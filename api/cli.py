@@ -52,14 +52,13 @@ from planner.model.errors import (
 from planner.model.problem import Quality
 from planner.planning.search import PLANNER_NAMES, plan_with, warm_up
 from planner.sim import tuning
+from planner.sim.scenarios import SCENARIOS, scenario
 from planner.sim.simulation import (
     RUN_METRICS,
-    SCENARIOS,
     SimulationConfig,
     SimulationResult,
     Summary,
     run_seeds,
-    scenario,
     summarise,
 )
 from planner.sim.tuning import Trial

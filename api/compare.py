@@ -47,15 +47,15 @@ from api.schemas import (
     plan_out,
     prefixed_errors,
 )
-from planner.control.tracking import follow_on_steps_for
+from planner.control.replanning import follow_on_steps_for
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlannerError
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest, Quality
 from planner.planning.search import plan_with
 from planner.sim.plant import NoiseModel
+from planner.sim.scenarios import PAPER_FILTER
 from planner.sim.simulation import (
     NOISY_BAND,
-    PAPER_FILTER,
     SimulationConfig,
     SimulationResult,
     run_seeds,

@@ -50,14 +50,9 @@ from api.store import (
     SessionStore,
 )
 from api.workers import WorkerPool
-from planner.control.tracking import (
-    TrackerConfig,
-    TrackerOutput,
-    TrackerState,
-    relocalise,
-    start,
-    step,
-)
+from planner.control.config import TrackerConfig
+from planner.control.state import TrackerOutput, TrackerState
+from planner.control.tracking import relocalise, start, step
 from planner.model.plan import Plan
 
 T = TypeVar("T")

@@ -26,17 +26,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from planner.control.tracking import StepPolicy, start, step
+from planner.control.config import StepPolicy
+from planner.control.tracking import start, step
 from planner.model.problem import Limits, Pose
 from planner.sim.plant import NoiseModel
+from planner.sim.scenarios import PAPER_FILTER, SCENARIOS, scenario
 from planner.sim.simulation import (
     NOISY_BAND,
-    PAPER_FILTER,
-    SCENARIOS,
     SimulationConfig,
     SimulationResult,
     run_seeds,
-    scenario,
     summarise,
     tracker_config,
 )

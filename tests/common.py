@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from planner.control.tracking import TrackerState
+from planner.control.state import TrackerState
 from planner.model.problem import Limits, PlanRequest, Pose, Requirements
 from planner.model.roadway import Roadway
 from planner.model.vehicle import Slip, Vehicle

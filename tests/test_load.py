@@ -32,7 +32,8 @@ from planner.model.problem import PlanRequest, Requirements
 from planner.model.vehicle import Vehicle
 from planner.planning.search import plan
 from planner.sim.plant import NoiseModel, Plant
-from planner.sim.simulation import scenario, simulate
+from planner.sim.scenarios import scenario
+from planner.sim.simulation import simulate
 from tests.api.conftest import (
     PLAN_BODY,
     SESSION_BODY,

@@ -23,15 +23,9 @@ from api.schemas.base import (
     wheel_speeds_out,
 )
 from api.schemas.plans import PlanOut, PlanRequestModel, plan_out
+from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy, TrackerConfig
 from planner.control.law import Command, ControllerGains
-from planner.control.tracking import (
-    Fault,
-    FilterConfig,
-    ReplanPolicy,
-    StepPolicy,
-    TrackerConfig,
-    TrackerOutput,
-)
+from planner.control.state import Fault, TrackerOutput
 from planner.estimation.gating import GateConfig, MeasurementCheck
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.model.vehicle import WheelSpeeds

@@ -105,17 +105,22 @@ class Command:
     """True when a limit cut the command of the control law."""
 
 
-def pose_error(pose: ArrayLike, reference: ArrayLike) -> FloatArray:
-    """Reference pose seen from the vehicle: ``(xe [m], ye [m], te [rad])``.
+def pose_in_frame(pose: ArrayLike, frame: ArrayLike) -> FloatArray:
+    """``pose`` seen from ``frame``, both (x [m], y [m], theta [rad]): ``(along [m], lateral
+    [m], heading [rad])`` in ``frame``'s body axes, lateral > 0 to its left.
 
-    >>> pose_error([0.0, 0.0, 0.0], [1.0, 2.0, 0.5]).tolist()
+    The control law's error is the reference seen from the vehicle,
+    ``(xe, ye, te) = pose_in_frame(reference, pose)``; the tracker's error is the estimate seen
+    from the reference, ``pose_in_frame(estimate, reference)`` (along > 0: ahead of schedule).
+
+    >>> pose_in_frame([1.0, 2.0, 0.5], [0.0, 0.0, 0.0]).tolist()
     [1.0, 2.0, 0.5]
     """
     p = np.asarray(pose, dtype=float)
-    r = np.asarray(reference, dtype=float)
-    dx, dy = r[0] - p[0], r[1] - p[1]
-    c, s = math.cos(p[2]), math.sin(p[2])
-    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(r[2] - p[2]))])
+    f = np.asarray(frame, dtype=float)
+    dx, dy = p[0] - f[0], p[1] - f[1]
+    c, s = math.cos(f[2]), math.sin(f[2])
+    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(p[2] - f[2]))])
 
 
 def sliding_mode(
@@ -126,7 +131,8 @@ def sliding_mode(
     Parameters
     ----------
     error : array, shape (3,)
-        ``(xe [m], ye [m], te [rad])`` from :func:`pose_error`.
+        ``(xe [m], ye [m], te [rad])``: the reference seen from the vehicle,
+        ``pose_in_frame(reference, pose)``.
     v_r, omega_r : float
         The reference's step [m/step] and turn [rad/step].
     vr_dot : float
@@ -214,5 +220,5 @@ def track(
     slip: Slip,
 ) -> Command:
     """The command for one step from the (estimated) pose and the step's reference."""
-    v, omega = sliding_mode(pose_error(pose, reference), v_r, omega_r, vr_dot, gains)
+    v, omega = sliding_mode(pose_in_frame(reference, pose), v_r, omega_r, vr_dot, gains)
     return clamp(v, omega, limits, vehicle, slip)

@@ -3,7 +3,7 @@
 The run: plan from the request's start; the true machine starts ``start_offset`` away from it (the
 paper's figure 6 has the controller remove an initial error); every step the plant's UWB pose goes
 to the tracker, whose command drives the plant by the slipping tracks. Metrics follow the tracking
-issue's definitions (docs/tracking.md).
+issue's definitions (docs/tracking.md); the paper's scenarios are planner/sim/scenarios.py.
 """
 
 from __future__ import annotations
@@ -14,25 +14,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from planner.control.law import ControllerGains
-from planner.control.tracking import (
-    FilterConfig,
-    ReplanPolicy,
-    StepPolicy,
-    TrackerConfig,
-    TrackerOutput,
-    reference_error,
-    start,
-    step,
-)
+from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy, TrackerConfig
+from planner.control.law import ControllerGains, pose_in_frame
+from planner.control.state import TrackerOutput
+from planner.control.tracking import start, step
 from planner.estimation.gating import GateConfig
 from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
-from planner.model.problem import Limits, PlanRequest, Pose, Requirements
+from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray, wrap_angle
-from planner.model.vehicle import Slip, forward_kinematics
+from planner.model.vehicle import RAD_S_TO_RPM, Slip, forward_kinematics
 from planner.planning.geometry import score
-from planner.sim.plant import CLEAN, NoiseModel, Plant
+from planner.sim.plant import NoiseModel, Plant
 
 RESIDUAL_WINDOW = 5
 """Residuals are means over the last this-many steps of a run."""
@@ -202,7 +195,7 @@ def simulate(config: SimulationConfig, initial_plan: Plan | None = None) -> Simu
                 measured_pose=z,
                 estimate=out.estimate,
                 reference=reference,
-                true_error=reference_error(true_pose, reference),
+                true_error=pose_in_frame(true_pose, reference),
                 output=out,
                 true_slip=plant.last_slip,
                 v_true_m=float(v_t),
@@ -259,7 +252,7 @@ def _metrics(
             for r in records
         ]
     )
-    to_rpm = 60.0 / (2.0 * math.pi) / req.limits.step_duration_s
+    to_rpm = RAD_S_TO_RPM / req.limits.step_duration_s
     dw = np.abs(np.diff(wheels, axis=0)) * to_rpm if len(records) > 1 else np.zeros((0, 2))
     v_true = np.array([r.v_true_m for r in records])
     w_true = np.array([r.omega_true_rad for r in records])
@@ -283,81 +276,6 @@ def _metrics(
         filter_repairs=repairs,
         slip_error=slip_err,
     )
-
-
-# --- the paper's scenarios ---------------------------------------------------------------------
-
-WORKED_EXAMPLE = Pose(0.8, 0.0, math.radians(95.0))
-PAPER_START_OFFSET = (0.2, 0.0, math.radians(2.0))
-"""The paper's figure 6: the machine really starts 0.2 m and 2 deg away from the plan's start."""
-
-
-def scenario(name: str, seed: int = 0, **overrides: object) -> SimulationConfig:
-    """A named scenario (``SCENARIOS``) as a SimulationConfig; overrides replace fields."""
-    if name not in SCENARIOS:
-        raise InvalidParameter("scenario", f"unknown scenario {name!r}; one of {sorted(SCENARIOS)}")
-    cfg = replace(SCENARIOS[name], seed=seed)
-    return replace(cfg, **overrides) if overrides else cfg  # type: ignore[arg-type]
-
-
-CLEAN_GAINS = ControllerGains(k1=0.7, k2=0.75, eps2=0.0, k_lateral=1.5)
-"""Gains for the noise-free scenarios: a stiffer lateral response (the paper, too, tuned its
-gains per scenario by trial and error; ``roadheader tune`` searches them)."""
-
-PAPER_FILTER = FilterConfig(kind="svd-ukf", slip_prior_sigma=0.01, slip_walk_std=0.0005)
-"""The SVD-UKF told the paper's noise model: slip drawn every step from U[0.1, 0.35], so its
-mean (0.225) is known well; the slip states only absorb a small drift."""
-
-BIAS_FILTER = FilterConfig(kind="svd-ukf", slip_per_step_random=False, slip_walk_std=0.0)
-"""The SVD-UKF for an unknown constant slip bias: a wide prior (that of U[0.1, 0.35]), no drift."""
-
-_TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
-_TRAJ2 = PlanRequest(
-    start=WORKED_EXAMPLE,
-    limits=Limits(max_steps=40),
-    requirements=Requirements(head_may_cross_centre_line=False),
-)
-
-SCENARIOS: dict[str, SimulationConfig] = {
-    "traj1-clean": SimulationConfig(
-        _TRAJ1,
-        gains=CLEAN_GAINS,
-        filter=FilterConfig(kind="none"),
-        noise=CLEAN,
-        start_offset=PAPER_START_OFFSET,
-    ),
-    "traj2-clean": SimulationConfig(
-        _TRAJ2,
-        gains=CLEAN_GAINS,
-        filter=FilterConfig(kind="none"),
-        noise=CLEAN,
-        start_offset=PAPER_START_OFFSET,
-        steps=45,
-    ),
-    "traj1-noisy-raw": SimulationConfig(
-        _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND
-    ),
-    "traj1-noisy-svdukf": SimulationConfig(
-        _TRAJ1, filter=PAPER_FILTER, noise=NoiseModel(), band=NOISY_BAND
-    ),
-    "traj1-noisy-oracle": SimulationConfig(
-        _TRAJ1, filter=FilterConfig(kind="none"), noise=NoiseModel(), band=NOISY_BAND, oracle=True
-    ),
-    "slip-bias": SimulationConfig(
-        _TRAJ1,
-        filter=BIAS_FILTER,
-        noise=NoiseModel(slip_mode="bias"),
-        band=NOISY_BAND,
-    ),
-    "slip-bias-known": SimulationConfig(
-        _TRAJ1,
-        filter=BIAS_FILTER,
-        noise=NoiseModel(slip_mode="bias"),
-        band=NOISY_BAND,
-        slip_known=True,
-    ),
-}
-"""The paper's four scenarios, the oracle floor, and the slip-bias pair (docs/tracking.md)."""
 
 
 RUN_METRICS = (

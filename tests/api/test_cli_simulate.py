@@ -15,7 +15,8 @@ from typing import Any
 import pytest
 
 from api.cli import EXIT_INVALID, main
-from planner.sim.simulation import RUN_METRICS, SCENARIOS
+from planner.sim.scenarios import SCENARIOS
+from planner.sim.simulation import RUN_METRICS
 
 RUN_KEYS = {
     "seed",

@@ -27,7 +27,8 @@ from api.schemas import CompareOut, PlanRequestModel
 from planner.model.errors import PlanInfeasible
 from planner.model.plan import Plan
 from planner.planning.search import plan_with
-from planner.sim.simulation import NOISY_BAND, PAPER_FILTER, SimulationConfig, run_seeds
+from planner.sim.scenarios import PAPER_FILTER
+from planner.sim.simulation import NOISY_BAND, SimulationConfig, run_seeds
 from tests.api.conftest import raw, service
 
 PAPER = Path(__file__).resolve().parents[2] / "examples" / "paper-trajectories.toml"

@@ -15,13 +15,13 @@ from planner.control.law import (
     CommandLimits,
     ControllerGains,
     clamp,
-    pose_error,
+    pose_in_frame,
     sliding_mode,
     track,
 )
 from planner.model.errors import InvalidParameter
 from planner.model.vehicle import Slip, arc_step, max_wheel_speed_rad_per_step
-from planner.sim.simulation import CLEAN_GAINS
+from planner.sim.scenarios import CLEAN_GAINS
 from tests.common import VEHICLE
 
 LIMITS = CommandLimits(
@@ -40,7 +40,7 @@ def ik_oracle(v: float, omega: float, slip: Slip) -> tuple[float, float]:
     )
 
 
-# --- pose_error ----------------------------------------------------------------------------------
+# --- pose_in_frame: the law's error, the reference seen from the vehicle -------------------------
 
 
 @pytest.mark.parametrize(
@@ -58,8 +58,8 @@ def ik_oracle(v: float, omega: float, slip: Slip) -> tuple[float, float]:
         ((0.0, 0.0, math.pi), (-1.0, -1.0, math.pi), (1.0, 1.0, 0.0)),
     ],
 )
-def test_pose_error_hand_cases(pose, reference, expected):
-    np.testing.assert_allclose(pose_error(pose, reference), expected, atol=1e-12)
+def test_the_error_hand_cases(pose, reference, expected):
+    np.testing.assert_allclose(pose_in_frame(reference, pose), expected, atol=1e-12)
 
 
 @pytest.mark.parametrize(
@@ -71,8 +71,8 @@ def test_pose_error_hand_cases(pose, reference, expected):
         (0.0, 4 * math.pi + 0.25, 0.25),
     ],
 )
-def test_pose_error_heading_wraps_across_pi(theta, theta_r, expected):
-    te = pose_error((0.0, 0.0, theta), (0.0, 0.0, theta_r))[2]
+def test_the_error_heading_wraps_across_pi(theta, theta_r, expected):
+    te = pose_in_frame((0.0, 0.0, theta_r), (0.0, 0.0, theta))[2]
     assert te == pytest.approx(expected, abs=1e-12)
     assert -math.pi < te <= math.pi
 
@@ -86,10 +86,10 @@ def test_pose_error_heading_wraps_across_pi(theta, theta_r, expected):
     st.floats(-50, 50),
     st.floats(-10, 10),
 )
-def test_pose_error_is_the_reference_in_the_vehicle_frame(x, y, th, xr, yr, thr):
+def test_the_error_is_the_reference_in_the_vehicle_frame(x, y, th, xr, yr, thr):
     # oracle: rotate the offset by -theta as a complex number
     rel = complex(xr - x, yr - y) * complex(math.cos(-th), math.sin(-th))
-    e = pose_error((x, y, th), (xr, yr, thr))
+    e = pose_in_frame((xr, yr, thr), (x, y, th))
     np.testing.assert_allclose(e[:2], [rel.real, rel.imag], atol=1e-9)
     assert math.cos(e[2]) == pytest.approx(math.cos(thr - th), abs=1e-9)
     assert math.sin(e[2]) == pytest.approx(math.sin(thr - th), abs=1e-9)
@@ -109,7 +109,7 @@ def closed_loop_errors(
     pose = np.array([ref[0] - (c * e0[0] - s * e0[1]), ref[1] - (s * e0[0] + c * e0[1]), th])
     out = np.empty((steps, 3))
     for k in range(steps):
-        out[k] = pose_error(pose, ref)
+        out[k] = pose_in_frame(ref, pose)
         v, omega = sliding_mode(out[k], v_r, omega_r, 0.0, gains)
         pose = arc_step(pose, v, omega)
         ref = arc_step(ref, v_r, omega_r)
@@ -617,7 +617,7 @@ def test_clamped_command_satisfies_every_limit(v, omega, slip_l, slip_r, wheel_m
 def test_track_is_the_law_then_the_clamp():
     pose, ref = (0.1, -0.05, 1.5), (0.0, 0.3, 1.55)
     cmd = track(pose, ref, 0.6, 0.01, 0.0, ControllerGains(), LIMITS, VEHICLE, SLIP)
-    v, omega = sliding_mode(pose_error(pose, ref), 0.6, 0.01, 0.0, ControllerGains())
+    v, omega = sliding_mode(pose_in_frame(ref, pose), 0.6, 0.01, 0.0, ControllerGains())
     assert cmd == clamp(v, omega, LIMITS, VEHICLE, SLIP)
 
 
@@ -625,7 +625,8 @@ def test_track_is_the_law_then_the_clamp():
 
 
 def pose_with_error(error: tuple[float, float, float], reference) -> np.ndarray:
-    """The pose from which ``reference`` is seen with ``error`` (inverse of pose_error)."""
+    """The pose from which ``reference`` is seen with ``error``: the inverse of
+    ``pose_in_frame(reference, pose)``."""
     xe, ye, te = error
     th = reference[2] - te
     c, s = math.cos(th), math.sin(th)
@@ -642,7 +643,7 @@ REFERENCE = (2.0, 5.0, math.pi / 2)  # on the line x = 2, heading +Y
 def test_a_93_degree_heading_jump_never_counter_rotates_the_tracks(sign, gains, xe, ye):
     error = (xe, ye, sign * math.radians(93.0))
     pose = pose_with_error(error, REFERENCE)
-    np.testing.assert_allclose(pose_error(pose, REFERENCE), error, atol=1e-12)
+    np.testing.assert_allclose(pose_in_frame(REFERENCE, pose), error, atol=1e-12)
     cmd = track(pose, REFERENCE, 0.72, 0.0, 0.0, gains, LIMITS, VEHICLE, SLIP)
     assert cmd.wheel_left_rad_per_step >= 0.0
     assert cmd.wheel_right_rad_per_step >= 0.0
@@ -682,7 +683,7 @@ def test_commands_over_the_error_box_are_finite_forward_and_keep_the_laws_turn_d
     wl, wr = ik_oracle(cmd.v_m_per_step, cmd.omega_rad_per_step, slip)
     assert cmd.wheel_left_rad_per_step == pytest.approx(wl, rel=1e-9, abs=1e-12)
     assert cmd.wheel_right_rad_per_step == pytest.approx(wr, rel=1e-9, abs=1e-12)
-    _, omega = sliding_mode(pose_error(pose, REFERENCE), v_r, omega_r, vr_dot, gains)
+    _, omega = sliding_mode(pose_in_frame(REFERENCE, pose), v_r, omega_r, vr_dot, gains)
     assert cmd.omega_rad_per_step * omega >= 0.0
 
 
@@ -697,7 +698,7 @@ def test_from_far_ahead_the_clamped_loop_waits_for_the_reference_and_converges(g
     limits = CommandLimits(0.8, math.radians(3.0), 1e9)  # step and turn limits only
     lateral = []
     for _ in range(80):
-        e = pose_error(pose, ref)
+        e = pose_in_frame(ref, pose)
         lateral.append(e[1])
         cmd = track(pose, ref, v_r, 0.0, 0.0, gains, limits, VEHICLE, SLIP)
         # each turn is toward the side the errors agree on, or no turn at all
@@ -708,4 +709,4 @@ def test_from_far_ahead_the_clamped_loop_waits_for_the_reference_and_converges(g
         pose = arc_step(pose, cmd.v_m_per_step, cmd.omega_rad_per_step)
         ref = arc_step(ref, v_r, 0.0)
     assert np.all(np.abs(lateral) <= abs(e0[1]) + 0.5)
-    np.testing.assert_allclose(pose_error(pose, ref), 0.0, atol=1e-3)
+    np.testing.assert_allclose(pose_in_frame(ref, pose), 0.0, atol=1e-3)

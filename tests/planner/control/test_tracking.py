@@ -8,16 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planner.control.law import CommandLimits, ControllerGains, clamp, pose_error, sliding_mode
-from planner.control.tracking import (
-    FilterConfig,
-    ReplanPolicy,
-    TrackerConfig,
-    TrackerOutput,
-    reference_error,
-    start,
-    step,
-)
+from planner.control.config import FilterConfig, ReplanPolicy, TrackerConfig
+from planner.control.law import CommandLimits, ControllerGains, clamp, pose_in_frame, sliding_mode
+from planner.control.state import TrackerOutput
+from planner.control.tracking import start, step
 from planner.estimation.gating import GateConfig
 from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
@@ -132,7 +126,7 @@ def test_second_measurement_is_filtered(plan):
     z = offset(plan.poses[1], lateral=0.05)
     state, out = step(UKF, state, z)
     # the estimate is pulled towards the measurement, not set to it
-    lateral = reference_error(out.estimate, plan.poses[1])[1]
+    lateral = pose_in_frame(out.estimate, plan.poses[1])[1]
     assert 0.0 < lateral < 0.05
     cov = np.array(state.belief_cov)
     # the posterior is tighter than the measurement alone (P+ = (P-^-1 + R^-1)^-1 < R)
@@ -189,7 +183,7 @@ def test_filtered_estimate_far_off_replans_from_the_estimate(plan):
     assert not first.replanned
     state, out = step(config, state, offset(plan.poses[1], heading=math.radians(12.0)))
     assert out.measurement.accepted
-    assert abs(reference_error(out.estimate, plan.poses[1])[2]) > POLICY.heading_threshold_rad
+    assert abs(pose_in_frame(out.estimate, plan.poses[1])[2]) > POLICY.heading_threshold_rad
     assert out.replanned
     assert out.plan is not None
     np.testing.assert_allclose(out.plan.request.start.as_tuple(), out.estimate, atol=1e-12)
@@ -218,7 +212,9 @@ def test_error_within_the_thresholds_keeps_the_plan(plan, move):
         lim.max_turn_rad_per_step,
         max_wheel_speed_rad_per_step(VEHICLE, lim.step_duration_s),
     )
-    v, omega = sliding_mode(pose_error(z, plan.poses[0]), plan.v[0], plan.omega[0], 0.0, RAW.gains)
+    v, omega = sliding_mode(
+        pose_in_frame(plan.poses[0], z), plan.v[0], plan.omega[0], 0.0, RAW.gains
+    )
     assert out.command == clamp(v, omega, limits, VEHICLE, REQUEST.slip)
 
 

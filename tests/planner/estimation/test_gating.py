@@ -12,14 +12,9 @@ import pytest
 from scipy import stats
 
 from planner.control import tracking
-from planner.control.tracking import (
-    FilterConfig,
-    TrackerConfig,
-    TrackerState,
-    relocalise,
-    start,
-    step,
-)
+from planner.control.config import FilterConfig, TrackerConfig
+from planner.control.state import TrackerOutput, TrackerState
+from planner.control.tracking import relocalise, start, step
 from planner.estimation.gating import GateConfig, chi2_quantile, chi2_sf, corridor_excess_m
 from planner.estimation.model import ROADHEADER_UKF, hx, initial_belief, measurement_noise
 from planner.estimation.ukf import Innovation, UKFState, innovation, mahalanobis, predict, repaired
@@ -28,7 +23,8 @@ from planner.model.plan import Plan
 from planner.model.problem import Limits
 from planner.model.roadway import Roadway
 from planner.sim.plant import NoiseModel, Plant
-from planner.sim.simulation import run_seeds, scenario
+from planner.sim.scenarios import scenario
+from planner.sim.simulation import run_seeds
 from tests.common import VEHICLE, json_round_trip, offset, request
 
 REQUEST = request(0.8, 0.0, 95.0, limits=Limits(max_steps=20))
@@ -54,7 +50,7 @@ def drive(config: TrackerConfig, plan: Plan, steps: int, seed: int = 5):
     return state, plant, out
 
 
-def wheels(out: tracking.TrackerOutput) -> tuple[float, float]:
+def wheels(out: TrackerOutput) -> tuple[float, float]:
     return out.command.wheel_left_rad_per_step, out.command.wheel_right_rad_per_step
 
 
@@ -305,7 +301,7 @@ def _failing_plan_for(*args, **kwargs):
 
 
 def test_a_failed_replan_is_a_fault_and_the_current_plan_is_kept(plan, monkeypatch) -> None:
-    monkeypatch.setattr(tracking, "_plan_for", _failing_plan_for)
+    monkeypatch.setattr(tracking, "plan_for", _failing_plan_for)
     state, _ = start(RAW, plan)
     state, out = step(RAW, state, offset(np.array(plan.poses[0]), lateral=-0.8))  # past 0.5 m
     assert not out.replanned
@@ -319,7 +315,7 @@ def test_a_failed_replan_is_a_fault_and_the_current_plan_is_kept(plan, monkeypat
 def test_a_failed_replan_at_the_end_of_the_plan_holds(plan, monkeypatch) -> None:
     state, plant, _ = drive(RAW, plan, 2)
     used_up = replace(state, index=len(state.plan_v))
-    monkeypatch.setattr(tracking, "_plan_for", _failing_plan_for)
+    monkeypatch.setattr(tracking, "plan_for", _failing_plan_for)
     state, out = step(RAW, used_up, plant.measure())
     assert out.status == "holding"
     assert wheels(out) == (0.0, 0.0)
@@ -330,7 +326,7 @@ def test_a_failed_replan_of_a_relocalisation_keeps_holding(plan, monkeypatch) ->
     state, _ = start(UKF, plan)
     state, _ = step(UKF, state, [31.0, 0.0, 1.6])
     assert state.status == "holding"
-    monkeypatch.setattr(tracking, "_plan_for", _failing_plan_for)
+    monkeypatch.setattr(tracking, "plan_for", _failing_plan_for)
     state, out = relocalise(UKF, state, plan.poses[0])
     assert out.status == "holding"
     assert "replan-failed" in {f.kind for f in out.faults}

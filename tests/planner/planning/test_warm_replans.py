@@ -14,7 +14,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planner.control.tracking import ReplanPolicy, TrackerConfig, relocalise, start, warm_start
+from planner.control.config import ReplanPolicy, TrackerConfig
+from planner.control.replanning import warm_start
+from planner.control.tracking import relocalise, start
 from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
 from planner.model.problem import Limits, PlanRequest, Pose

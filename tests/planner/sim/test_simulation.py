@@ -10,11 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from planner.control.tracking import FilterConfig, start, step
+from planner.control.config import FilterConfig
+from planner.control.tracking import start, step
 from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest, Pose
 from planner.sim.plant import NoiseModel, Plant
+from planner.sim.scenarios import scenario
 from planner.sim.simulation import (
     ConvergenceBand,
     SimulationConfig,
@@ -22,7 +24,6 @@ from planner.sim.simulation import (
     converged_step,
     initial_plan_for,
     run_seeds,
-    scenario,
     simulate,
     summarise,
     tracker_config,
