@@ -103,7 +103,7 @@ def _fresh_belief(config: TrackerConfig, z: FloatArray, state: TrackerState) -> 
     fc = config.filter
     known = config.known_slip
     prior_var = (
-        (fc.slip_high - fc.slip_low) ** 2 / 12.0
+        em.uniform_variance(fc.slip_low, fc.slip_high)
         if fc.slip_prior_sigma is None
         else fc.slip_prior_sigma**2
     )

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 from planner.model._checks import in_range
 from planner.model.errors import InvalidParameter
 from planner.model.units import FloatArray, wrap_angle
-from planner.model.vehicle import Slip, Vehicle, inverse_kinematics
+from planner.model.vehicle import Slip, Vehicle, inverse_kinematics, within_wheel_limit
 
 
 @dataclass(frozen=True)
@@ -198,10 +198,7 @@ def clamp(v: float, omega: float, limits: CommandLimits, vehicle: Vehicle, slip:
     wl, wr = (float(w) for w in inverse_kinematics(v_c, w_c, vehicle, slip))
     # At |omega| = 2v/B the inner wheel is 0 up to one rounding of 2v - omega B
     wl, wr = max(wl, 0.0), max(wr, 0.0)
-    peak = max(wl, wr)
-    if peak > limits.max_wheel_rad_per_step:
-        scale = limits.max_wheel_rad_per_step / peak
-        v_c, w_c, wl, wr = v_c * scale, w_c * scale, wl * scale, wr * scale
+    v_c, w_c, wl, wr = within_wheel_limit(v_c, w_c, wl, wr, limits.max_wheel_rad_per_step)
     saturated = not (
         math.isclose(v_c, v, abs_tol=1e-12) and math.isclose(w_c, omega, abs_tol=1e-12)
     )

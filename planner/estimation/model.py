@@ -30,7 +30,18 @@ THETA, SLIP_LEFT, SLIP_RIGHT = 2, 3, 4
 MAX_SLIP = 0.95  # [1] upper clip of the slip states in the transition
 
 SLIP_LOW, SLIP_HIGH = 0.1, 0.35  # [1] the paper's per-step slip distribution U[low, high]
-SLIP_VARIANCE = (SLIP_HIGH - SLIP_LOW) ** 2 / 12.0  # [1] variance of U[0.1, 0.35]
+
+
+def uniform_variance(low: float, high: float) -> float:
+    """Variance of U[low, high]: ``(high - low)^2 / 12``.
+
+    >>> uniform_variance(0.0, 1.0) == 1 / 12
+    True
+    """
+    return (high - low) ** 2 / 12.0
+
+
+SLIP_VARIANCE = uniform_variance(SLIP_LOW, SLIP_HIGH)  # [1] variance of U[0.1, 0.35]
 SLIP_WALK_STD = 0.002  # [1/step] default drift of the mean slip
 UWB_POSITION_SIGMA_M = 0.03
 UWB_HEADING_SIGMA_RAD = math.radians(1.5)
@@ -166,14 +177,14 @@ def default_noise(
 ) -> tuple[FloatArray, FloatArray]:
     """The paper's Table 2 noise for one step: ``(Q (5, 5), R (3, 3))``.
 
-    The per-step slip variance is that of U[slip_low, slip_high], ``(high - low)^2 / 12``.
+    The per-step slip variance is that of U[slip_low, slip_high] (``uniform_variance``).
     """
     Q = process_noise(
         state,
         wheel_left_rad_per_step,
         wheel_right_rad_per_step,
         vehicle,
-        slip_variance=(slip_high - slip_low) ** 2 / 12.0,
+        slip_variance=uniform_variance(slip_low, slip_high),
         slip_walk_variance=slip_walk_std**2,
     )
     return Q, measurement_noise(position_sigma_m, heading_sigma_rad)

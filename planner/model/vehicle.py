@@ -17,7 +17,8 @@ from planner.model._checks import in_range
 from planner.model.errors import InvalidParameter
 from planner.model.units import FloatArray
 
-RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
+RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)  # [rpm per rad/s]
+NOMINAL_SLIP = 0.225  # [1] planning slip of each track: the mean of the paper's U[0.1, 0.35]
 
 VEHICLE_RANGES: dict[str, tuple[float, float]] = {
     "length_m": (1.0, 100.0),  # [m]
@@ -76,9 +77,9 @@ class Vehicle:
 class Slip:
     """Slip ratio of each track: slip speed / traction speed, 0 <= i < 1."""
 
-    left: float = 0.225
+    left: float = NOMINAL_SLIP
     """Left-track slip ratio iL."""
-    right: float = 0.225
+    right: float = NOMINAL_SLIP
     """Right-track slip ratio iR."""
 
     def __post_init__(self) -> None:
@@ -147,6 +148,29 @@ def wheel_speeds(
 def max_wheel_speed_rad_per_step(vehicle: Vehicle, step_s: float) -> float:
     """The wheel-speed limit expressed in rad/step."""
     return vehicle.max_wheel_speed_rpm / RAD_S_TO_RPM * step_s
+
+
+def within_wheel_limit(
+    v: float, omega: float, wheel_left: float, wheel_right: float, wheel_max: float
+) -> tuple[float, float, float, float]:
+    """``(v, omega, wheel_left, wheel_right)`` scaled down together until the faster wheel runs
+    at ``wheel_max`` [rad/step], or unchanged when both are within it.
+
+    Wheel speeds are linear in ``(v, omega)`` for a given slip, so one factor brings both
+    wheels within the limit and keeps the curvature ``omega / v`` and each wheel's sign.
+
+    >>> within_wheel_limit(1.0, 0.5, 2.0, 4.0, 2.0)
+    (0.5, 0.25, 1.0, 2.0)
+    """
+    peak = max(abs(wheel_left), abs(wheel_right))
+    if peak <= wheel_max:
+        return v, omega, wheel_left, wheel_right
+    return (
+        v * wheel_max / peak,
+        omega * wheel_max / peak,
+        wheel_left * wheel_max / peak,
+        wheel_right * wheel_max / peak,
+    )
 
 
 def longest_step_m(

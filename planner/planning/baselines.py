@@ -21,7 +21,12 @@ import numpy as np
 from planner.model.plan import Plan, SolverInfo
 from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray
-from planner.model.vehicle import arc_step, inverse_kinematics, max_wheel_speed_rad_per_step
+from planner.model.vehicle import (
+    arc_step,
+    inverse_kinematics,
+    max_wheel_speed_rad_per_step,
+    within_wheel_limit,
+)
 from planner.planning.assemble import make_plan
 
 # (d [m], heading [rad], previous turn [rad/step]) -> wanted turn [rad/step]
@@ -48,9 +53,7 @@ def _limited_step(request: PlanRequest, turn: float, prev_turn: float) -> tuple[
     v = lim.max_step_m
     w_max = max_wheel_speed_rad_per_step(request.vehicle, lim.step_duration_s)
     wl, wr = inverse_kinematics(v, turn, request.vehicle, request.slip)
-    peak = max(abs(float(wl)), abs(float(wr)))
-    if peak > w_max:  # wheel speeds are linear in (v, omega): scale the step down
-        v, turn = v * w_max / peak, turn * w_max / peak
+    v, turn, _, _ = within_wheel_limit(v, turn, float(wl), float(wr), w_max)
     return max(v, lim.min_step_m), turn
 
 

@@ -1,24 +1,26 @@
 """The simulated machine: exact arc motion with random track slip, and a noisy UWB measurement.
 
 Per step the true machine turns its wheels by the commanded angles [rad/step]; each track's slip
-ratio is drawn from U[slip_low, slip_high] (the paper's Table 2), or held at one draw for the whole
-run (``slip_mode="bias"``), or fixed (``"nominal"``). The UWB pose has Gaussian noise (sigma
-3 cm on x and y, 1.5 deg on the heading). Everything is seeded: the same seed gives the same run.
+ratio is drawn from U[slip_low, slip_high], or held at one draw for the whole run
+(``slip_mode="bias"``), or fixed (``"nominal"``). The UWB pose has Gaussian noise. The defaults
+are the paper's Table 2 (U[0.1, 0.35]; sigma 3 cm on x and y, 1.5 deg on the heading), the same
+constants the filter assumes (planner/estimation/model.py). Everything is seeded: the same seed
+gives the same run.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from planner.estimation import model as em
 from planner.model._checks import in_range
 from planner.model.errors import InvalidParameter
 from planner.model.units import FloatArray, wrap_angle
-from planner.model.vehicle import Slip, Vehicle, arc_step, forward_kinematics
+from planner.model.vehicle import NOMINAL_SLIP, Slip, Vehicle, arc_step, forward_kinematics
 
 SlipMode = Literal["random", "bias", "nominal"]
 
@@ -29,16 +31,16 @@ class NoiseModel:
 
     slip_mode: SlipMode = "random"
     """"random": drawn every step; "bias": drawn once per run and held; "nominal": fixed."""
-    slip_low: float = 0.1
+    slip_low: float = em.SLIP_LOW
     """Lower end of the uniform slip distribution [1]."""
-    slip_high: float = 0.35
+    slip_high: float = em.SLIP_HIGH
     """Upper end of the uniform slip distribution [1]."""
-    nominal_slip: float = 0.225
+    nominal_slip: float = NOMINAL_SLIP
     """Slip of both tracks when slip_mode is "nominal" [1]."""
     measurement_noise: bool = True
     """Whether the UWB pose is noisy."""
-    position_sigma_m: float = 0.03
-    heading_sigma_rad: float = math.radians(1.5)
+    position_sigma_m: float = em.UWB_POSITION_SIGMA_M
+    heading_sigma_rad: float = em.UWB_HEADING_SIGMA_RAD
 
     def __post_init__(self) -> None:
         if self.slip_mode not in ("random", "bias", "nominal"):
