@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import math
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,3 +35,39 @@ def code_state(*paths: str) -> str:
         return "unknown (no git)"
     changed = [ln[3:] for ln in dirty if ln.strip()]
     return f"git {head or '?'}" + (f" + uncommitted {', '.join(changed)}" if changed else "")
+
+
+def slsqp(
+    objective: Callable[[np.ndarray], float],
+    x0: np.ndarray,
+    bounds: list[tuple[float, float]],
+    constraints: list[dict[str, Any]],
+    violation: Callable[[np.ndarray], float],
+    jac: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """scipy's SLSQP as the benchmark's peers run it (at most 300 iterations, ftol 1e-8), timed:
+    the point, whether it converged, iterations, wall and CPU time [s], and the objective and
+    the largest bound or constraint violation at the point."""
+    from scipy.optimize import minimize
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = minimize(
+        objective,
+        x0,
+        jac=jac,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=constraints,
+        options={"maxiter": 300, "ftol": 1e-8},
+    )
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {
+        "x": res.x,
+        "success": bool(res.success),
+        "message": str(res.message),
+        "nit": int(res.nit),
+        "time_s": elapsed,
+        "cpu_s": cpu,
+        "objective": objective(res.x),
+        "violation": violation(res.x),
+    }

@@ -13,7 +13,7 @@ first ``--peer-starts`` of the random starts, the baselines, and warm replans al
 the first ``--warm-starts`` (bench/warm_replans.py). On a shared machine run it with
 ``OPENBLAS_NUM_THREADS=1``: SLSQP's BLAS threads otherwise fight other processes for the cores.
 The results are printed as plain text tables and a final summary table with each measured number
-next to its target.
+next to its target. Each section is one function; ``main`` parses the arguments and calls them.
 
 The SLSQP peer is an independent numpy implementation of the objective and the constraints of
 ``planner/planning/nlp.py``'s ``main`` variant, in single shooting over the per-step controls (v,
@@ -22,11 +22,11 @@ with ``scipy.optimize.minimize(method="SLSQP")`` without ``jac``, so scipy diffe
 objective and the constraints by forward finite differences. A second, fair peer
 (bench/slsqp_exact.py) gives SLSQP the compiled NLP's objective and constraints in single shooting
 with CasADi's exact gradient and Jacobian, so its ratio to IPOPT measures the solver alone. Only the
-constants (softplus sharpness, start edge softness, smoothness and step-length weights, sub-steps,
-head margin) are imported from planner/planning/nlp.py. That the two are the same problem is checked
-on every peer start: the numpy objective at the CasADi solution against the objective IPOPT reports,
-the SLSQP point against the compiled CasADi NLP's own constraints and bounds (a warning is printed
-when they differ).
+constants (softplus sharpness, start edge softness, smoothness and progress weights and their
+normalisers, sub-steps, head and tolerance margins) are imported from planner/planning/nlp.py.
+That the two are the same problem is checked on every peer start: the numpy objective at the
+CasADi solution against the objective IPOPT reports, the SLSQP point against the compiled CasADi
+NLP's own constraints and bounds (a warning is printed when they differ).
 """
 
 from __future__ import annotations
@@ -38,7 +38,9 @@ import os
 import platform
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +51,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench import warm_replans  # noqa: E402
-from bench._common import code_state, pct  # noqa: E402
+from bench._common import code_state, pct, slsqp  # noqa: E402
 from bench.slsqp_exact import ExactSLSQPPeer  # noqa: E402
 
 N_STEPS = 15
@@ -125,23 +127,22 @@ class NumpyCorrectionNLP:
     the CasADi NLP hold by construction and objective and inequalities are the same functions.
     """
 
-    def __init__(self, steps: int, params: np.ndarray, bounds: object) -> None:
+    def __init__(self, steps: int, params: Any, bounds: Any) -> None:
         from planner.planning import nlp as cnlp
 
         self.n = steps
         self.m = cnlp.NLP_SUBSTEPS
-        p = dict(zip(cnlp.PARAM_NAMES, (float(x) for x in params), strict=True))
-        self.d0, self.th0 = p["d0"], p["th0"]
-        self.front, self.rear, self.half_w = p["front"], p["rear"], p["half_width"]
-        self.gauge, self.radius = p["gauge"], p["radius"]
-        self.slip_l, self.slip_r = p["slip_left"], p["slip_right"]
-        self.hw = p["corridor_half_width"]
+        self.d0, self.th0 = params.d0, params.th0
+        self.front, self.rear, self.half_w = params.front, params.rear, params.half_width
+        self.gauge, self.radius = params.gauge, params.radius
+        self.slip_l, self.slip_r = params.slip_left, params.slip_right
+        self.hw = params.corridor_half_width
         self.b = bounds
         self.beta = cnlp.SOFTPLUS_SHARPNESS
         self.edge = cnlp.START_EDGE_SOFTNESS_M
         self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
-        # reward of the mean step length, if this version of planner/planning/nlp.py has one
-        self.w_progress = float(getattr(cnlp, "PROGRESS_WEIGHT", 0.0))
+        self.w_progress = cnlp.PROGRESS_WEIGHT
+        self.turn_scale, self.step_scale = cnlp.TURN_SCALE_RAD, cnlp.STEP_SCALE_M
         self.head_margin = cnlp.HEAD_MARGIN_M
         self.tol_margin = cnlp.TOL_MARGIN
         self.frac = np.arange(1, self.m + 1) / self.m  # (m,)
@@ -204,12 +205,12 @@ class NumpyCorrectionNLP:
         smooth = (
             self.w_smooth
             * (
-                np.sum(((om - om_prev) / math.radians(3.0)) ** 2)
-                + np.sum(((v - v_prev) / 0.8) ** 2)
+                np.sum(((om - om_prev) / self.turn_scale) ** 2)
+                + np.sum(((v - v_prev) / self.step_scale) ** 2)
             )
             / max(n, 1)
         )
-        progress = -self.w_progress * float(np.sum(v)) / (0.8 * max(n, 1))
+        progress = -self.w_progress * float(np.sum(v)) / (self.step_scale * max(n, 1))
         return area + float(smooth) + progress
 
     # --- constraints (scipy convention: ineq(x) >= 0, eq(x) == 0) ------------------------------
@@ -259,143 +260,103 @@ class NumpyCorrectionNLP:
         return float(max(viol))
 
     def solve(self, guess_v: np.ndarray, guess_omega: np.ndarray) -> dict[str, object]:
-        from scipy.optimize import minimize
-
         lo = np.array([lb for lb, _ in self.scipy_bounds()])
         hi = np.array([ub for _, ub in self.scipy_bounds()])
         x0 = np.clip(np.concatenate([guess_v, guess_omega]), lo, hi)
-        cons = [{"type": "ineq", "fun": self.ineq}]
+        cons: list[dict[str, Any]] = [{"type": "ineq", "fun": self.ineq}]
         if self.b.constant_controls and self.n > 1:
             cons.append({"type": "eq", "fun": self.eq})
         self.n_evals = 0
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = minimize(
-            self.objective,
-            x0,
-            method="SLSQP",
-            bounds=self.scipy_bounds(),
-            constraints=cons,
-            options={"maxiter": 300, "ftol": 1e-8},
-        )
-        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
-        return {
-            "x": res.x,
-            "success": bool(res.success),
-            "message": str(res.message),
-            "nit": int(res.nit),
-            "time_s": elapsed,
-            "cpu_s": cpu,
-            "objective": self.objective(res.x),
-            "violation": self.max_violation(res.x),
-            "evals": self.n_evals,
-        }
+        out = slsqp(self.objective, x0, self.scipy_bounds(), cons, self.max_violation)
+        out["evals"] = self.n_evals
+        return out
 
 
 def casadi_check(
-    nlp: object, params: np.ndarray, bounds: object, v: np.ndarray, om: np.ndarray
+    nlp: Any, params: Any, bounds: Any, v: np.ndarray, om: np.ndarray
 ) -> tuple[float, float]:
-    """Cross-check of the peer against the compiled CasADi NLP (its private oracle and bounds):
+    """Cross-check of the peer against the compiled CasADi NLP (its oracle and bounds):
     (largest violation of the CasADi NLP's bounds and constraints at the rolled-out controls,
     largest difference between the peer's and the CasADi NLP's bounds on v and omega)."""
-    n = v.size
-    s, d, th = 0.0, float(params[0]), float(params[1])
-    S, D, T = np.zeros(n), np.zeros(n), np.zeros(n)
-    for k in range(n):
-        chord = v[k] * float(np.sinc(om[k] / 2.0 / np.pi))
-        mid = th + om[k] / 2.0
-        s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + om[k]
-        S[k], D[k], T[k] = s, d, th
-    x = np.concatenate([v, om, S, D, T])
-    lbx, ubx, lbg, ubg = nlp._bounds(bounds)
-    x = np.concatenate([x, np.zeros(lbx.size - x.size)])
-    _f, g = nlp._solver.oracle()(x, params)
+    xs = nlp.layout.x
+    x = nlp.shooting_point(params, v, om)
+    box = nlp.box(bounds)
+    _f, g = nlp.oracle(x, params.vector())
     g = np.asarray(g).ravel()
     viol = max(
-        float(np.max(lbx - x)),
-        float(np.max(x - ubx)),
-        float(np.max(lbg - g)),
-        float(np.max(g - ubg)),
+        float(np.max(box.lbx - x)),
+        float(np.max(x - box.ubx)),
+        float(np.max(box.lbg - g)),
+        float(np.max(g - box.ubg)),
         0.0,
     )
-    peer_b = np.array(NumpyCorrectionNLP(n, params, bounds).scipy_bounds())
-    bdiff = float(np.max(np.abs(np.r_[peer_b[:, 0] - lbx[: 2 * n], peer_b[:, 1] - ubx[: 2 * n]])))
+    peer_b = np.array(NumpyCorrectionNLP(v.size, params, bounds).scipy_bounds())
+    lbx = np.concatenate([box.lbx[xs["v"]], box.lbx[xs["omega"]]])
+    ubx = np.concatenate([box.ubx[xs["v"]], box.ubx[xs["omega"]]])
+    bdiff = float(np.max(np.abs(np.r_[peer_b[:, 0] - lbx, peer_b[:, 1] - ubx])))
     return viol, bdiff
 
 
 # ------------------------------------------------------------------------------------------------
-# the benchmark
+# the benchmark, one function per section
 
 
-def _fit(values: np.ndarray, n: int, fill: float) -> np.ndarray:
-    out = np.full(n, fill)
-    k = min(n, values.size)
-    out[:k] = values[:k]
-    return out
-
-
-def arc_guess(request: object, frame: object, n: int) -> tuple[np.ndarray, np.ndarray]:
+def arc_guess(request: Any, frame: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The initial guess planning.plan() gives the first n-step solve: the arc heuristic's
     controls, truncated or padded to n (full steps, no turn), mirrored into the NLP frame."""
     from planner.planning.baselines import arc_policy, controls
+    from planner.planning.candidates import fit
 
     gv, gw = controls(request, arc_policy(request))
     sign = -1.0 if frame.mirror else 1.0
-    return _fit(gv, n, request.limits.max_step_m), _fit(sign * gw, n, 0.0)
+    return fit(gv, n, request.limits.max_step_m), fit(sign * gw, n, 0.0)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
-    ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    ap.add_argument(
-        "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
-    )
-    ap.add_argument("--infeasible", type=int, default=20, help="infeasible requests (default 20)")
-    ap.add_argument(
-        "--warm-starts", type=int, default=6, help="starts of the warm-replan section (default 6)"
-    )
-    ap.add_argument(
-        "--warm-rounds", type=int, default=3, help="rounds of the warm-replan section (default 3)"
-    )
-    ap.add_argument(
-        "--gap-starts", type=int, default=30, help="starts of the exact-area gap (default 30)"
-    )
-    ap.add_argument(
-        "--gap-only", action="store_true", help="run only section 7, the exact-area gap"
-    )
-    args = ap.parse_args()
-    load_start = os.getloadavg()
-    if args.gap_only:
-        return gap_only(args)
+def verdict(ok: bool) -> str:
+    return "PASS" if ok else "MISS"
 
-    # ---- 1. solver build, before anything else -------------------------------------------------
+
+@dataclass
+class BuildTimes:
+    """Section 1 [s]."""
+
+    import_nlp: float
+    main: float
+    elastic: float
+    import_rest: float
+
+
+def measure_build() -> BuildTimes:
+    """Section 1, measured before anything else of the planner is imported."""
     t0 = time.perf_counter()
     from planner.planning import nlp as cnlp
 
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
     cnlp.get_nlp(N_STEPS)
-    t_build_main = time.perf_counter() - t0
+    t_main = time.perf_counter() - t0
     t0 = time.perf_counter()
     cnlp.get_nlp(N_STEPS, "elastic")
-    t_build_elastic = time.perf_counter() - t0
-
+    t_elastic = time.perf_counter() - t0
     # the rest of the planner (shapely etc.) only now
     t0 = time.perf_counter()
+    import shapely  # noqa: F401
+
+    from planner.planning import assemble, search  # noqa: F401
+    from planner.planning.baselines import BASELINES  # noqa: F401
+    from tests.common import ROADWAY, request_in_road_frame  # noqa: F401
+
+    return BuildTimes(t_import, t_main, t_elastic, time.perf_counter() - t0)
+
+
+def print_header(args: argparse.Namespace, load_start: tuple[float, float, float]) -> None:
+    import casadi
     import shapely
-
-    from planner.model.errors import PlanInfeasible, SolverFailed
-    from planner.model.problem import Requirements
-    from planner.planning import assemble, planning
-    from planner.planning.baselines import BASELINES
-    from tests.common import ROADWAY, request_in_road_frame
-
-    t_import_rest = time.perf_counter() - t0
 
     print("Planner benchmark (bench/plan_bench.py)")
     print(
         f"machine: nproc={os.cpu_count()}  python {platform.python_version()}  "
-        f"casadi {cnlp.ca.__version__}  numpy {np.__version__}  shapely {shapely.__version__}  "
+        f"casadi {casadi.__version__}  numpy {np.__version__}  shapely {shapely.__version__}  "
         f"load avg at start {load_start[0]:.2f}"
     )
     print(f"code: {code_state('planner')}")
@@ -404,22 +365,49 @@ def main() -> int:
         f"--infeasible {args.infeasible}; N = {N_STEPS}"
     )
     print()
+
+
+def print_build(build: BuildTimes) -> None:
     print(
         table(
             ["what", "wall [s]"],
             [
-                ["import planner.planning.nlp (casadi)", t_import],
-                [f"get_nlp({N_STEPS}) first call (build main)", t_build_main],
-                [f'get_nlp({N_STEPS}, "elastic") first call (build elastic)', t_build_elastic],
-                ["import shapely + rest of planner", t_import_rest],
+                ["import planner.planning.nlp (casadi)", build.import_nlp],
+                [f"get_nlp({N_STEPS}) first call (build main)", build.main],
+                [f'get_nlp({N_STEPS}, "elastic") first call (build elastic)', build.elastic],
+                ["import shapely + rest of planner", build.import_rest],
             ],
             title="1. Solver build (fresh process, timed before anything else)",
         )
     )
     print()
 
-    # ---- 2. plan latency over random starts ----------------------------------------------------
-    rng = np.random.default_rng(args.seed)
+
+@dataclass
+class Latency:
+    """Section 2: the random starts, their requests and plans (None: no plan), and timings."""
+
+    starts: list[tuple[float, float, float]]
+    requests: list[Any]
+    plans: list[Any]
+    outcomes: dict[str, int]
+    total_ms: list[float] = field(default_factory=list)
+    """plan() wall time, its exact scoring included."""
+    no_scoring_ms: list[float] = field(default_factory=list)
+    """plan() minus its internal exact scoring."""
+    first_ms: list[float] = field(default_factory=list)
+    """The first candidate alone: main NLP, N steps, arc guess."""
+    score_ms: list[float] = field(default_factory=list)
+    """Standalone geometry.score on the returned plan's controls."""
+
+
+def section_latency(args: argparse.Namespace, rng: np.random.Generator) -> Latency:
+    """Section 2: plan latency over random starts, with the cached solvers."""
+    from planner.model.errors import PlanInfeasible, SolverFailed
+    from planner.planning import assemble, search
+    from planner.planning.nlp import get_nlp
+    from tests.common import ROADWAY, request_in_road_frame
+
     starts = [
         (float(rng.uniform(-5.0, 5.0)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-12, 12)))
         for _ in range(args.starts)
@@ -431,7 +419,7 @@ def main() -> int:
     score_clock = {"t": 0.0, "calls": 0}
     _score = assemble.score
 
-    def timed_score(*a: object, **k: object) -> object:
+    def timed_score(*a: Any, **k: Any) -> Any:
         t = time.perf_counter()
         try:
             return _score(*a, **k)
@@ -445,62 +433,60 @@ def main() -> int:
     # "fewer steps" solvers plan() also uses when the best plan cuts nothing (see notes)
     t0 = time.perf_counter()
     with contextlib.suppress(PlanInfeasible, SolverFailed):
-        planning.plan(request_in_road_frame(0.0, 1.2, 5.0))
+        search.plan(request_in_road_frame(0.0, 1.2, 5.0))
     t_first_plan = time.perf_counter() - t0
-    n_few = max(1, math.ceil(planning.PlannerOptions().fewer_steps_fraction * N_STEPS))
+    n_few = search.fewer_steps(N_STEPS, search.PlannerOptions())
     t0 = time.perf_counter()
-    cnlp.get_nlp(n_few)
-    cnlp.get_nlp(n_few, "elastic")
+    get_nlp(n_few)
+    get_nlp(n_few, "elastic")
     t_build_few = time.perf_counter() - t0
 
-    lat_ms: list[float] = []
-    lat_ex_ms: list[float] = []  # plan() minus its internal exact scoring
+    out = Latency(
+        starts, requests, [], {"ok": 0, "PlanInfeasible": 0, "SolverFailed": 0, "other error": 0}
+    )
     nlp_ms: list[float] = []  # sum of the NLP solves inside plan()
     inplan_score_ms: list[float] = []
-    score_ms: list[float] = []  # standalone geometry.score on the returned plan's controls
     n_cands: list[int] = []
     cpu_ms: list[float] = []  # CPU time of this process during plan() (load-insensitive)
-    first_ms: list[float] = []  # the first candidate alone: main NLP, N steps, arc guess
     few_taken = few_won = 0
-    outcomes = {"ok": 0, "PlanInfeasible": 0, "SolverFailed": 0, "other error": 0}
-    plans: list[object | None] = []
     fail_notes: list[str] = []
     for (s, d, h), req in zip(starts, requests, strict=True):
         score_clock["t"] = 0.0
         t0, c0 = time.perf_counter(), time.process_time()
+        where = f"s={s:+.2f} d={d:+.3f} h={h:+.2f}"
         try:
-            p = planning.plan(req)
+            p = search.plan(req)
         except PlanInfeasible as e:
-            outcomes["PlanInfeasible"] += 1
-            plans.append(None)
-            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: PlanInfeasible: {e.message}")
+            out.outcomes["PlanInfeasible"] += 1
+            out.plans.append(None)
+            fail_notes.append(f"{where}: PlanInfeasible: {e.message}")
             continue
         except SolverFailed as e:
-            outcomes["SolverFailed"] += 1
-            plans.append(None)
-            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: SolverFailed ({e.status})")
+            out.outcomes["SolverFailed"] += 1
+            out.plans.append(None)
+            fail_notes.append(f"{where}: SolverFailed ({e.status})")
             continue
         except Exception as e:
-            outcomes["other error"] += 1
-            plans.append(None)
-            fail_notes.append(f"s={s:+.2f} d={d:+.3f} h={h:+.2f}: {type(e).__name__}: {e}")
+            out.outcomes["other error"] += 1
+            out.plans.append(None)
+            fail_notes.append(f"{where}: {type(e).__name__}: {e}")
             continue
         dt = (time.perf_counter() - t0) * 1e3
         cpu_ms.append((time.process_time() - c0) * 1e3)
-        outcomes["ok"] += 1
-        plans.append(p)
-        lat_ms.append(dt)
+        out.outcomes["ok"] += 1
+        out.plans.append(p)
+        out.total_ms.append(dt)
         inplan_score_ms.append(score_clock["t"] * 1e3)
-        lat_ex_ms.append(dt - score_clock["t"] * 1e3)
+        out.no_scoring_ms.append(dt - score_clock["t"] * 1e3)
         nlp_ms.append(sum(c.solve_time_ms for c in p.solver.candidates))
-        first_ms.append(p.solver.candidates[0].solve_time_ms)
+        out.first_ms.append(p.solver.candidates[0].solve_time_ms)
         if any(c.steps == n_few for c in p.solver.candidates):
             few_taken += 1
         few_won += p.metrics.transition_steps < N_STEPS
         n_cands.append(len(p.solver.candidates))
         t0 = time.perf_counter()
         _score(p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway)
-        score_ms.append((time.perf_counter() - t0) * 1e3)
+        out.score_ms.append((time.perf_counter() - t0) * 1e3)
     assemble.score = _score  # type: ignore[assignment]
 
     def lat_row(name: str, xs: list[float]) -> list[object]:
@@ -510,13 +496,13 @@ def main() -> int:
         table(
             ["per request (ok plans)", "p50 [ms]", "p95 [ms]", "max [ms]"],
             [
-                lat_row("plan() total (its exact scoring included)", lat_ms),
+                lat_row("plan() total (its exact scoring included)", out.total_ms),
                 lat_row("plan() total, CPU time of this process", cpu_ms),
-                lat_row("plan() minus its internal exact scoring", lat_ex_ms),
+                lat_row("plan() minus its internal exact scoring", out.no_scoring_ms),
                 lat_row("  of which NLP solves (sum of candidates)", nlp_ms),
-                lat_row("    first candidate alone (main, N = 15)", first_ms),
+                lat_row("    first candidate alone (main, N = 15)", out.first_ms),
                 lat_row("  exact scoring inside plan() (all candidates)", inplan_score_ms),
-                lat_row("geometry.score on the returned plan's controls", score_ms),
+                lat_row("geometry.score on the returned plan's controls", out.score_ms),
             ],
             title=(
                 f"2. Plan latency, cached solvers: {args.starts} random starts, |d| <= 1 m, "
@@ -527,12 +513,12 @@ def main() -> int:
     cand_hist = {k: n_cands.count(k) for k in sorted(set(n_cands))}
     print(
         "outcomes: "
-        + ", ".join(f"{k} {v}" for k, v in outcomes.items())
+        + ", ".join(f"{k} {v}" for k, v in out.outcomes.items())
         + f"; NLP candidates per ok plan: {cand_hist}"
     )
     print(
         f"tie-breaking candidate ({n_few} steps) solved on {few_taken} of "
-        f"{outcomes['ok']} plans; a plan with fewer than {N_STEPS} steps chosen on {few_won}"
+        f"{out.outcomes['ok']} plans; a plan with fewer than {N_STEPS} steps chosen on {few_won}"
     )
     print(
         f"first plan() after the build: {t_first_plan * 1e3:.0f} ms; building the "
@@ -542,11 +528,32 @@ def main() -> int:
     for note in fail_notes:
         print("  failed start: " + note)
     print()
+    return out
 
-    # ---- 3. infeasible requests ---------------------------------------------------------------
-    # head may not cross: the head must stay on its side, so |heading towards the line| <=
-    # asin(d / a) and d can at best decay like exp(-s / a) (a = 5 m): from |d| >= 0.6 m, heading
-    # away from the line, 15 steps of <= 0.8 m cannot reach the 0.01 m tolerance.
+
+@dataclass
+class Infeasible:
+    """Section 3: latencies [ms] and outcomes of the infeasible requests, cold then warm."""
+
+    cold: list[float]
+    warm: list[float]
+    cold_kinds: dict[str, int]
+    warm_kinds: dict[str, int]
+
+
+def section_infeasible(args: argparse.Namespace, rng: np.random.Generator) -> Infeasible:
+    """Section 3: infeasible requests, cold (first time each) then warm (second time).
+
+    The head may not cross: the head must stay on its side, so |heading towards the line| <=
+    asin(d / a) and d can at best decay like exp(-s / a) (a = 5 m): from |d| >= 0.6 m, heading
+    away from the line, 15 steps of <= 0.8 m cannot reach the 0.01 m tolerance.
+    """
+    from planner.model.errors import PlanInfeasible, SolverFailed
+    from planner.model.problem import Requirements
+    from planner.planning import nlp as cnlp
+    from planner.planning import search
+    from tests.common import request_in_road_frame
+
     no_cross = Requirements(head_may_cross_centre_line=False)
     inf_starts = []
     for _ in range(args.infeasible):
@@ -564,7 +571,7 @@ def main() -> int:
     solve_log: list[tuple[int, str, str, float]] = []
     _solve = cnlp.CorrectionNLP.solve
 
-    def logged_solve(self: object, *a: object, **k: object) -> object:
+    def logged_solve(self: Any, *a: Any, **k: Any) -> Any:
         res = _solve(self, *a, **k)
         solve_log.append((self.steps, self.variant, res.status, res.solve_time_ms))
         return res
@@ -572,13 +579,13 @@ def main() -> int:
     cnlp.CorrectionNLP.solve = logged_solve  # type: ignore[method-assign]
     before = set(cnlp.cached_solvers())
 
-    def run_infeasible() -> tuple[list[float], dict[str, int], list[list[tuple]]]:
+    def run_infeasible() -> tuple[list[float], dict[str, int], list[list[tuple[Any, ...]]]]:
         times, kinds, logs = [], {"PlanInfeasible": 0, "SolverFailed": 0, "plan": 0, "other": 0}, []
         for req in inf_requests:
             solve_log.clear()
             t0 = time.perf_counter()
             try:
-                planning.plan(req)
+                search.plan(req)
                 kinds["plan"] += 1
             except PlanInfeasible:
                 kinds["PlanInfeasible"] += 1
@@ -595,13 +602,27 @@ def main() -> int:
     warm, warm_kinds, warm_logs = run_infeasible()
     cnlp.CorrectionNLP.solve = _solve  # type: ignore[method-assign]
 
-    def breakdown(logs: list[list[tuple]]) -> tuple[float, float, float, float]:
+    def breakdown(logs: list[list[tuple[Any, ...]]]) -> tuple[float, float, float, float]:
         main15 = [t for lg in logs for (n, var, _st, t) in lg if n == N_STEPS and var == "main"]
         el = [sum(t for (_n, var, _st, t) in lg if var == "elastic") for lg in logs]
         cnt = [len(lg) for lg in logs]
         return pct(main15, 50), max(main15) if main15 else math.nan, pct(el, 50), pct(cnt, 50)
 
-    cb, wb = breakdown(cold_logs), breakdown(warm_logs)
+    def row(
+        name: str, times: list[float], kinds: dict[str, int], b: tuple[float, ...]
+    ) -> list[Any]:
+        return [
+            name,
+            pct(times, 50),
+            pct(times, 95),
+            max(times),
+            f"{kinds['PlanInfeasible']}/{len(times)}",
+            _kinds(kinds),
+            f"{b[0]:.0f}/{b[1]:.0f}",
+            b[2],
+            b[3],
+        ]
+
     print(
         table(
             [
@@ -616,28 +637,8 @@ def main() -> int:
                 "NLP solves p50",
             ],
             [
-                [
-                    "cold (first time each)",
-                    pct(cold, 50),
-                    pct(cold, 95),
-                    max(cold),
-                    f"{cold_kinds['PlanInfeasible']}/{len(cold)}",
-                    _kinds(cold_kinds),
-                    f"{cb[0]:.0f}/{cb[1]:.0f}",
-                    cb[2],
-                    cb[3],
-                ],
-                [
-                    "warm (second time)",
-                    pct(warm, 50),
-                    pct(warm, 95),
-                    max(warm),
-                    f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
-                    _kinds(warm_kinds),
-                    f"{wb[0]:.0f}/{wb[1]:.0f}",
-                    wb[2],
-                    wb[3],
-                ],
+                row("cold (first time each)", cold, cold_kinds, breakdown(cold_logs)),
+                row("warm (second time)", warm, warm_kinds, breakdown(warm_logs)),
             ],
             title=(
                 f"3. Infeasible requests: {len(inf_requests)} starts, head_may_cross_centre_line"
@@ -646,7 +647,8 @@ def main() -> int:
         )
     )
     built_times = ", ".join(
-        f"{n}/{v} {cnlp.get_nlp(n, v).build_time_s * 1e3:.0f} ms" for n, v in built
+        f"{n}/{v} {cnlp.get_nlp(n, v).build_time_s * 1e3:.0f} ms"  # type: ignore[arg-type]
+        for n, v in built
     )
     print(f"solvers built during the cold pass (steps/variant build time): {built_times or 'none'}")
     statuses: dict[str, int] = {}
@@ -659,8 +661,31 @@ def main() -> int:
         seq = ", ".join(f"{var} {n} {t:.0f} ms" for n, var, _st, t in warm_logs[0])
         print(f"warm NLP solves of the first request, in order: {seq}")
     print()
+    return Infeasible(cold, warm, cold_kinds, warm_kinds)
 
-    # ---- 4. SLSQP peer --------------------------------------------------------------------------
+
+@dataclass
+class Peers:
+    """Section 4: the SLSQP peers against IPOPT."""
+
+    n: int
+    ratios: list[float]
+    """SLSQP with finite differences / CasADi wall time, per start."""
+    exact_ratios: list[float]
+    """SLSQP with CasADi's exact derivatives / CasADi wall time, per start."""
+    cpu_ratios: list[float]
+    better_or_equal: int
+    """Starts where IPOPT's objective is equal to or better than the FD peer's."""
+    converged: int
+    same_problem: bool
+    """Whether the numpy peer poses the same NLP as planner/planning/nlp.py."""
+
+
+def section_peers(args: argparse.Namespace, lat: Latency) -> Peers:
+    """Section 4: both SLSQP peers and the cached CasADi NLP on the first plannable starts."""
+    from planner.planning.candidates import nlp_frame
+    from planner.planning.nlp import get_nlp
+
     peer_rows = []
     ratios: list[float] = []
     cpu_ratios: list[float] = []
@@ -671,11 +696,11 @@ def main() -> int:
     max_viol_in_cas = 0.0
     exact_ratios: list[float] = []
     exact_ok = exact_equal = 0
-    nlp15 = cnlp.get_nlp(N_STEPS)
-    peer_idx = [i for i, p in enumerate(plans) if p is not None][: args.peer_starts]
+    nlp15 = get_nlp(N_STEPS)
+    peer_idx = [i for i, p in enumerate(lat.plans) if p is not None][: args.peer_starts]
     for i in peer_idx:
-        req = requests[i]
-        frame = planning.nlp_frame(req)
+        req = lat.requests[i]
+        frame = nlp_frame(req)
         gv, gw = arc_guess(req, frame, N_STEPS)
         peer = NumpyCorrectionNLP(N_STEPS, frame.params, frame.bounds)
         exact_peer = ExactSLSQPPeer(nlp15, frame.params, frame.bounds)
@@ -690,13 +715,13 @@ def main() -> int:
             exact_runs.append(exact_peer.solve(gv, gw))
         t_cas = min(cas_times)
         exact = exact_runs[0]
-        t_exact = min(float(r["time_s"]) for r in exact_runs)
+        t_exact = min(float(r["time_s"]) for r in exact_runs)  # type: ignore[arg-type]
         exact_ratios.append(t_exact / t_cas)
         exact_ok += bool(exact["success"])
-        f_exact = float(exact["objective"])
-        out = runs[0]
-        out["time_s"] = min(float(r["time_s"]) for r in runs)
-        out["cpu_s"] = min(float(r["cpu_s"]) for r in runs)
+        f_exact = float(exact["objective"])  # type: ignore[arg-type]
+        out: dict[str, Any] = runs[0]
+        out["time_s"] = min(float(r["time_s"]) for r in runs)  # type: ignore[arg-type]
+        out["cpu_s"] = min(float(r["cpu_s"]) for r in runs)  # type: ignore[arg-type]
         x_cas = np.concatenate([res.v, res.omega])
         f_cas = peer.objective(x_cas)  # CasADi's controls, scored by the numpy objective
         check_err = max(check_err, abs(f_cas - res.objective))
@@ -720,7 +745,7 @@ def main() -> int:
         cpu_ratio = out["cpu_s"] / max(min(cas_cpu), 1e-6)
         cpu_ratios.append(cpu_ratio)
         exact_equal += bool(res.success and f_cas <= f_exact + tol)
-        s, d, h = starts[i]
+        _s, d, h = lat.starts[i]
         peer_rows.append(
             [
                 f"{d:+.2f} m {h:+.1f} deg",
@@ -781,24 +806,33 @@ def main() -> int:
         f"{max_viol_in_cas:.1e}; v/omega bounds differ by at most {max_bdiff:.1e}"
     )
     print(
-        "f = surrogate area + smoothness (+ step-length reward if nlp.py has one; lower is "
-        "better); 'viol' = largest bound/constraint violation of the returned point; wall "
-        "time: best of "
-        f"{PEER_ROUNDS} interleaved rounds each; "
-        "CPU ratio: the same with process CPU time"
+        "f = surrogate area + smoothness - progress reward (lower is better); 'viol' = largest "
+        f"bound/constraint violation of the returned point; wall time: best of {PEER_ROUNDS} "
+        "interleaved rounds each; CPU ratio: the same with process CPU time"
     )
+    same = check_err <= 1e-6 and max_bdiff <= 1e-12 and max_viol_in_cas <= 1e-6
+    if not same:
+        print(
+            "WARNING: the numpy peer no longer poses the same NLP as planner/planning/nlp.py "
+            "(objective, bounds or constraints differ): update NumpyCorrectionNLP"
+        )
     print()
+    return Peers(len(peer_idx), ratios, exact_ratios, cpu_ratios, better_or_equal, peer_ok, same)
 
-    # ---- 5. derived area vs baselines --------------------------------------------------------
+
+def section_baselines(lat: Latency) -> dict[str, tuple[float, float]]:
+    """Section 5: derived area of the optimised plans against the baselines'; per baseline
+    (median ratio, sum ratio) of baseline to optimal derived area."""
+    from planner.planning.baselines import BASELINES
+
     base_rows = []
-    base_ratio: dict[str, float] = {}
-    base_sum_ratio: dict[str, float] = {}
+    ratios: dict[str, tuple[float, float]] = {}
     for name, fn in BASELINES.items():
         rs: list[float] = []
         n_considered = n_opt_better = n_opt_worse = n_zero_opt = 0
         steps_over = 0
         areas_b, areas_o = [], []
-        for req, p in zip(requests, plans, strict=True):
+        for req, p in zip(lat.requests, lat.plans, strict=True):
             if p is None:
                 continue
             bp = fn(req)
@@ -817,9 +851,8 @@ def main() -> int:
                 rs.append(a_b / a_o)
             n_opt_better += a_o < a_b - 1e-9
             n_opt_worse += a_o > a_b + 1e-9
-        base_ratio[name] = median(rs)
         sum_ratio = sum(areas_b) / sum(areas_o) if sum(areas_o) > 0 else math.inf
-        base_sum_ratio[name] = sum_ratio
+        ratios[name] = (median(rs), sum_ratio)
         base_rows.append(
             [
                 name,
@@ -834,13 +867,7 @@ def main() -> int:
                 steps_over,
             ]
         )
-    peer_same = check_err <= 1e-6 and max_bdiff <= 1e-12 and max_viol_in_cas <= 1e-6
-    if not peer_same:
-        print(
-            "WARNING: the numpy peer no longer poses the same NLP as planner/planning/nlp.py "
-            "(objective, bounds or constraints differ): update NumpyCorrectionNLP"
-        )
-    n_plans = sum(p is not None for p in plans)
+    n_plans = sum(p is not None for p in lat.plans)
     print(
         table(
             [
@@ -867,12 +894,15 @@ def main() -> int:
         "baselines ignore the step limit (up to 4 N steps)"
     )
     print()
+    return ratios
 
-    # ---- 6. warm replans -------------------------------------------------------------------
+
+def section_warm_replans(args: argparse.Namespace, lat: Latency) -> warm_replans.WarmReplanResult:
+    """Section 6: warm replans along the plans of the first starts (bench/warm_replans.py)."""
     warm_starts = [
-        starts[i]
-        for i, p in enumerate(plans)
-        if p is not None and p.metrics.transition_steps > 1  # type: ignore[attr-defined]
+        lat.starts[i]
+        for i, p in enumerate(lat.plans)
+        if p is not None and p.metrics.transition_steps > 1
     ][: args.warm_starts]
     replans = warm_replans.run(warm_starts, args.warm_rounds)
     print(
@@ -887,64 +917,77 @@ def main() -> int:
     )
     print(warm_replans.areas_note(replans))
     print()
+    return replans
 
-    # ---- summary -----------------------------------------------------------------------------
-    def verdict(ok: bool) -> str:
-        return "PASS" if ok else "MISS"
 
-    ratio_med = median(ratios)
-    n_peer = len(peer_idx)
+def summary_rows(
+    args: argparse.Namespace,
+    build: BuildTimes,
+    lat: Latency,
+    inf: Infeasible,
+    peers: Peers,
+    base: dict[str, tuple[float, float]],
+    replans: warm_replans.WarmReplanResult,
+) -> list[list[object]]:
+    """The summary of sections 1-6: each measured number next to its target."""
+    nan2 = (math.nan, math.nan)
+    ex, tot, first, score = lat.no_scoring_ms, lat.total_ms, lat.first_ms, lat.score_ms
+    cold, warm = inf.cold, inf.warm
+    n_peer, ratio_med = peers.n, median(peers.ratios)
     inf_max = max(warm) if warm else math.nan
-    rows = [
-        ["build main get_nlp(15) [s]", f"{t_build_main:.2f}", "<= 1", verdict(t_build_main <= 1)],
+    all_infeasible = inf.cold_kinds["PlanInfeasible"] == len(cold) and inf.warm_kinds[
+        "PlanInfeasible"
+    ] == len(warm)
+    return [
+        ["build main get_nlp(15) [s]", f"{build.main:.2f}", "<= 1", verdict(build.main <= 1)],
         [
             "build elastic get_nlp(15) [s]",
-            f"{t_build_elastic:.2f}",
+            f"{build.elastic:.2f}",
             "<= 1",
-            verdict(t_build_elastic <= 1),
+            verdict(build.elastic <= 1),
         ],
         [
             "plan p50, excl. exact scoring [ms]",
-            f"{pct(lat_ex_ms, 50):.1f}",
+            f"{pct(ex, 50):.1f}",
             "<= 15",
-            verdict(pct(lat_ex_ms, 50) <= 15),
+            verdict(pct(ex, 50) <= 15),
         ],
         [
             "plan p95, excl. exact scoring [ms]",
-            f"{pct(lat_ex_ms, 95):.1f}",
+            f"{pct(ex, 95):.1f}",
             "<= 40",
-            verdict(pct(lat_ex_ms, 95) <= 40),
+            verdict(pct(ex, 95) <= 40),
         ],
         [
             "plan p95, exact scoring incl. (plan() total) [ms]",
-            f"{pct(lat_ms, 95):.1f}",
+            f"{pct(tot, 95):.1f}",
             "<= 70",
-            verdict(pct(lat_ms, 95) <= 70),
+            verdict(pct(tot, 95) <= 70),
         ],
-        ["plan p50, plan() total [ms] (info)", f"{pct(lat_ms, 50):.1f}", "-", "-"],
+        ["plan p50, plan() total [ms] (info)", f"{pct(tot, 50):.1f}", "-", "-"],
         [
             "one N = 15 NLP solve p50 / p95 [ms] (info)",
-            f"{pct(first_ms, 50):.1f} / {pct(first_ms, 95):.1f}",
+            f"{pct(first, 50):.1f} / {pct(first, 95):.1f}",
             "-",
             "-",
         ],
         [
             "exact scoring alone p50 / p95 [ms] (info)",
-            f"{pct(score_ms, 50):.1f} / {pct(score_ms, 95):.1f}",
+            f"{pct(score, 50):.1f} / {pct(score, 95):.1f}",
             "-",
             "-",
         ],
         [
             "random starts without a plan",
-            f"{args.starts - outcomes['ok']}/{args.starts}",
+            f"{args.starts - lat.outcomes['ok']}/{args.starts}",
             "reported",
-            f"{outcomes['PlanInfeasible']} infeasible, {outcomes['SolverFailed']} failed",
+            f"{lat.outcomes['PlanInfeasible']} infeasible, {lat.outcomes['SolverFailed']} failed",
         ],
         [
             "infeasible answered, warm max [ms]",
             f"{inf_max:.0f}",
             "<= 150",
-            verdict(inf_max <= 150 and warm_kinds["PlanInfeasible"] == len(warm)),
+            verdict(inf_max <= 150 and inf.warm_kinds["PlanInfeasible"] == len(warm)),
         ],
         [
             "infeasible answered, warm p50 / p95 [ms]",
@@ -960,59 +1003,52 @@ def main() -> int:
         ],
         [
             "PlanInfeasible raised (cold, warm)",
-            f"{cold_kinds['PlanInfeasible']}/{len(cold)}, "
-            f"{warm_kinds['PlanInfeasible']}/{len(warm)}",
+            f"{inf.cold_kinds['PlanInfeasible']}/{len(cold)}, "
+            f"{inf.warm_kinds['PlanInfeasible']}/{len(warm)}",
             "all",
-            verdict(
-                cold_kinds["PlanInfeasible"] == len(cold)
-                and warm_kinds["PlanInfeasible"] == len(warm)
-            ),
+            verdict(all_infeasible),
         ],
         [
             "SLSQP FD / CasADi wall time, median (min) [x]",
-            f"{ratio_med:.1f} ({min(ratios) if ratios else math.nan:.1f})",
+            f"{ratio_med:.1f} ({min(peers.ratios) if peers.ratios else math.nan:.1f})",
             ">= 30",
             verdict(ratio_med >= 30),
         ],
         [
             "SLSQP exact-derivative / CasADi wall time, median (min) [x] (info: the solver)",
-            f"{median(exact_ratios):.1f} ({min(exact_ratios) if exact_ratios else math.nan:.1f})",
+            f"{median(peers.exact_ratios):.1f} "
+            f"({min(peers.exact_ratios) if peers.exact_ratios else math.nan:.1f})",
             "-",
             "-",
         ],
         [
             "CasADi objective equal or better",
-            f"{better_or_equal}/{n_peer}",
+            f"{peers.better_or_equal}/{n_peer}",
             f"{n_peer}/{n_peer}",
-            verdict(better_or_equal == n_peer) if peer_same else "INVALID: peer != NLP",
+            verdict(peers.better_or_equal == n_peer)
+            if peers.same_problem
+            else "INVALID: peer != NLP",
         ],
-        [
-            "SLSQP / CasADi CPU time, median (info)",
-            f"{median(cpu_ratios):.1f}",
-            "-",
-            "-",
-        ],
-        ["SLSQP converged", f"{peer_ok}/{n_peer}", "(info)", "-"],
+        ["SLSQP / CasADi CPU time, median (info)", f"{median(peers.cpu_ratios):.1f}", "-", "-"],
+        ["SLSQP converged", f"{peers.converged}/{n_peer}", "(info)", "-"],
         [
             "arc / optimal derived area, median",
-            f"{base_ratio.get('arc', math.nan):.2f}",
+            f"{base.get('arc', nan2)[0]:.2f}",
             ">= 2",
-            verdict(base_ratio.get("arc", 0.0) >= 2),
+            verdict(base.get("arc", nan2)[0] >= 2),
         ],
         [
             "arc / optimal derived area, sum over those starts (info)",
-            f"{base_sum_ratio.get('arc', math.nan):.2f}",
+            f"{base.get('arc', nan2)[1]:.2f}",
             "-",
             "-",
         ],
         [
             "pure_pursuit / optimal derived area, median",
-            f"{base_ratio.get('pure_pursuit', math.nan):.2f}",
+            f"{base.get('pure_pursuit', nan2)[0]:.2f}",
             "(info)",
             "-",
         ],
-    ]
-    rows += [
         [
             "warm replan p50 / p95 [ms]",
             f"{pct(replans.warm_ms, 50):.1f} / {pct(replans.warm_ms, 95):.1f}",
@@ -1032,17 +1068,61 @@ def main() -> int:
             verdict(replans.worse == 0),
         ],
     ]
-    print()
-    from bench.exact_gap import gap_section
 
-    rows += gap_section(args.gap_starts, args.seed, table)
+
+def print_summary(rows: list[list[object]], title: str, load_start: tuple[float, ...]) -> None:
     print()
-    print(table(["metric", "measured", "target", "verdict"], rows, title="Summary (N = 15)"))
+    print(table(["metric", "measured", "target", "verdict"], rows, title=title))
     load_end = os.getloadavg()
     print(
         f"total bench wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
         f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
     )
+
+
+def parse_args() -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--starts", type=int, default=100, help="random start poses (default 100)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ap.add_argument(
+        "--peer-starts", type=int, default=10, help="starts solved by the SLSQP peer (default 10)"
+    )
+    ap.add_argument("--infeasible", type=int, default=20, help="infeasible requests (default 20)")
+    ap.add_argument(
+        "--warm-starts", type=int, default=6, help="starts of the warm-replan section (default 6)"
+    )
+    ap.add_argument(
+        "--warm-rounds", type=int, default=3, help="rounds of the warm-replan section (default 3)"
+    )
+    ap.add_argument(
+        "--gap-starts", type=int, default=30, help="starts of the exact-area gap (default 30)"
+    )
+    ap.add_argument(
+        "--gap-only", action="store_true", help="run only section 7, the exact-area gap"
+    )
+    return ap.parse_args()
+
+
+def main() -> int:
+    args = parse_args()
+    load_start = os.getloadavg()
+    if args.gap_only:
+        return gap_only(args)
+    build = measure_build()  # 1, before anything else
+    print_header(args, load_start)
+    print_build(build)
+    rng = np.random.default_rng(args.seed)
+    lat = section_latency(args, rng)  # 2
+    inf = section_infeasible(args, rng)  # 3
+    peers = section_peers(args, lat)  # 4
+    base = section_baselines(lat)  # 5
+    replans = section_warm_replans(args, lat)  # 6
+    rows = summary_rows(args, build, lat, inf, peers, base, replans)
+    print()
+    from bench.exact_gap import gap_section
+
+    rows += gap_section(args.gap_starts, args.seed, table)  # 7
+    print_summary(rows, f"Summary (N = {N_STEPS})", load_start)
     return 0
 
 
@@ -1055,13 +1135,7 @@ def gap_only(args: argparse.Namespace) -> int:
     print(f"args: --gap-starts {args.gap_starts} --seed {args.seed}; load avg {load_start[0]:.2f}")
     print()
     rows = gap_section(args.gap_starts, args.seed, table)
-    print()
-    print(table(["metric", "measured", "target", "verdict"], rows, title="Summary, section 7"))
-    load_end = os.getloadavg()
-    print(
-        f"total wall time {time.perf_counter() - _T_PROCESS:.0f} s; load avg at start "
-        f"{load_start[0]:.2f}, at end {load_end[0]:.2f} (other processes may share the 2 cores)"
-    )
+    print_summary(rows, "Summary, section 7", load_start)
     return 0
 
 

@@ -2,57 +2,67 @@
 
 ``bench/plan_bench.py``'s numpy peer hands SLSQP finite differences while IPOPT gets CasADi's
 exact derivatives, so its time ratio measures automatic differentiation as much as the solver.
-Here the compiled NLP's own oracle (``CorrectionNLP._solver.oracle()``: objective and
-constraints of the multiple-shooting NLP) is called with the poses rolled out from the controls
-by the NLP's arc step (``nlp.ca_arc``), which makes it the same single-shooting problem as the
-numpy peer, and CasADi differentiates it: one compiled Function gives the objective, its
-gradient, the constraints and their Jacobian. The dynamics rows vanish identically and are
-dropped; the terminal tolerances, bounds on the last pose in the multiple-shooting NLP, become
-two constraint rows.
+Here the compiled NLP's own oracle (``CorrectionNLP.oracle``: objective and constraints of the
+multiple-shooting NLP) is called with the poses rolled out from the controls by the NLP's arc
+step (``nlp.ca_arc``), which makes it the same single-shooting problem as the numpy peer, and
+CasADi differentiates it: one compiled Function gives the objective, its gradient, the
+constraints and their Jacobian. The dynamics rows vanish identically and are dropped; the
+terminal tolerances, bounds on the last pose in the multiple-shooting NLP (``NLPLayout`` blocks
+``d`` and ``th``), become two constraint rows.
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from bench._common import slsqp
+
 
 class ExactSLSQPPeer:
     """SLSQP with CasADi's exact gradient and Jacobian on the ``main`` NLP of ``nlp``."""
 
-    def __init__(self, nlp: Any, params: np.ndarray, bounds: Any) -> None:
-        from planner.planning.nlp import PARAM_NAMES, ca_arc
+    def __init__(self, nlp: Any, params: Any, bounds: Any) -> None:
+        from planner.planning.nlp import ca_arc
+        from planner.planning.nlp_layout import PARAM_NAMES
 
         n = self.n = nlp.steps
+        xs, gs = nlp.layout.x, nlp.layout.g
         v, om = ca.SX.sym("v", n), ca.SX.sym("om", n)
         p = ca.SX.sym("p", len(PARAM_NAMES))
-        s, d, th = ca.SX(0.0), p[0], p[1]
+        par = dict(zip(PARAM_NAMES, ca.vertsplit(p), strict=True))
+        s, d, th = ca.SX(0.0), par["d0"], par["th0"]
         S, D, T = [], [], []
         for k in range(n):  # the NLP's own arc step: the poses as functions of the controls
             s, d, th = ca_arc(s, d, th, v[k], om[k])
             S.append(s)
             D.append(d)
             T.append(th)
-        x = ca.vertcat(v, om, *S, *D, *T)
-        f, g = nlp._solver.oracle()(x, p)
-        _, dyn_end = nlp._rows["dynamics"]
-        lbx, ubx, lbg, ubg = nlp._bounds(bounds)
-        rows = ca.vertcat(g[dyn_end:], D[-1], T[-1])
-        lo = np.concatenate([lbg[dyn_end:], [lbx[4 * n - 1], lbx[5 * n - 1]]])
-        hi = np.concatenate([ubg[dyn_end:], [ubx[4 * n - 1], ubx[5 * n - 1]]])
+        x = ca.SX.zeros(xs.size)
+        x[xs["v"]], x[xs["omega"]] = v, om
+        x[xs["s"]], x[xs["d"]], x[xs["th"]] = ca.vertcat(*S), ca.vertcat(*D), ca.vertcat(*T)
+        f, g = nlp.oracle(x, p)
+        dyn = gs["dynamics"]
+        kept = [i for i in range(gs.size) if not dyn.start <= i < dyn.stop]
+        box = nlp.box(bounds)
+        last_d, last_th = xs["d"].stop - 1, xs["th"].stop - 1
+        rows = ca.vertcat(g[kept], D[-1], T[-1])
+        lo = np.concatenate([box.lbg[kept], [box.lbx[last_d], box.lbx[last_th]]])
+        hi = np.concatenate([box.ubg[kept], [box.ubx[last_d], box.ubx[last_th]]])
         w = ca.vertcat(v, om)
         self._fun = ca.Function(
             "shooting", [w, p], [f, ca.gradient(f, w), rows, ca.jacobian(rows, w)]
         )
-        self.params = params
+        self.params = params.vector()
         self.eq_rows = np.flatnonzero(lo == hi)
         self.lo_rows = np.flatnonzero(np.isfinite(lo) & (lo != hi))
         self.hi_rows = np.flatnonzero(np.isfinite(hi) & (lo != hi))
         self.lo, self.hi = lo, hi
-        self.bounds = list(zip(lbx[: 2 * n], ubx[: 2 * n], strict=True))
+        lo_x = np.concatenate([box.lbx[xs["v"]], box.lbx[xs["omega"]]])
+        hi_x = np.concatenate([box.ubx[xs["v"]], box.ubx[xs["omega"]]])
+        self.bounds = list(zip(lo_x, hi_x, strict=True))
         self._x: bytes | None = None
         self._out: tuple[np.ndarray, ...] = ()
         self.n_evals = 0
@@ -71,9 +81,19 @@ class ExactSLSQPPeer:
     def gradient(self, x: np.ndarray) -> np.ndarray:
         return self._eval(x)[1].ravel()
 
-    def solve(self, guess_v: np.ndarray, guess_omega: np.ndarray) -> dict[str, object]:
-        from scipy.optimize import minimize
+    def violation(self, x: np.ndarray) -> float:
+        """Largest violation of the constraints and the bounds on (v, omega) at ``x``."""
+        lo_x = np.array([b[0] for b in self.bounds])
+        hi_x = np.array([b[1] for b in self.bounds])
+        g = self._eval(x)[2].ravel()
+        return max(
+            float(np.max(np.maximum(self.lo - g, 0.0), initial=0.0)),
+            float(np.max(np.maximum(g - self.hi, 0.0), initial=0.0)),
+            float(np.max(np.maximum(lo_x - x, 0.0))),
+            float(np.max(np.maximum(x - hi_x, 0.0))),
+        )
 
+    def solve(self, guess_v: np.ndarray, guess_omega: np.ndarray) -> dict[str, object]:
         lo_x = np.array([b[0] for b in self.bounds])
         hi_x = np.array([b[1] for b in self.bounds])
         x0 = np.clip(np.concatenate([guess_v, guess_omega]), lo_x, hi_x)
@@ -98,32 +118,6 @@ class ExactSLSQPPeer:
             )
         self.n_evals = 0
         self._x = None
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = minimize(
-            self.objective,
-            x0,
-            jac=self.gradient,
-            method="SLSQP",
-            bounds=self.bounds,
-            constraints=cons,
-            options={"maxiter": 300, "ftol": 1e-8},
-        )
-        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
-        g = self._eval(res.x)[2].ravel()
-        viol = max(
-            float(np.max(np.maximum(lo - g, 0.0), initial=0.0)),
-            float(np.max(np.maximum(g - hi, 0.0), initial=0.0)),
-            float(np.max(np.maximum(lo_x - res.x, 0.0))),
-            float(np.max(np.maximum(res.x - hi_x, 0.0))),
-        )
-        return {
-            "x": res.x,
-            "success": bool(res.success),
-            "message": str(res.message),
-            "nit": int(res.nit),
-            "time_s": elapsed,
-            "cpu_s": cpu,
-            "objective": self.objective(res.x),
-            "violation": viol,
-            "evals": self.n_evals,
-        }
+        out = slsqp(self.objective, x0, self.bounds, cons, self.violation, jac=self.gradient)
+        out["evals"] = self.n_evals
+        return out
