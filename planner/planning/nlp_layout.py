@@ -11,7 +11,7 @@ expressions), and ``Interval`` writes bounds by block, ``lo <= x[name] <= hi``, 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 from types import MappingProxyType
 
 import casadi as ca
@@ -41,7 +41,7 @@ class NLPParams:
 
     def vector(self) -> FloatArray:
         """The parameter vector p, shape (len(PARAM_NAMES),)."""
-        return np.array(astuple(self), dtype=float)
+        return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
 
 
 PARAM_NAMES = tuple(f.name for f in fields(NLPParams))
@@ -137,7 +137,9 @@ class Interval:
     def __setitem__(
         self, key: str | tuple[str, int], bounds: tuple[float | FloatArray, float | FloatArray]
     ) -> None:
-        name, index = key if isinstance(key, tuple) else (key, None)
-        rows = self.blocks[name]
-        where: slice | int = rows if index is None else range(rows.start, rows.stop)[index]
+        if isinstance(key, str):
+            where: slice | int = self.blocks[key]
+        else:  # one element of a block, counted from its end when negative
+            rows, index = self.blocks[key[0]], key[1]
+            where = (rows.start if index >= 0 else rows.stop) + index
         self.lo[where], self.hi[where] = bounds
