@@ -48,9 +48,7 @@ NLP_SUBSTEPS = 3
 SOFTPLUS_SHARPNESS = 20.0  # [1/m] softplus(beta*x)/beta ~ max(x, 0) with 5 cm rounding
 START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicator
 SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-change penalty
-PROGRESS_WEIGHT = (
-    0.05  # [m^2] reward of the mean step (per STEP_SCALE_M): long steps when area ties
-)
+PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step / STEP_SCALE_M: long steps on area ties
 TURN_SCALE_RAD = math.radians(3.0)  # [rad/step] turn-change normaliser (the default turn limit)
 STEP_SCALE_M = 0.8  # [m/step] step normaliser of smoothness and progress (the default max step)
 ELASTIC_SURROGATE_WEIGHT = 1e-4  # [1/m^2] the main objective's share of the elastic one
