@@ -382,24 +382,9 @@ def update(
 ) -> UKFState:
     """Condition the prior on the measurement ``z``: ``condition(prior, innovation(prior, ...))``.
 
-    Parameters
-    ----------
-    state : UKFState
-        Prior, as returned by ``predict``; an indefinite covariance is repaired first.
-    z : array, shape (m,)
-        Measurement.
-    hx : callable ``hx(states)``
-        Measurement model, vectorised: shape (..., n) to (..., m).
-    R : array, shape (m, m)
-        Measurement noise covariance.
-    params : UKFParams
-    floor : array, shape (n,), optional
-        Per-state repair floor (``repair_floor`` of the step's Q); ``eig_floor`` if not given.
-
-    Returns
-    -------
-    UKFState
-        Posterior; angle states of the mean wrapped to (-pi, pi].
+    The parameters are those of ``innovation`` (an indefinite prior covariance is repaired
+    first) and ``floor`` that of ``condition`` (``eig_floor`` if not given). Returns the
+    posterior ``UKFState``, angle states of the mean wrapped to (-pi, pi].
     """
     state = repaired(state, params, floor)
     return condition(state, innovation(state, z, hx, R, params), params, floor)
