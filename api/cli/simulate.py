@@ -27,14 +27,13 @@ from api.cli.common import (
 from api.deadline import Deadline
 from api.sim_wire import simulation_json
 from planner.sim import tuning
+from planner.sim.scenarios import SCENARIOS, scenario
 from planner.sim.simulation import (
     RUN_METRICS,
-    SCENARIOS,
     SimulationConfig,
     SimulationResult,
     Summary,
     run_seeds,
-    scenario,
     summarise,
 )
 from planner.sim.tuning import Trial

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 from planner.model._checks import in_range
 from planner.model.errors import InvalidParameter
 from planner.model.units import FloatArray, wrap_angle
-from planner.model.vehicle import Slip, Vehicle, inverse_kinematics
+from planner.model.vehicle import Slip, Vehicle, inverse_kinematics, within_wheel_limit
 
 
 @dataclass(frozen=True)
@@ -105,17 +105,22 @@ class Command:
     """True when a limit cut the command of the control law."""
 
 
-def pose_error(pose: ArrayLike, reference: ArrayLike) -> FloatArray:
-    """Reference pose seen from the vehicle: ``(xe [m], ye [m], te [rad])``.
+def pose_in_frame(pose: ArrayLike, frame: ArrayLike) -> FloatArray:
+    """``pose`` seen from ``frame``, both (x [m], y [m], theta [rad]): ``(along [m], lateral
+    [m], heading [rad])`` in ``frame``'s body axes, lateral > 0 to its left.
 
-    >>> pose_error([0.0, 0.0, 0.0], [1.0, 2.0, 0.5]).tolist()
+    The control law's error is the reference seen from the vehicle,
+    ``(xe, ye, te) = pose_in_frame(reference, pose)``; the tracker's error is the estimate seen
+    from the reference, ``pose_in_frame(estimate, reference)`` (along > 0: ahead of schedule).
+
+    >>> pose_in_frame([1.0, 2.0, 0.5], [0.0, 0.0, 0.0]).tolist()
     [1.0, 2.0, 0.5]
     """
     p = np.asarray(pose, dtype=float)
-    r = np.asarray(reference, dtype=float)
-    dx, dy = r[0] - p[0], r[1] - p[1]
-    c, s = math.cos(p[2]), math.sin(p[2])
-    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(r[2] - p[2]))])
+    f = np.asarray(frame, dtype=float)
+    dx, dy = p[0] - f[0], p[1] - f[1]
+    c, s = math.cos(f[2]), math.sin(f[2])
+    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(p[2] - f[2]))])
 
 
 def sliding_mode(
@@ -126,7 +131,8 @@ def sliding_mode(
     Parameters
     ----------
     error : array, shape (3,)
-        ``(xe [m], ye [m], te [rad])`` from :func:`pose_error`.
+        ``(xe [m], ye [m], te [rad])``: the reference seen from the vehicle,
+        ``pose_in_frame(reference, pose)``.
     v_r, omega_r : float
         The reference's step [m/step] and turn [rad/step].
     vr_dot : float
@@ -192,10 +198,7 @@ def clamp(v: float, omega: float, limits: CommandLimits, vehicle: Vehicle, slip:
     wl, wr = (float(w) for w in inverse_kinematics(v_c, w_c, vehicle, slip))
     # At |omega| = 2v/B the inner wheel is 0 up to one rounding of 2v - omega B
     wl, wr = max(wl, 0.0), max(wr, 0.0)
-    peak = max(wl, wr)
-    if peak > limits.max_wheel_rad_per_step:
-        scale = limits.max_wheel_rad_per_step / peak
-        v_c, w_c, wl, wr = v_c * scale, w_c * scale, wl * scale, wr * scale
+    v_c, w_c, wl, wr = within_wheel_limit(v_c, w_c, wl, wr, limits.max_wheel_rad_per_step)
     saturated = not (
         math.isclose(v_c, v, abs_tol=1e-12) and math.isclose(w_c, omega, abs_tol=1e-12)
     )
@@ -214,5 +217,5 @@ def track(
     slip: Slip,
 ) -> Command:
     """The command for one step from the (estimated) pose and the step's reference."""
-    v, omega = sliding_mode(pose_error(pose, reference), v_r, omega_r, vr_dot, gains)
+    v, omega = sliding_mode(pose_in_frame(reference, pose), v_r, omega_r, vr_dot, gains)
     return clamp(v, omega, limits, vehicle, slip)

@@ -20,14 +20,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
 
-from planner.control.tracking import follow_on_steps_for
+from planner.control.replanning import follow_on_steps_for
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest
 from planner.planning.search import plan_with
 from planner.sim.plant import NoiseModel
+from planner.sim.scenarios import PAPER_FILTER
 from planner.sim.simulation import (
     NOISY_BAND,
-    PAPER_FILTER,
     SimulationConfig,
     SimulationResult,
     run_seeds,
