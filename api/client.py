@@ -8,22 +8,21 @@
 
 Requests are pydantic models of ``api.schemas`` or plain dicts (sent as they are, so a test can
 send what a model would refuse); answers are the response models. A problem answer raises
-``ProblemError`` with the problem's fields. ``transport`` (e.g. ``httpx.ASGITransport`` for the
+``ProblemError`` with the problem's fields. The operations themselves (method, path, body, the
+answer's model) are ``api.client_ops``'. ``transport`` (e.g. ``httpx.ASGITransport`` for the
 async client) or a ready ``client`` (e.g. Starlette's ``TestClient``) replace the network.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
-from dataclasses import dataclass
 from datetime import datetime
 from types import TracebackType
 from typing import Any
 
 import httpx
-from pydantic import BaseModel
 
+from api.client_ops import Op, Ops
 from api.schemas import (
     CompareOut,
     CompareRequestModel,
@@ -96,29 +95,7 @@ def _retry_after(value: str | None) -> float | None:
         return None
 
 
-@dataclass(frozen=True)
-class _Op:
-    """One call of the contract: what to send and what to expect back."""
-
-    method: str
-    path: str
-    model: type[BaseModel]
-    body: Any = None
-    params: dict[str, str] | None = None
-    ok_statuses: tuple[int, ...] = (200,)
-
-
-def _json(body: BaseModel | Mapping[str, Any]) -> Any:
-    if isinstance(body, BaseModel):
-        return json.loads(body.model_dump_json())
-    return body
-
-
-def _pose(pose: PoseModel | Mapping[str, float]) -> Any:
-    return _json(pose)
-
-
-def _parse(op: _Op, response: httpx.Response) -> Any:
+def _parse(op: Op, response: httpx.Response) -> Any:
     if response.status_code in op.ok_statuses:
         return op.model.model_validate_json(response.content)
     problem = None
@@ -128,70 +105,6 @@ def _parse(op: _Op, response: httpx.Response) -> Any:
         except ValueError:
             problem = None
     raise ProblemError(response.status_code, problem, response.text, response.headers)
-
-
-class _Ops:
-    """The contract's operations (shared by the sync and async clients)."""
-
-    @staticmethod
-    def plan(request: PlanRequestModel | Mapping[str, Any], planner: str) -> _Op:
-        params = None if planner == "optimal" else {"planner": planner}
-        return _Op("POST", "/v1/plans", PlanOut, _json(request), params)
-
-    @staticmethod
-    def compare(body: CompareRequestModel | Mapping[str, Any]) -> _Op:
-        return _Op("POST", "/v1/plans/compare", CompareOut, _json(body))
-
-    @staticmethod
-    def create_session(body: SessionCreateModel | Mapping[str, Any]) -> _Op:
-        return _Op("POST", "/v1/sessions", SessionCreatedOut, _json(body), ok_statuses=(201,))
-
-    @staticmethod
-    def get_session(session_id: str) -> _Op:
-        return _Op("GET", f"/v1/sessions/{session_id}", SessionOut)
-
-    @staticmethod
-    def cancel_session(session_id: str) -> _Op:
-        return _Op("DELETE", f"/v1/sessions/{session_id}", SessionOut)
-
-    @staticmethod
-    def send_measurement(
-        session_id: str,
-        sequence: int | MeasurementModel | Mapping[str, Any],
-        pose: PoseModel | Mapping[str, float] | None,
-        measured_at: datetime | None,
-    ) -> _Op:
-        if isinstance(sequence, int):
-            body: Any = {"sequence": sequence, "pose": None if pose is None else _pose(pose)}
-            if measured_at is not None:
-                body["measured_at"] = measured_at.isoformat()
-        else:
-            body = _json(sequence)
-        return _Op("POST", f"/v1/sessions/{session_id}/measurements", MeasurementOut, body)
-
-    @staticmethod
-    def relocalise(
-        session_id: str,
-        sequence: int | RelocaliseModel | Mapping[str, Any],
-        pose: PoseModel | Mapping[str, float] | None,
-    ) -> _Op:
-        if isinstance(sequence, int):
-            body: Any = {"sequence": sequence, "pose": None if pose is None else _pose(pose)}
-        else:
-            body = _json(sequence)
-        return _Op("POST", f"/v1/sessions/{session_id}/relocalise", MeasurementOut, body)
-
-    @staticmethod
-    def simulate(body: SimulationRequestModel | Mapping[str, Any]) -> _Op:
-        return _Op("POST", "/v1/simulations", SimulationOut, _json(body))
-
-    @staticmethod
-    def livez() -> _Op:
-        return _Op("GET", "/livez", LivezOut)
-
-    @staticmethod
-    def readyz() -> _Op:
-        return _Op("GET", "/readyz", ReadyzOut, ok_statuses=(200, 503))
 
 
 def _headers(api_key: str | None) -> dict[str, str]:
@@ -229,7 +142,7 @@ class RoadheaderClient:
         self._base_url = base_url.rstrip("/")
         self._headers = _headers(api_key)
 
-    def _call(self, op: _Op) -> Any:
+    def _call(self, op: Op) -> Any:
         response = self._client.request(
             op.method,
             self._base_url + op.path,
@@ -243,27 +156,27 @@ class RoadheaderClient:
         self, request: PlanRequestModel | Mapping[str, Any], planner: str = "optimal"
     ) -> PlanOut:
         """``POST /v1/plans``."""
-        out: PlanOut = self._call(_Ops.plan(request, planner))
+        out: PlanOut = self._call(Ops.plan(request, planner))
         return out
 
     def compare(self, body: CompareRequestModel | Mapping[str, Any]) -> CompareOut:
         """``POST /v1/plans/compare``."""
-        out: CompareOut = self._call(_Ops.compare(body))
+        out: CompareOut = self._call(Ops.compare(body))
         return out
 
     def create_session(self, body: SessionCreateModel | Mapping[str, Any]) -> SessionCreatedOut:
         """``POST /v1/sessions``."""
-        out: SessionCreatedOut = self._call(_Ops.create_session(body))
+        out: SessionCreatedOut = self._call(Ops.create_session(body))
         return out
 
     def get_session(self, session_id: str) -> SessionOut:
         """``GET /v1/sessions/{id}``."""
-        out: SessionOut = self._call(_Ops.get_session(session_id))
+        out: SessionOut = self._call(Ops.get_session(session_id))
         return out
 
     def cancel_session(self, session_id: str) -> SessionOut:
         """``DELETE /v1/sessions/{id}``."""
-        out: SessionOut = self._call(_Ops.cancel_session(session_id))
+        out: SessionOut = self._call(Ops.cancel_session(session_id))
         return out
 
     def send_measurement(
@@ -275,7 +188,7 @@ class RoadheaderClient:
     ) -> MeasurementOut:
         """``POST /v1/sessions/{id}/measurements`` (a sequence and a pose, or a whole body)."""
         out: MeasurementOut = self._call(
-            _Ops.send_measurement(session_id, sequence, pose, measured_at)
+            Ops.send_measurement(session_id, sequence, pose, measured_at)
         )
         return out
 
@@ -286,21 +199,21 @@ class RoadheaderClient:
         pose: PoseModel | Mapping[str, float] | None = None,
     ) -> MeasurementOut:
         """``POST /v1/sessions/{id}/relocalise`` (a sequence and a pose, or a whole body)."""
-        out: MeasurementOut = self._call(_Ops.relocalise(session_id, sequence, pose))
+        out: MeasurementOut = self._call(Ops.relocalise(session_id, sequence, pose))
         return out
 
     def simulate(self, body: SimulationRequestModel | Mapping[str, Any]) -> SimulationOut:
         """``POST /v1/simulations``."""
-        out: SimulationOut = self._call(_Ops.simulate(body))
+        out: SimulationOut = self._call(Ops.simulate(body))
         return out
 
     def livez(self) -> LivezOut:
-        out: LivezOut = self._call(_Ops.livez())
+        out: LivezOut = self._call(Ops.livez())
         return out
 
     def readyz(self) -> ReadyzOut:
         """``GET /readyz`` (a 503 answer is returned too: its body says what is not ready)."""
-        out: ReadyzOut = self._call(_Ops.readyz())
+        out: ReadyzOut = self._call(Ops.readyz())
         return out
 
     def close(self) -> None:
@@ -338,7 +251,7 @@ class AsyncRoadheaderClient:
         self._base_url = base_url.rstrip("/")
         self._headers = _headers(api_key)
 
-    async def _call(self, op: _Op) -> Any:
+    async def _call(self, op: Op) -> Any:
         response = await self._client.request(
             op.method,
             self._base_url + op.path,
@@ -351,25 +264,25 @@ class AsyncRoadheaderClient:
     async def plan(
         self, request: PlanRequestModel | Mapping[str, Any], planner: str = "optimal"
     ) -> PlanOut:
-        out: PlanOut = await self._call(_Ops.plan(request, planner))
+        out: PlanOut = await self._call(Ops.plan(request, planner))
         return out
 
     async def compare(self, body: CompareRequestModel | Mapping[str, Any]) -> CompareOut:
-        out: CompareOut = await self._call(_Ops.compare(body))
+        out: CompareOut = await self._call(Ops.compare(body))
         return out
 
     async def create_session(
         self, body: SessionCreateModel | Mapping[str, Any]
     ) -> SessionCreatedOut:
-        out: SessionCreatedOut = await self._call(_Ops.create_session(body))
+        out: SessionCreatedOut = await self._call(Ops.create_session(body))
         return out
 
     async def get_session(self, session_id: str) -> SessionOut:
-        out: SessionOut = await self._call(_Ops.get_session(session_id))
+        out: SessionOut = await self._call(Ops.get_session(session_id))
         return out
 
     async def cancel_session(self, session_id: str) -> SessionOut:
-        out: SessionOut = await self._call(_Ops.cancel_session(session_id))
+        out: SessionOut = await self._call(Ops.cancel_session(session_id))
         return out
 
     async def send_measurement(
@@ -380,7 +293,7 @@ class AsyncRoadheaderClient:
         measured_at: datetime | None = None,
     ) -> MeasurementOut:
         out: MeasurementOut = await self._call(
-            _Ops.send_measurement(session_id, sequence, pose, measured_at)
+            Ops.send_measurement(session_id, sequence, pose, measured_at)
         )
         return out
 
@@ -390,19 +303,19 @@ class AsyncRoadheaderClient:
         sequence: int | RelocaliseModel | Mapping[str, Any],
         pose: PoseModel | Mapping[str, float] | None = None,
     ) -> MeasurementOut:
-        out: MeasurementOut = await self._call(_Ops.relocalise(session_id, sequence, pose))
+        out: MeasurementOut = await self._call(Ops.relocalise(session_id, sequence, pose))
         return out
 
     async def simulate(self, body: SimulationRequestModel | Mapping[str, Any]) -> SimulationOut:
-        out: SimulationOut = await self._call(_Ops.simulate(body))
+        out: SimulationOut = await self._call(Ops.simulate(body))
         return out
 
     async def livez(self) -> LivezOut:
-        out: LivezOut = await self._call(_Ops.livez())
+        out: LivezOut = await self._call(Ops.livez())
         return out
 
     async def readyz(self) -> ReadyzOut:
-        out: ReadyzOut = await self._call(_Ops.readyz())
+        out: ReadyzOut = await self._call(Ops.readyz())
         return out
 
     async def aclose(self) -> None:

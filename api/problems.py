@@ -85,12 +85,13 @@ PROBLEMS: dict[str, tuple[int, str]] = {
 log = logging.getLogger("api.problems")
 
 REQUEST_ID: ContextVar[str | None] = ContextVar("request_id", default=None)
-"""The current request's id (set by ``api.main.RequestContext``; in problems and log lines)."""
+"""The current request's id (set by ``api.middleware.RequestContext``; in problems and logs)."""
 
 
 @dataclass
-class ProblemError(Exception):
-    """A problem a route raises directly (the handler below answers it)."""
+class HTTPProblem(Exception):
+    """A problem a route raises directly (the handler below answers it; the client's own
+    ``api.client.ProblemError`` is what a caller gets back)."""
 
     kind: str
     detail: str
@@ -182,12 +183,12 @@ def field_errors(errors: Iterable[Any], prefix: Sequence[int | str] = ()) -> lis
     return out
 
 
-def invalid(errors: list[FieldErrorOut]) -> ProblemError:
+def invalid(errors: list[FieldErrorOut]) -> HTTPProblem:
     """A 422 invalid-input problem naming the fields."""
     detail = "; ".join(f"{e.field}: {e.message}" for e in errors[:5])
     if len(errors) > 5:
         detail += f"; and {len(errors) - 5} more"
-    return ProblemError("invalid-input", detail, errors=errors)
+    return HTTPProblem("invalid-input", detail, errors=errors)
 
 
 def relaxation_out(r: Relaxation) -> RelaxationOut:
@@ -278,7 +279,7 @@ def install(app: FastAPI, retry_after_s: int) -> None:
         return await on_problem(request, body)
 
     async def on_problem(request: Request, exc: Exception) -> Response:
-        assert isinstance(exc, ProblemError)
+        assert isinstance(exc, HTTPProblem)
         body = problem(
             request,
             exc.kind,
@@ -335,7 +336,7 @@ def install(app: FastAPI, retry_after_s: int) -> None:
         return problem_response(body, headers)
 
     app.add_exception_handler(RequestValidationError, on_validation)
-    app.add_exception_handler(ProblemError, on_problem)
+    app.add_exception_handler(HTTPProblem, on_problem)
     app.add_exception_handler(PlannerError, on_planner)
     app.add_exception_handler(StoreError, on_store)
     app.add_exception_handler(WorkerError, on_worker)

@@ -19,7 +19,7 @@ from prometheus_client import (
     Histogram,
     generate_latest,
 )
-from starlette.responses import JSONResponse, Response
+from starlette.responses import Response
 
 from api.schemas import LivezOut, PoolOut, ReadyzOut
 from api.store import SessionStore
@@ -135,17 +135,17 @@ def build(
         responses={503: {"model": ReadyzOut, "description": "Not ready (same body)."}},
         summary="The store answers and every lane has a warm worker",
     )
-    async def readyz() -> Response:
+    async def readyz(response: Response) -> ReadyzOut:
         store_ok = await asyncio.to_thread(store.ping)
         ready = store_ok and pool.ready > 0 and tracking.ready > 0
-        body = ReadyzOut(
+        response.status_code = 200 if ready else 503
+        return ReadyzOut(
             status="ready" if ready else "not_ready",
             store=store_ok,
             workers_ready=pool.ready,
             workers_total=pool.total,
             pools={p.name: _pool_out(p) for p in (pool, tracking)},
         )
-        return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 
     @router.get(
         "/metrics",

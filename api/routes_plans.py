@@ -6,9 +6,8 @@ import asyncio
 from typing import Annotated
 
 from fastapi import APIRouter, Query
-from starlette.responses import Response
 
-from api import compare, workers
+from api import compare, jobs
 from api.problems import invalid, responses
 from api.schemas import (
     CompareOut,
@@ -21,8 +20,6 @@ from api.schemas import (
 from api.settings import Settings
 from api.workers import WorkerError, WorkerPool
 from planner.model.errors import PlannerError
-
-JSON = "application/json"
 
 
 def build(pool: WorkerPool, settings: Settings) -> APIRouter:
@@ -41,7 +38,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         planner: Annotated[
             PlannerName, Query(description="The optimiser (default) or a baseline.")
         ] = "optimal",
-    ) -> Response:
+    ) -> PlanOut:
         """The plan with the least derived area that meets every limit and requirement.
 
         Poses, the head and rear points and the swept region are in the mine frame (x east,
@@ -50,10 +47,8 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         request = body.to_planner()
         pid = plan_id_for(body, planner)
         steps = request.limits.max_steps
-        text = await pool.run(
-            "plan", timeout_s, workers.plan_job, request, planner, pid, steps=steps
-        )
-        return Response(text, media_type=JSON)
+        text = await pool.run("plan", timeout_s, jobs.plan_job, request, planner, pid, steps=steps)
+        return PlanOut.model_validate_json(text)
 
     @router.post(
         "/plans/compare",
@@ -81,7 +76,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                 return await pool.execute(
                     "plan",
                     timeout_s,
-                    workers.plan_job,
+                    jobs.plan_job,
                     v.request,
                     v.planner,
                     v.plan_id,

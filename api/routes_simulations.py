@@ -5,15 +5,12 @@ from __future__ import annotations
 import hashlib
 
 from fastapi import APIRouter
-from starlette.responses import Response
 
-from api import workers
+from api import jobs
 from api.problems import responses
 from api.schemas import SimulationOut, SimulationRequestModel, prefixed_errors
 from api.settings import Settings
 from api.workers import WorkerPool
-
-JSON = "application/json"
 
 
 def build(pool: WorkerPool, settings: Settings) -> APIRouter:
@@ -26,7 +23,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         responses=responses(),
         summary="Run the closed loop against a simulated machine",
     )
-    async def simulate(body: SimulationRequestModel) -> Response:
+    async def simulate(body: SimulationRequestModel) -> SimulationOut:
         """Plan from ``plan_request``, then for up to ``max_steps`` steps: the simulated
         machine (slip and UWB noise from ``noise``, seeded by ``seed``) reports its pose, the
         tracker (``controller``, ``filter``, ``replan``) answers a command, the machine drives
@@ -41,12 +38,12 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
             text = await pool.run(
                 "simulation",
                 settings.simulate_timeout_s,
-                workers.simulate_job,
+                jobs.simulate_job,
                 config,
                 pid,
                 bulk=True,  # never on every solver worker: a plan always finds one
                 steps=config.request.limits.max_steps,
             )
-        return Response(text, media_type=JSON)
+        return SimulationOut.model_validate_json(text)
 
     return router

@@ -9,10 +9,14 @@ What is stored per session (``api/store.py`` keeps it as opaque JSON text):
   reference index, counters). JSON floats round-trip exactly (``repr``), so a restarted server
   continues a session bit for bit;
 - per measurement or relocalisation (one sequence counter for both; the entry's ``kind`` says
-  which): the request as validated and the exact response JSON, which is what an idempotent
-  retry gets back.
+  which): the request as validated and the answer as it was sent, the serialised
+  ``MeasurementOut``: an idempotent retry gets those bytes back (``StoredAnswer``).
 
-A measurement is answered only after ``record_measurement`` has committed it.
+A measurement is answered only after ``record_measurement`` has committed it. The service
+answers with the wire models (``SessionCreatedOut``, ``SessionOut``, ``MeasurementOut``), which
+the routes return for FastAPI to check against their response models and serialise; pydantic
+writes a model the same way every time, so the stored JSON of a ``MeasurementOut`` is byte for
+byte the first answer.
 Concurrent measurements of one session are serialised by a per-session lock in this process;
 between processes sharing the database, the store's sequence check decides.
 """
@@ -27,14 +31,19 @@ import time
 import uuid
 import weakref
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
 from typing import Any, TypeVar
 
 from api.schemas import (
     MeasurementModel,
+    MeasurementOut,
+    PlanOut,
     RelocaliseModel,
+    SessionCreatedOut,
     SessionCreateModel,
+    SessionOut,
     measurement_out,
     plan_out,
     prefixed_errors,
@@ -43,6 +52,7 @@ from api.store import (
     CLOSED_STATUSES,
     MEASUREMENT,
     RELOCALISE,
+    MeasurementRecord,
     SequenceConflict,
     SessionClosed,
     SessionNotFound,
@@ -90,7 +100,7 @@ def state_from_json(text: str) -> TrackerState:
 
 
 @lru_cache(maxsize=256)
-def tracker_config(config_json: str) -> TrackerConfig:
+def tracker_config_from_json(config_json: str) -> TrackerConfig:
     """The tracker configuration of a stored session body (cached per worker)."""
     return SessionCreateModel.model_validate_json(config_json).to_planner()
 
@@ -109,7 +119,7 @@ def _plan_json(plan: Plan, pid: str) -> str:
 
 def start_job(config_json: str, session_id: str) -> tuple[str, str]:
     """Plan a new session: ``(state_json, plan_json)``."""
-    state, plan = start(tracker_config(config_json))
+    state, plan = start(tracker_config_from_json(config_json))
     return state_to_json(state), _plan_json(plan, plan_id(session_id, 0))
 
 
@@ -129,7 +139,7 @@ def measurement_job(
 
     ``pose`` is (x [m], y [m], heading [rad]) in the mine frame.
     """
-    config = tracker_config(config_json)
+    config = tracker_config_from_json(config_json)
     state, out = step(config, state_from_json(state_json), pose)
     return _answer(config, state, out, session_id)
 
@@ -138,7 +148,7 @@ def relocalise_job(
     config_json: str, state_json: str, pose: tuple[float, float, float], session_id: str
 ) -> tuple[str, str, str | None, str]:
     """Re-initialise the filter at ``pose`` and replan from it: as ``measurement_job``."""
-    config = tracker_config(config_json)
+    config = tracker_config_from_json(config_json)
     state, out = relocalise(config, state_from_json(state_json), pose)
     return _answer(config, state, out, session_id)
 
@@ -146,29 +156,41 @@ def relocalise_job(
 # --- the service (event-loop side) -------------------------------------------------------------
 
 
-def _iso(at: float) -> str:
-    return datetime.fromtimestamp(at, UTC).isoformat()
+def _time(at: float) -> datetime:
+    return datetime.fromtimestamp(at, UTC)
 
 
-def _session_json(record: SessionRecord, history: list[Any] | None) -> str:
-    """The SessionOut JSON assembled from the stored JSON texts (returned byte for byte)."""
-    head = {
-        "session_id": record.session_id,
-        "status": record.status,
-        "next_sequence": record.next_sequence,
-        "created_at": _iso(record.created_at),
-        "updated_at": _iso(record.updated_at),
-    }
-    parts = [json.dumps(head)[:-1], ',"plan":', record.plan_json]
-    if history is not None:
-        rows = [
-            f'{{"sequence":{m.sequence},"kind":{json.dumps(m.kind)},"request":{m.request_json},'
-            f'"response":{m.response_json},"recorded_at":{json.dumps(_iso(m.created_at))}}}'
-            for m in history
-        ]
-        parts += [',"history":[', ",".join(rows), "]"]
-    parts.append("}")
-    return "".join(parts)
+def _session_out(record: SessionRecord, history: list[MeasurementRecord]) -> SessionOut:
+    """The SessionOut of a stored session: its stored JSON texts validated into the models."""
+    return SessionOut.model_validate(
+        {
+            "session_id": record.session_id,
+            "status": record.status,
+            "next_sequence": record.next_sequence,
+            "created_at": _time(record.created_at),
+            "updated_at": _time(record.updated_at),
+            "plan": PlanOut.model_validate_json(record.plan_json),
+            "history": [
+                {
+                    "sequence": m.sequence,
+                    "kind": m.kind,
+                    "request": MeasurementModel.model_validate_json(m.request_json),
+                    "response": MeasurementOut.model_validate_json(m.response_json),
+                    "recorded_at": _time(m.created_at),
+                }
+                for m in history
+            ],
+        }
+    )
+
+
+@dataclass(frozen=True)
+class StoredAnswer:
+    """The answer to an entry already recorded, as it was sent the first time (an identical
+    retry gets exactly these bytes back)."""
+
+    json: str
+    """The stored ``MeasurementOut`` JSON."""
 
 
 class SessionService:
@@ -186,7 +208,7 @@ class SessionService:
     async def track(self, kind: str, config_json: str, fn: Callable[..., T], *args: Any) -> T:
         """Run a tracking job (a measurement, a relocalisation) of the session with
         ``config_json`` in the tracking lane (its replans' solvers built outside the deadline)."""
-        steps = tracker_config(config_json).request.limits.max_steps
+        steps = tracker_config_from_json(config_json).request.limits.max_steps
         return await self.tracking.run(kind, self.timeout_s, fn, config_json, *args, steps=steps)
 
     def _lock(self, session_id: str) -> asyncio.Lock:
@@ -196,8 +218,8 @@ class SessionService:
             self._locks[session_id] = lock
         return lock
 
-    async def create(self, body: SessionCreateModel) -> tuple[str, str]:
-        """Plan and store a new session: ``(session_id, SessionCreatedOut JSON)``."""
+    async def create(self, body: SessionCreateModel) -> SessionCreatedOut:
+        """Plan and store a new session."""
         with prefixed_errors("plan_request."):
             body.plan_request.to_planner()
         body.to_planner()  # the tracker's own parameters (their fields are top level)
@@ -210,14 +232,16 @@ class SessionService:
                 start_job,
                 config_json,
                 session_id,
-                steps=tracker_config(config_json).request.limits.max_steps,
+                steps=tracker_config_from_json(config_json).request.limits.max_steps,
             )
+        plan = PlanOut.model_validate_json(plan_json)
         status = state_from_json(state_json).status
         await asyncio.to_thread(
             self.store.create, session_id, config_json, plan_json, state_json, status, time.time()
         )
-        head = json.dumps({"session_id": session_id, "status": status, "next_sequence": 1})
-        return session_id, head[:-1] + ',"plan":' + plan_json + "}"
+        return SessionCreatedOut.model_validate(
+            {"session_id": session_id, "status": status, "next_sequence": 1, "plan": plan}
+        )
 
     async def _record(self, session_id: str) -> SessionRecord:
         record = await asyncio.to_thread(self.store.get, session_id)
@@ -225,26 +249,30 @@ class SessionService:
             raise SessionNotFound(session_id)
         return record
 
-    async def get(self, session_id: str) -> str:
-        """The SessionOut JSON with the whole history."""
+    async def get(self, session_id: str) -> SessionOut:
+        """The session with its whole history."""
         record = await self._record(session_id)
         history = await asyncio.to_thread(self.store.history, session_id)
-        return _session_json(record, history)
+        return _session_out(record, history)
 
-    async def cancel(self, session_id: str) -> str:
-        """Cancel (status "cancelled"; a finished session keeps its status): SessionOut JSON."""
+    async def cancel(self, session_id: str) -> SessionOut:
+        """Cancel (status "cancelled"; a finished session keeps its status)."""
         async with self._lock(session_id):
             record = await asyncio.to_thread(self.store.cancel, session_id, time.time())
         history = await asyncio.to_thread(self.store.history, session_id)
-        return _session_json(record, history)
+        return _session_out(record, history)
 
-    async def measure(self, session_id: str, body: MeasurementModel) -> str:
-        """Accept one measurement (or answer a retry) and return the MeasurementOut JSON."""
+    async def measure(
+        self, session_id: str, body: MeasurementModel
+    ) -> MeasurementOut | StoredAnswer:
+        """Accept one measurement and answer it, or answer a retry as it was answered."""
         return await self._entry(session_id, body, MEASUREMENT, measurement_job)
 
-    async def relocalise(self, session_id: str, body: RelocaliseModel) -> str:
+    async def relocalise(
+        self, session_id: str, body: RelocaliseModel
+    ) -> MeasurementOut | StoredAnswer:
         """Re-initialise the session's filter at a known pose and replan from it (or answer a
-        retry); the answer is a MeasurementOut JSON."""
+        retry as it was answered)."""
         return await self._entry(session_id, body, RELOCALISE, relocalise_job)
 
     async def _entry(
@@ -253,7 +281,7 @@ class SessionService:
         body: MeasurementModel | RelocaliseModel,
         kind: str,
         job: Callable[..., tuple[str, str, str | None, str]],
-    ) -> str:
+    ) -> MeasurementOut | StoredAnswer:
         request_json = body.model_dump_json()
         async with self._lock(session_id):
             record = await self._record(session_id)
@@ -266,13 +294,14 @@ class SessionService:
             state_json, response_json, plan_json, status = await self.track(
                 kind, record.config_json, job, record.state_json, pose, session_id
             )
+            answer = MeasurementOut.model_validate_json(response_json)
             try:
                 await asyncio.to_thread(
                     self.store.record_measurement,
                     session_id,
                     body.sequence,
                     request_json,
-                    response_json,
+                    answer.model_dump_json(),  # the bytes the route is about to send
                     state_json,
                     plan_json,
                     status,
@@ -283,11 +312,11 @@ class SessionService:
                 # another server process took this sequence first: answer as a retry would be
                 record = await self._record(session_id)
                 return await self._replay(record, body.sequence, request_json, kind)
-            return response_json
+            return answer
 
     async def _replay(
         self, record: SessionRecord, sequence: int, request_json: str, kind: str
-    ) -> str:
+    ) -> StoredAnswer:
         """The stored answer of an identical retry (same kind, same body); otherwise a 409
         naming the next sequence."""
         if sequence < record.next_sequence:
@@ -295,5 +324,5 @@ class SessionService:
                 self.store.get_measurement, record.session_id, sequence
             )
             if stored is not None and stored.kind == kind and stored.request_json == request_json:
-                return stored.response_json
+                return StoredAnswer(stored.response_json)
         raise SequenceConflict(record.session_id, record.next_sequence, sequence)

@@ -5,8 +5,10 @@ docs/model.md. Field names are fixed by the contract (docs/api.md); fields may b
 model is strict (no string-to-number coercion), rejects unknown fields, and rejects NaN and
 infinities, so bad input fails here with the offending field's path.
 
-Modules: ``base`` (number types, the strict base model, poses), ``plans`` (plans and
-comparisons), ``tracking`` (sessions and simulations), ``problems`` (problem details, health).
+Modules: ``base`` (number types, the strict base model, poses, field-path prefixes), ``plans``
+(plans), ``comparisons`` (plan comparisons), ``tracker`` (the tracker's parameters and one step's
+outputs, shared by sessions and simulations), ``sessions`` (tracking sessions), ``simulations``
+(closed-loop runs), ``problems`` (problem details, health). Import the models from this package.
 """
 
 from __future__ import annotations
@@ -26,14 +28,19 @@ from api.schemas.base import (
     Wire,
     degrees_at_most,
     pose_out,
-    wheel_speeds_out,
+    prefixed,
+    prefixed_errors,
 )
-from api.schemas.plans import (
+from api.schemas.comparisons import (
     MAX_VARIANTS,
-    CandidateOut,
     CompareOut,
     CompareRequestModel,
     CompareRowOut,
+    VariantModel,
+    merge,
+)
+from api.schemas.plans import (
+    CandidateOut,
     GeometryOut,
     LimitsModel,
     MetricsOut,
@@ -44,9 +51,7 @@ from api.schemas.plans import (
     SlipModel,
     SolverOut,
     StepOut,
-    VariantModel,
     VehicleModel,
-    merge,
     plan_id_for,
     plan_out,
 )
@@ -58,9 +63,30 @@ from api.schemas.problems import (
     ReadyzOut,
     RelaxationOut,
 )
-from api.schemas.tracking import (
-    MAX_SIMULATION_STEPS,
+from api.schemas.sessions import (
     RFC3339,
+    MeasurementModel,
+    MeasurementOut,
+    MeasurementRecordOut,
+    RelocaliseModel,
+    SessionCreatedOut,
+    SessionCreateModel,
+    SessionOut,
+    SessionStatus,
+    Timestamp,
+    measurement_out,
+)
+from api.schemas.simulations import (
+    MAX_SIMULATION_STEPS,
+    NoiseModelIn,
+    SimulationMetricsOut,
+    SimulationOut,
+    SimulationRequestModel,
+    SimulationStepOut,
+    StartOffsetModel,
+    simulation_out,
+)
+from api.schemas.tracker import (
     CommandOut,
     ControllerModel,
     EstimateOut,
@@ -69,32 +95,17 @@ from api.schemas.tracking import (
     Gain,
     GateModel,
     MeasurementCheckOut,
-    MeasurementModel,
-    MeasurementOut,
-    MeasurementRecordOut,
-    NoiseModelIn,
     PoseErrorOut,
     Ratio,
-    RelocaliseModel,
     ReplanModel,
-    SessionCreatedOut,
-    SessionCreateModel,
-    SessionOut,
-    SessionStatus,
     Sigma,
-    SimulationMetricsOut,
-    SimulationOut,
-    SimulationRequestModel,
-    SimulationStepOut,
-    StartOffsetModel,
     StepPolicyModel,
     TrackerStatus,
     check_out,
     command_out,
-    measurement_out,
-    prefixed,
-    prefixed_errors,
-    simulation_out,
+    faults_out,
+    pose_array_out,
+    pose_error_out,
 )
 
 __all__ = [
@@ -158,6 +169,7 @@ __all__ = [
     "StartOffsetModel",
     "StepOut",
     "StepPolicyModel",
+    "Timestamp",
     "TrackerStatus",
     "VariantModel",
     "VehicleModel",
@@ -166,13 +178,15 @@ __all__ = [
     "check_out",
     "command_out",
     "degrees_at_most",
+    "faults_out",
     "measurement_out",
     "merge",
     "plan_id_for",
     "plan_out",
+    "pose_array_out",
+    "pose_error_out",
     "pose_out",
     "prefixed",
     "prefixed_errors",
     "simulation_out",
-    "wheel_speeds_out",
 ]

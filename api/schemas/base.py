@@ -1,13 +1,17 @@
-"""Shared pieces of the wire models: bounded number types, the strict base model, poses."""
+"""Shared pieces of the wire models: bounded number types, the strict base model, poses, wheel
+speeds, and the field paths of planner errors raised for a nested request."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
-from planner.model.vehicle import WheelSpeeds
+from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 
 # Bounded, finite numbers: absurd magnitudes are input errors, not work for the solver.
 Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
@@ -77,20 +81,39 @@ class PoseOut(BaseModel):
 
 
 class WheelSpeedsOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)  # read from planner.model.vehicle.WheelSpeeds
+
     left_rad_s: float
     right_rad_s: float
     left_rpm: float
     right_rpm: float
 
 
-def wheel_speeds_out(w: WheelSpeeds) -> WheelSpeedsOut:
-    return WheelSpeedsOut(
-        left_rad_s=w.left_rad_s,
-        right_rad_s=w.right_rad_s,
-        left_rpm=w.left_rpm,
-        right_rpm=w.right_rpm,
-    )
-
-
 def pose_out(x_m: float, y_m: float, heading_rad: float) -> PoseOut:
     return PoseOut(x_m=x_m, y_m=y_m, heading_deg=math.degrees(heading_rad))
+
+
+def prefixed(exc: PlannerError, prefix: str) -> PlannerError:
+    """``exc`` with ``prefix`` before the request fields it names (for a nested plan request).
+
+    Field errors and the blocking requirements of an infeasible plan name paths of the plan
+    request; in ``POST /v1/sessions`` and ``/v1/simulations`` that request is ``plan_request``.
+    """
+    if isinstance(exc, InvalidParameter | InvalidGeometry):
+        return type(exc)(prefix + exc.field, exc.message)
+    if isinstance(exc, PlanInfeasible):
+        blocking = tuple(replace(r, requirement=prefix + r.requirement) for r in exc.blocking)
+        return PlanInfeasible(exc.message, blocking)
+    return exc
+
+
+@contextmanager
+def prefixed_errors(prefix: str) -> Iterator[None]:
+    """Re-raise planner errors of the block with ``prefix`` before their field paths."""
+    try:
+        yield
+    except PlannerError as exc:
+        new = prefixed(exc, prefix)
+        if new is exc:
+            raise
+        raise new from exc

@@ -15,7 +15,7 @@ import pytest
 from anyio.from_thread import BlockingPortal, start_blocking_portal
 from fastapi import FastAPI
 
-from api import workers
+from api import jobs
 from api.client import AsyncRoadheaderClient, ProblemError, RoadheaderClient
 from api.main import LazyApp, create_app
 from api.problems import PROBLEM_BASE, PROBLEMS
@@ -29,7 +29,7 @@ LIMIT_BYTES = 4096
 
 
 def sleepy_plan_job(request: PlanRequest, planner: str, plan_id: str) -> str:
-    """Stands in for ``workers.plan_job`` in a worker: a solve that never returns in time."""
+    """Stands in for ``jobs.plan_job`` in a worker: a solve that never returns in time."""
     time.sleep(60.0)
     return "{}"
 
@@ -100,7 +100,7 @@ async def test_a_body_over_the_limit_is_413(keyed: AsyncRoadheaderClient) -> Non
 async def test_a_solve_over_budget_is_503_and_the_worker_is_replaced(
     keyed: AsyncRoadheaderClient, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(workers, "plan_job", sleepy_plan_job)
+    monkeypatch.setattr(jobs, "plan_job", sleepy_plan_job)
     solve = asyncio.create_task(keyed.plan(PLAN_BODY, planner="arc"))
     await asyncio.sleep(0.2)
     t0 = time.perf_counter()

@@ -16,7 +16,7 @@ import pytest
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.problems import PROBLEM_BASE
 from api.schemas import MeasurementOut, SessionCreateModel
-from api.sessions import state_from_json, state_to_json, tracker_config
+from api.sessions import state_from_json, state_to_json, tracker_config_from_json
 from planner.control.tracking import start, step
 from planner.model.vehicle import Vehicle
 from planner.sim.plant import NoiseModel, Plant
@@ -225,7 +225,7 @@ async def test_an_infeasible_session_plan_is_422_plan_infeasible(
 
 def test_tracker_state_round_trips_through_json_exactly() -> None:
     config_json = SessionCreateModel.model_validate(SESSION_BODY).model_dump_json()
-    config = tracker_config(config_json)
+    config = tracker_config_from_json(config_json)
     state, _ = start(config)
     z = _start_pose()
     for k in range(3):

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from api.sqlite_store import MIGRATIONS, SCHEMA_VERSION, SQLiteSessionStore
 from api.store import (
-    MIGRATIONS,
-    SCHEMA_VERSION,
     MeasurementRecord,
     SchemaTooNew,
     SequenceConflict,
@@ -27,7 +26,6 @@ from api.store import (
     SessionNotFound,
     SessionRecord,
     SessionStore,
-    SQLiteSessionStore,
     StoreError,
     StoreUnavailable,
 )
@@ -432,7 +430,7 @@ def test_racing_on_the_same_sequence_one_wins(tmp_path: Path, connections: int) 
 CHILD = textwrap.dedent(
     """
     import os, signal, sys, time
-    from api.store import SQLiteSessionStore
+    from api.sqlite_store import SQLiteSessionStore
 
     path, ending, last = sys.argv[1], sys.argv[2], int(sys.argv[3])
     store = SQLiteSessionStore(path)

@@ -1,0 +1,297 @@
+"""Wire models of the tracker shared by sessions and simulations: its parameters (controller,
+filter, replan, step policy, gates) and one step's outputs (estimate, pose error, command, the
+measurement's verdict, faults), with their conversions from the planner's types."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from api.schemas.base import (
+    INTEGRAL,
+    PoseOut,
+    WheelSpeedsOut,
+    Wire,
+    degrees_at_most,
+    pose_out,
+)
+from planner.control.law import Command, ControllerGains
+from planner.control.tracking import Fault, FilterConfig, ReplanPolicy, StepPolicy
+from planner.estimation.gating import GateConfig, MeasurementCheck
+from planner.model.vehicle import WheelSpeeds
+
+# --- parameters --------------------------------------------------------------------------------
+
+_DEFAULT_GAINS = ControllerGains()
+
+
+_DEFAULT_FILTER = FilterConfig()
+
+
+_DEFAULT_REPLAN = ReplanPolicy()
+
+
+_DEFAULT_STEP_POLICY = StepPolicy()
+
+
+_DEFAULT_GATE = GateConfig()
+
+
+Gain = Annotated[float, Field(allow_inf_nan=False, ge=0.0, lt=1.0)]
+
+
+Sigma = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)]
+
+
+Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
+
+
+class ControllerModel(Wire):
+    """Gains of the sliding-mode tracking law, per step (planner.control.law.ControllerGains)."""
+
+    k1_per_step: Gain = _DEFAULT_GAINS.k1
+    k2_per_step: Gain = _DEFAULT_GAINS.k2
+    eps1_m_per_step: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = (
+        _DEFAULT_GAINS.eps1
+    )
+    eps2_deg_per_step: Annotated[
+        float, Field(allow_inf_nan=False, ge=0.0, le=degrees_at_most(0.1))
+    ] = math.degrees(_DEFAULT_GAINS.eps2)
+    delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = _DEFAULT_GAINS.delta1
+    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=degrees_at_most(1.0))] = (
+        math.degrees(_DEFAULT_GAINS.delta2)
+    )
+    k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
+        _DEFAULT_GAINS.k_lateral
+    )
+
+    def to_planner(self) -> ControllerGains:
+        return ControllerGains(
+            k1=self.k1_per_step,
+            k2=self.k2_per_step,
+            eps1=self.eps1_m_per_step,
+            eps2=math.radians(self.eps2_deg_per_step),
+            delta1=self.delta1_m,
+            delta2=math.radians(self.delta2_deg),
+            k_lateral=self.k_lateral_per_m,
+        )
+
+
+class FilterModel(Wire):
+    """The state estimator and the UWB noise it assumes.
+
+    (``planner.control.tracking.FilterConfig``)
+    """
+
+    kind: Literal["svd-ukf", "none"] = "svd-ukf"
+    position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = (
+        _DEFAULT_FILTER.position_sigma_m
+    )
+    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=57.0)] = (
+        math.degrees(_DEFAULT_FILTER.heading_sigma_rad)
+    )
+    slip_low: Ratio = _DEFAULT_FILTER.slip_low
+    slip_high: Ratio = _DEFAULT_FILTER.slip_high
+    slip_walk_std: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = (
+        _DEFAULT_FILTER.slip_walk_std
+    )
+    slip_per_step_random: bool = _DEFAULT_FILTER.slip_per_step_random
+    slip_prior_sigma: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=0.5)] | None = None
+
+    def to_planner(self) -> FilterConfig:
+        return FilterConfig(
+            kind=self.kind,
+            position_sigma_m=self.position_sigma_m,
+            heading_sigma_rad=math.radians(self.heading_sigma_deg),
+            slip_low=self.slip_low,
+            slip_high=self.slip_high,
+            slip_walk_std=self.slip_walk_std,
+            slip_per_step_random=self.slip_per_step_random,
+            slip_prior_sigma=self.slip_prior_sigma,
+        )
+
+
+class ReplanModel(Wire):
+    """When a session or simulation plans again from the estimate (``ReplanPolicy``)."""
+
+    enabled: bool = _DEFAULT_REPLAN.enabled
+    lateral_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=100.0)] = (
+        _DEFAULT_REPLAN.lateral_threshold_m
+    )
+    heading_threshold_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.01, le=180.0)] = (
+        math.degrees(_DEFAULT_REPLAN.heading_threshold_rad)
+    )
+    along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = (
+        _DEFAULT_REPLAN.along_threshold_m
+    )
+    max_replans: Annotated[int, Field(ge=0, le=100), INTEGRAL] = _DEFAULT_REPLAN.max_replans
+
+    def to_planner(self) -> ReplanPolicy:
+        return ReplanPolicy(
+            enabled=self.enabled,
+            lateral_threshold_m=self.lateral_threshold_m,
+            heading_threshold_rad=math.radians(self.heading_threshold_deg),
+            along_threshold_m=self.along_threshold_m,
+            max_replans=self.max_replans,
+        )
+
+
+class StepPolicyModel(Wire):
+    """Adaptive step length (``planner.control.tracking.StepPolicy``)."""
+
+    adaptive: bool = _DEFAULT_STEP_POLICY.adaptive
+    target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = (
+        _DEFAULT_STEP_POLICY.target_lateral_m
+    )
+    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)] = (
+        _DEFAULT_STEP_POLICY.min_step_m
+    )
+
+    def to_planner(self) -> StepPolicy:
+        return StepPolicy(self.adaptive, self.target_lateral_m, self.min_step_m)
+
+
+class GateModel(Wire):
+    """How each measurement is checked before it is fused.
+
+    (``planner.estimation.gating.GateConfig``)
+    """
+
+    innovation_gate: bool = Field(
+        default=_DEFAULT_GATE.innovation_gate,
+        description="Gate the SVD-UKF's innovation (the physical gates always apply).",
+    )
+    innovation_probability: Annotated[float, Field(allow_inf_nan=False, ge=0.5, le=1.0 - 1e-12)] = (
+        Field(
+            default=_DEFAULT_GATE.innovation_probability,
+            description="Chi-square (3 dof) probability the squared Mahalanobis distance of the "
+            "innovation is checked against.",
+        )
+    )
+    noise_sigmas: Annotated[float, Field(allow_inf_nan=False, ge=1.0, le=100.0)] = Field(
+        default=_DEFAULT_GATE.noise_sigmas,
+        description="Standard deviations of noise the physical gate allows beyond one step "
+        "length and one turn limit.",
+    )
+    corridor_margin_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] = Field(
+        default=_DEFAULT_GATE.corridor_margin_m,
+        description="A pose farther than this beyond the corridor's edge holds the session.",
+    )
+    start_radius_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10000.0)] = Field(
+        default=_DEFAULT_GATE.start_radius_m,
+        description="The first pose must lie within this distance of the plan's start.",
+    )
+    start_heading_tolerance_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=180.0)] = (
+        Field(
+            default=math.degrees(_DEFAULT_GATE.start_heading_tolerance_rad),
+            description="... and its heading within this angle of the start heading.",
+        )
+    )
+    max_consecutive_rejections: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = Field(
+        default=_DEFAULT_GATE.max_consecutive_rejections,
+        description="Rejected poses in a row after which the session holds.",
+    )
+
+    def to_planner(self) -> GateConfig:
+        return GateConfig(
+            innovation_gate=self.innovation_gate,
+            innovation_probability=self.innovation_probability,
+            noise_sigmas=self.noise_sigmas,
+            corridor_margin_m=self.corridor_margin_m,
+            start_radius_m=self.start_radius_m,
+            start_heading_tolerance_rad=min(
+                math.radians(self.start_heading_tolerance_deg), math.pi
+            ),
+            max_consecutive_rejections=self.max_consecutive_rejections,
+        )
+
+
+# --- one step's outputs ------------------------------------------------------------------------
+
+TrackerStatus = Literal["executing", "holding", "succeeded", "aborted"]
+
+
+class EstimateOut(BaseModel):
+    pose: PoseOut
+    slip_left: float
+    slip_right: float
+
+
+class PoseErrorOut(BaseModel):
+    """Estimated (or true) pose against the reference, in the reference's frame."""
+
+    along_m: float = Field(description="Ahead of the schedule > 0 [m].")
+    lateral_m: float = Field(description="Left of the reference > 0 [m].")
+    heading_deg: float
+
+
+class CommandOut(BaseModel):
+    v_m_per_step: float
+    turn_deg_per_step: float
+    wheel_speeds: WheelSpeedsOut
+    saturated: bool = Field(description="A limit cut the control law's command.")
+
+
+class MeasurementCheckOut(BaseModel):
+    """Whether the pose was fused, and why not."""
+
+    accepted: bool = True
+    reason: (
+        Literal[
+            "outside-corridor", "far-from-start", "step-length", "turn", "innovation", "holding"
+        ]
+        | None
+    ) = Field(default=None, description="Why the pose was not fused; null when accepted.")
+    innovation_mahalanobis: float | None = Field(
+        default=None,
+        description="Mahalanobis distance of the SVD-UKF's innovation; null without one.",
+    )
+
+
+class FaultOut(BaseModel):
+    """Something of this step the operator should know about."""
+
+    model_config = ConfigDict(from_attributes=True)  # read from planner.control.tracking.Fault
+
+    kind: Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"]
+    detail: str
+
+
+def command_out(command: Command, step_s: float) -> CommandOut:
+    """A tracking command on the wire; wheel speeds from rad/step to rad/s over ``step_s``."""
+    return CommandOut(
+        v_m_per_step=command.v_m_per_step,
+        turn_deg_per_step=math.degrees(command.omega_rad_per_step),
+        wheel_speeds=WheelSpeedsOut.model_validate(
+            WheelSpeeds(
+                command.wheel_left_rad_per_step / step_s,
+                command.wheel_right_rad_per_step / step_s,
+            )
+        ),
+        saturated=command.saturated,
+    )
+
+
+def pose_array_out(p: Any) -> PoseOut:
+    """A pose (x [m], y [m], theta [rad]) of the tracker's arrays on the wire."""
+    return pose_out(float(p[0]), float(p[1]), float(p[2]))
+
+
+def pose_error_out(e: Any) -> PoseErrorOut:
+    """A pose error (along [m], lateral [m], heading [rad]) on the wire."""
+    return PoseErrorOut(along_m=float(e[0]), lateral_m=float(e[1]), heading_deg=math.degrees(e[2]))
+
+
+def check_out(check: MeasurementCheck) -> MeasurementCheckOut:
+    """The gate's verdict on the wire (the planner's ``mahalanobis`` is named for what it is of)."""
+    return MeasurementCheckOut(
+        accepted=check.accepted,
+        reason=check.reason,
+        innovation_mahalanobis=check.mahalanobis,
+    )
+
+
+def faults_out(faults: tuple[Fault, ...]) -> list[FaultOut]:
+    return [FaultOut.model_validate(f) for f in faults]
