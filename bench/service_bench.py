@@ -6,7 +6,8 @@ Run from the repository root::
 
 What it does, in one process:
 
-1. Starts ``python -m uvicorn api.main:app`` on 127.0.0.1 and a free port, with
+1. Starts ``python -m uvicorn api.main:app --fd N`` on a socket of 127.0.0.1 bound to a port the
+   kernel chose (no free-port race), with
    ``ROADHEADER_DATABASE_PATH`` a temporary file and ``ROADHEADER_SOLVER_WORKERS=2`` (every other
    setting at its default, logs at INFO into a file of the temporary directory), and waits, bounded,
    for ``/livez`` and then for ``/readyz`` to report both workers warm.
@@ -119,10 +120,23 @@ def cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def listening_socket() -> socket.socket:
+    """A TCP socket listening on 127.0.0.1 at a port the kernel chose (bound to port 0), for
+    ``uvicorn --fd``: no other process can take the port before the server serves on it.
+
+    ``TCP_NODELAY`` is set here because uvicorn wraps an ``--fd`` socket as ``AF_UNIX`` and asyncio
+    then leaves Nagle's algorithm on (about 40 ms more per answer, with delayed ACKs); Linux
+    passes the option on to every accepted connection (tests/api/conftest.py does the same).
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.bind(("127.0.0.1", 0))
+        sock.listen(128)
+    except BaseException:
+        sock.close()
+        raise
+    return sock
 
 
 _TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
@@ -158,13 +172,11 @@ def group_cpu_s(pgid: int, leader: int) -> tuple[float, float]:
 
 
 class Server:
-    """``python -m uvicorn api.main:app`` in its own process group, on a free loopback port."""
+    """``python -m uvicorn api.main:app`` in its own process group, on a loopback socket."""
 
     def __init__(
         self, directory: Path, extra_env: dict[str, str] | None = None, root: Path = ROOT
     ) -> None:
-        self.port = free_port()
-        self.base_url = f"http://127.0.0.1:{self.port}"
         self.log_path = directory / "server.log"
         env = dict(os.environ)
         env.update(
@@ -175,24 +187,20 @@ class Server:
             }
         )
         self._log = self.log_path.open("wb")
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "uvicorn",
-                "api.main:app",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(self.port),
-            ],
-            cwd=root,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,  # its own process group: workers included, stopped together
-        )
+        with listening_socket() as sock:  # the server keeps its own copy of the socket
+            self.port = int(sock.getsockname()[1])
+            self.base_url = f"http://127.0.0.1:{self.port}"
+            fd = sock.fileno()
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "uvicorn", "api.main:app", "--fd", str(fd)],
+                cwd=root,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=self._log,
+                stderr=subprocess.STDOUT,
+                pass_fds=(fd,),
+                start_new_session=True,  # its own process group: workers included, stopped together
+            )
         self.pgid = self.proc.pid
 
     def wait_ready(self) -> float:

@@ -102,7 +102,10 @@ async def test_a_solve_over_budget_is_503_and_the_worker_is_replaced(
 ) -> None:
     monkeypatch.setattr(jobs, "plan_job", sleepy_plan_job)
     solve = asyncio.create_task(keyed.plan(PLAN_BODY, planner="arc"))
-    await asyncio.sleep(0.2)
+    deadline = time.perf_counter() + 10.0
+    while (await keyed.readyz()).pools["solver"].jobs_in_flight == 0:  # until it is admitted
+        assert time.perf_counter() < deadline and not solve.done()
+        await asyncio.sleep(0.01)
     t0 = time.perf_counter()
     assert (await keyed.livez()).status == "alive"  # the loop answers during the solve
     assert time.perf_counter() - t0 < 0.5

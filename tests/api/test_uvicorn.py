@@ -6,9 +6,10 @@ file that continues the session exactly (the whole history, every answer, the st
 state) as a run that was never interrupted; idempotent retries across the restart; and sessions
 driven at the same time by several clients that do not mix.
 
-Every server is started with ``sys.executable -m uvicorn`` on a free port of 127.0.0.1, one solver
-worker, its own database file, and is always ended (SIGKILL of its process group if it does not
-stop) by the fixture that started it. Every wait is bounded.
+Every server is started with ``sys.executable -m uvicorn --fd`` on a socket bound to a port of
+127.0.0.1 that the kernel chose (``listening_socket``), with one solver worker and its own
+database file, and is always ended (SIGKILL of its process group if it does not stop) by the
+fixture that started it. Every wait is bounded.
 """
 
 from __future__ import annotations
@@ -36,7 +37,13 @@ import pytest
 from api.client import AsyncRoadheaderClient, ProblemError, RoadheaderClient
 from planner.model.vehicle import Vehicle
 from planner.sim.plant import NoiseModel, Plant
-from tests.api.conftest import PLAN_BODY, TRACKING_PLAN_REQUEST, WORKED_START, pose_json
+from tests.api.conftest import (
+    PLAN_BODY,
+    TRACKING_PLAN_REQUEST,
+    WORKED_START,
+    listening_socket,
+    pose_json,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -52,12 +59,6 @@ VOLATILE = {"session_id", "plan_id", "created_at", "updated_at", "recorded_at", 
 
 
 # --- processes -----------------------------------------------------------------------------
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _children() -> dict[int, list[int]]:
@@ -99,8 +100,6 @@ class Server:
 
     def __init__(self, database: Path, log: Path, **extra_env: str) -> None:
         self.database = database
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
         env = {
             **os.environ,
             "ROADHEADER_DATABASE_PATH": str(database),
@@ -111,16 +110,20 @@ class Server:
         env.pop("ROADHEADER_API_KEY", None)
         env.update(extra_env)
         self._log = log.open("ab")
-        command = [sys.executable, "-m", "uvicorn", "api.main:app", "--host", "127.0.0.1"]
-        self.process = subprocess.Popen(
-            [*command, "--port", str(self.port)],
-            cwd=REPO,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,  # its own process group: the finalizer can end all of it
-        )
+        with listening_socket() as sock:  # the server keeps its own copy of the socket
+            self.port = int(sock.getsockname()[1])
+            self.url = f"http://127.0.0.1:{self.port}"
+            fd = sock.fileno()
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "uvicorn", "api.main:app", "--fd", str(fd)],
+                cwd=REPO,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=self._log,
+                stderr=subprocess.STDOUT,
+                pass_fds=(fd,),
+                start_new_session=True,  # its own process group: the finalizer can end all of it
+            )
         self.pid = self.process.pid
 
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> None:
@@ -499,7 +502,8 @@ def test_a_client_that_disconnects_mid_body_is_499_not_500(shared: Server) -> No
     for _ in range(2):
         with socket.create_connection(("127.0.0.1", shared.port), timeout=5.0) as s:
             s.sendall(head + b'{"start": {"x_m": 0.8,')
-            time.sleep(0.2)
+            s.shutdown(socket.SHUT_WR)  # hang up: the rest of the body never comes
+            assert s.recv(1) == b""  # the server closed its side, answering nothing
     line = 'roadheader_http_requests_total{method="POST",route="unmatched",status="499"} 2.0'
     deadline = time.monotonic() + 10.0
     with httpx.Client(base_url=shared.url, timeout=5.0) as http:

@@ -1,6 +1,6 @@
 """The plan viewer (``GET /viewer``): served in-process, and end to end in headless Chromium.
 
-The browser tests start a real uvicorn on a free loopback port, load
+The browser tests start a real uvicorn on a loopback port the kernel chose (``--fd``), load
 ``/viewer?...&submit=1`` in Debian's headless Chromium (``--dump-dom`` after a virtual-time
 budget; the page's fetch of ``POST /v1/plans`` holds virtual time until it answers), and check the
 drawing, the step table and the metrics against the same plan fetched with httpx, formatted as the
@@ -16,7 +16,6 @@ import math
 import os
 import re
 import shutil
-import socket
 import struct
 import subprocess
 import sys
@@ -34,7 +33,7 @@ import pytest
 
 from api.routes_viewer import ASSETS
 from api.schemas import LimitsModel, RequirementsModel, RoadwayModel, VehicleModel
-from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
+from tests.api.conftest import PLAN_BODY, WORKED_START, listening_socket, raw, service
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL_HINT = (
@@ -202,17 +201,11 @@ def chromium() -> str:
     pytest.skip(f"headless Chromium is not installed: {INSTALL_HINT}")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def server(chromium: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """A real ``uvicorn api.main:app`` on a free loopback port, ready; yields its base URL."""
+    """A real ``uvicorn api.main:app`` on a loopback port the kernel chose, ready; yields its base
+    URL."""
     directory = tmp_path_factory.mktemp("viewer-server")
-    port = _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROADHEADER_")}
     env.update(
         ROADHEADER_DATABASE_PATH=str(directory / "roadheader.sqlite3"),
@@ -220,16 +213,17 @@ def server(chromium: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         ROADHEADER_LOG_LEVEL="WARNING",
     )
     log_path = directory / "server.log"
-    command = [sys.executable, "-m", "uvicorn", "api.main:app", "--host", "127.0.0.1"]
-    command += ["--port", str(port), "--log-level", "warning"]
-    base = f"http://127.0.0.1:{port}"
-    with log_path.open("wb") as log:
+    with log_path.open("wb") as log, listening_socket() as sock:
+        base = f"http://127.0.0.1:{sock.getsockname()[1]}"
+        fd = sock.fileno()
+        command = [sys.executable, "-m", "uvicorn", "api.main:app", "--fd", str(fd)]
         proc = subprocess.Popen(
-            command,
+            [*command, "--log-level", "warning"],
             cwd=ROOT,
             env=env,
             stdout=log,
             stderr=subprocess.STDOUT,
+            pass_fds=(fd,),
         )
     try:
         deadline = time.monotonic() + 120.0

@@ -164,9 +164,11 @@ async def test_measurements_stay_fast_while_maximum_simulations_fill_the_solver_
             asyncio.create_task(raw(client).post("/v1/simulations", json=MAX_SIMULATION))
             for _ in range(2)
         ]
-        while pool.admitted < 2:
+        # until the first simulation runs in a worker and the second waits for its place
+        deadline = time.monotonic() + 60.0
+        while not (pool.admitted == 2 and pool.running == 1):
+            assert time.monotonic() < deadline, (pool.admitted, pool.running)
             await asyncio.sleep(0.01)
-        await asyncio.sleep(0.5)  # the first simulation is running, the second waits
         latencies, statuses = [], []
         pose = dict(WORKED_START)
         for sequence in range(1, 21):
