@@ -12,8 +12,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from fastapi import FastAPI
+from pydantic import BaseModel
 
+from api import schemas
 from api.client import AsyncRoadheaderClient, ProblemError
+from api.main import create_app
 from api.problems import PROBLEM_BASE
 from api.schemas import MeasurementOut, SessionCreateModel
 from api.sessions import state_from_json, state_to_json, tracker_config_from_json
@@ -27,7 +31,10 @@ from tests.api.conftest import (
     WORKED_START,
     pose_json,
     raw,
+    running,
     service,
+    settings_for,
+    wait_ready,
     wheel_rad_per_step,
 )
 
@@ -140,6 +147,63 @@ async def test_a_retry_returns_the_stored_answer_and_does_not_advance(
     # an old sequence, identical: still the stored answer
     assert (await raw(client).post(url, json=body)).content == first.content
     assert (await client.get_session(sid)).next_sequence == 3
+
+
+def _declared(app: FastAPI, method: str, path: str, status: int = 200) -> type[BaseModel]:
+    """The model of the answer that the app's OpenAPI schema declares for ``method path``."""
+    response = app.openapi()["paths"][path][method.lower()]["responses"][str(status)]
+    name = response["content"]["application/json"]["schema"]["$ref"].rsplit("/", 1)[1]
+    model = getattr(schemas, name)
+    assert isinstance(model, type) and issubclass(model, BaseModel)
+    return model
+
+
+async def test_answers_are_their_declared_models_and_a_replay_is_the_first_answer_byte_for_byte(
+    tmp_path: Path,
+) -> None:
+    """Every answer validates against its route's response model and is that model's own
+    serialisation; a retried measurement or relocalisation gets the stored bytes of its first
+    answer (a relocalisation replans: its answer carries a whole plan)."""
+    app = create_app(settings_for(tmp_path, warm_steps=(20,)))
+    async with running(app) as client:
+        await wait_ready(client)
+        http = raw(client)
+
+        def check(method: str, path: str, content: bytes, status: int = 200) -> BaseModel:
+            answer = _declared(app, method, path, status).model_validate_json(content)
+            assert answer.model_dump_json().encode() == content
+            return answer
+
+        plan = await http.post("/v1/plans", json=SESSION_BODY["plan_request"])
+        assert plan.status_code == 200, plan.text
+        check("POST", "/v1/plans", plan.content)
+        created = await http.post("/v1/sessions", json=SESSION_BODY)
+        assert created.status_code == 201, created.text
+        check("POST", "/v1/sessions", created.content, 201)
+        sid = created.json()["session_id"]
+        assert created.headers["location"] == f"/v1/sessions/{sid}"
+        entries = [
+            ("measurements", {"sequence": 1, "pose": WORKED_START}),
+            ("relocalise", {"sequence": 2, "pose": {"x_m": 0.9, "y_m": 0.3, "heading_deg": 93.0}}),
+        ]
+        for kind, body in entries:
+            path = f"/v1/sessions/{{session_id}}/{kind}"
+            first = await http.post(f"/v1/sessions/{sid}/{kind}", json=body)
+            assert first.status_code == 200, first.text
+            answer = check("POST", path, first.content)
+            assert isinstance(answer, MeasurementOut)
+            assert answer.replanned == (kind == "relocalise") and (answer.plan is not None) == (
+                kind == "relocalise"
+            )
+            again = await http.post(f"/v1/sessions/{sid}/{kind}", json=body)
+            assert again.status_code == 200
+            assert again.content == first.content
+            stored = app.state.store.get_measurement(sid, body["sequence"])
+            assert stored is not None and stored.response_json.encode() == first.content
+        session = await http.get(f"/v1/sessions/{sid}")
+        assert session.status_code == 200
+        check("GET", "/v1/sessions/{session_id}", session.content)
+        assert session.json()["created_at"].endswith("+00:00")  # as the answers always had it
 
 
 async def test_sequence_conflicts_are_409_with_expected_and_got(
