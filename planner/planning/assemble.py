@@ -43,15 +43,27 @@ def _start_offset(request: PlanRequest) -> float:
 def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Controls of the follow-on steps: the longest steps the step and wheel-speed limits allow,
     along the line, with the residual heading removed in the first step (it is within the
-    terminal tolerance, far inside the turn limit)."""
+    terminal tolerance, far inside the turn limit). On a bend every step also turns with the
+    centre line: by the curvature at its start chainage times its length (constant on an arc)."""
     k, lim = request.follow_on_steps, request.limits
     omega = np.zeros(k)
+    s_end = 0.0
     if k:
-        _, _, th = request.roadway.pose_to_road(end_pose)
+        s_end, _, th = (float(c) for c in request.roadway.pose_to_road(end_pose))
         omega[0] = float(np.clip(-th, -lim.max_turn_rad_per_step, lim.max_turn_rad_per_step))
     w_max = max_wheel_speed_rad_per_step(request.vehicle, lim.step_duration_s)
     cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
     v = np.clip(cap, lim.min_step_m, lim.max_step_m)
+    if k and request.roadway.centre_line is not None:
+        turn = lim.max_turn_rad_per_step
+        residual = omega.copy()
+        for _ in range(2):  # the turn depends on the step length, the step on the wheel cap
+            starts = s_end + np.concatenate([[0.0], np.cumsum(v)[:-1]])
+            omega = np.clip(residual + request.roadway.curvature_at(starts) * v, -turn, turn)
+            cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
+            v = np.clip(cap, lim.min_step_m, lim.max_step_m)
+        starts = s_end + np.concatenate([[0.0], np.cumsum(v)[:-1]])
+        omega = np.clip(residual + request.roadway.curvature_at(starts) * v, -turn, turn)
     return v, omega
 
 

@@ -8,6 +8,9 @@ constant-control requirements (the plan's metrics say whether they were met).
 - ``arc``: turn toward the line at the full turn rate up to an approach angle, hold it, and
   counter-turn so that a constant-rate arc lands tangentially on the line (a two-arc S-curve).
 - ``pure_pursuit``: steer at a look-ahead point on the centre line, the classic path tracker.
+
+Both steer in the roadway frame (offset and heading against the centre line's tangent); on a
+bend each step also turns with the line by its curvature times the step (a feed-forward).
 """
 
 from __future__ import annotations
@@ -67,11 +70,15 @@ def controls(request: PlanRequest, policy: Policy) -> tuple[FloatArray, FloatArr
     vs: list[float] = []
     ws: list[float] = []
     prev = 0.0
+    road = request.roadway
     for _ in range(STEP_CAP_FACTOR * request.limits.max_steps):
-        _, d, th = request.roadway.pose_to_road(pose)
+        s, d, th = road.pose_to_road(pose)
         if abs(d) <= req.terminal_lateral_tol_m and abs(th) <= req.terminal_heading_tol_rad:
             break
-        v, w = _limited_step(request, policy(float(d), float(th), prev), prev)
+        wanted = policy(float(d), float(th), prev)
+        if road.centre_line is not None:  # on a bend, also turn with the line over the step
+            wanted += float(road.curvature_at(s)) * request.limits.max_step_m
+        v, w = _limited_step(request, wanted, prev)
         pose = arc_step(pose, v, w)
         vs.append(v)
         ws.append(w)

@@ -104,8 +104,9 @@ def pieces_in_window(
     return out
 
 
-def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """Chainage relative to ``s0``, lateral offset and tangent heading at a point (NLP frame).
+def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX, curvature: bool = False) -> tuple[ca.SX, ...]:
+    """Chainage relative to ``s0``, lateral offset and tangent heading at a point (NLP frame),
+    and with ``curvature`` the centre line's curvature there [1/m].
 
     Parameters
     ----------
@@ -125,11 +126,10 @@ def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX) -> tuple[ca.SX, ca.SX, ca.S
         straight = ca.fabs(kappa) < _STRAIGHT_KAPPA
         safe = ca.if_else(straight, 1.0, kappa)
         along = ca.if_else(straight, t, ca.atan2(kappa * t, 1.0 - kappa * n) / safe)
-        local.append((t, sigma0 + along, d, phi0 + kappa * along))
-    _, sigma, d, heading = local[-1]
+        local.append((t, sigma0 + along, d, phi0 + kappa * along, kappa))
+    out = list(local[-1][1:])
     for i in range(PIECES - 2, -1, -1):
         behind_next = local[i + 1][0] < 0.0
-        sigma = ca.if_else(behind_next, local[i][1], sigma)
-        d = ca.if_else(behind_next, local[i][2], d)
-        heading = ca.if_else(behind_next, local[i][3], heading)
-    return sigma, d, heading
+        mine = local[i][1:]
+        out = [ca.if_else(behind_next, a, b) for a, b in zip(mine, out, strict=True)]
+    return tuple(out if curvature else out[:3])

@@ -14,13 +14,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
 from planner.model.plan import Candidate, Plan, SolverInfo
 from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray
-from planner.model.vehicle import inverse_kinematics, max_wheel_speed_rad_per_step, rollout
+from planner.model.vehicle import (
+    inverse_kinematics,
+    longest_step_m,
+    max_wheel_speed_rad_per_step,
+    rollout,
+)
 from planner.planning.assemble import (
     follow_on_controls,
     head_clearance_m,
@@ -28,13 +34,16 @@ from planner.planning.assemble import (
     transition_errors,
 )
 from planner.planning.baselines import arc_policy, controls
-from planner.planning.nlp import NLPResult, get_nlp
+from planner.planning.bend_frame import pieces_in_window
+from planner.planning.nlp import NLPResult, Variant, get_nlp
 from planner.planning.nlp_layout import NLPBounds, NLPParams
 
 AREA_TIE_M2 = 0.01
 """Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
 SLACK_FEASIBLE = 1e-6
 """An elastic slack below this (in its unit, m or rad) counts as zero: feasible."""
+_REACH_MARGIN_M = 1.0
+"""How far past the body's reach the centre line's pieces must extend [m]."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +54,33 @@ class NLPFrame:
     bounds: NLPBounds
     mirror: bool
     """True when d and the turns are negated (the start head was right of the line)."""
+    s0: float
+    """The start's chainage [m]: the NLP frame's origin on the centre line."""
+    follow_on_step_m: float
+    """Length of the first follow-on step when it does not turn [m] (the bend solvers' turn
+    change to it follows the curvature over that length)."""
+    bend: bool
+    """Whether the roadway has bends: the ``-bend`` solvers, with the centre line's pieces."""
+
+    def variant(self, kind: Variant) -> Variant:
+        """The solver variant of ``kind`` ("main" or "elastic") for this roadway."""
+        return cast(Variant, f"{kind}-bend") if self.bend else kind
+
+    def params_for(
+        self, request: PlanRequest, n: int, params: NLPParams | None = None
+    ) -> NLPParams:
+        """``params`` (default the frame's) with the pieces of the centre line an n-step plan
+        can reach, on a roadway with bends; unchanged on a straight one."""
+        params = params or self.params
+        if not self.bend:
+            return params
+        veh, lim = request.vehicle, request.limits
+        reach = veh.reference_from_front_m + veh.width_m / 2.0 + _REACH_MARGIN_M
+        back = veh.rear_from_reference_m + veh.width_m / 2.0 + _REACH_MARGIN_M
+        pieces = pieces_in_window(
+            request.roadway, self.s0, back, n * lim.max_step_m + reach, self.mirror
+        )
+        return replace(params, bend=(*pieces.ravel().tolist(), self.follow_on_step_m))
 
 
 def nlp_frame(request: PlanRequest) -> NLPFrame:
@@ -82,7 +118,10 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
         along_max=math.inf if req.final_along_max_m is None else req.final_along_max_m - s0,
         constant_controls=req.constant_controls,
     )
-    return NLPFrame(params, bounds, mirror)
+    w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
+    straight_step = longest_step_m(np.zeros(1), veh, slip, w_max)[0]
+    follow_on_step = float(np.clip(straight_step, lim.min_step_m, lim.max_step_m))
+    return NLPFrame(params, bounds, mirror, s0, follow_on_step, road.centre_line is not None)
 
 
 def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[str]:
@@ -158,7 +197,8 @@ class CandidateSearch:
 
     def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult:
         """Solve the main NLP for n steps; keep the plan if it verifies."""
-        res = get_nlp(n).solve(self.frame.params, self.frame.bounds, gv, gw)
+        params = self.frame.params_for(self.request, n)
+        res = get_nlp(n, self.frame.variant("main")).solve(params, self.frame.bounds, gv, gw)
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
@@ -189,8 +229,9 @@ class CandidateSearch:
         """Solve the elastic NLP; ``weights`` replace slack weights (default 1 each)."""
         b = bounds or self.frame.bounds
         named = {f"weight_{name}": w for name, w in (weights or {}).items()}
-        params = replace(self.frame.params, **named)
-        res = get_nlp(n, "elastic").solve(
+        weighted = replace(self.frame.params, **named)  # type: ignore[arg-type]
+        params = self.frame.params_for(self.request, n, weighted)
+        res = get_nlp(n, self.frame.variant("elastic")).solve(
             params, b, fit(self.guess_v, n, b.v_max), fit(self.guess_w, n, 0.0)
         )
         self.candidates.append(

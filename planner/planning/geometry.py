@@ -65,6 +65,10 @@ _SNAP_GRID_M = 2.0**-30
 
 _BAND_MARGIN_M = 1.0
 """How far the corridor and the half-plane bands reach beyond the region's extent [m]."""
+_BEND_DEPTH_SHARE = 0.95
+"""On a bend, the left/right bands reach at most this share of the smallest radius: a region
+reaching further lies outside the roadway frame's domain (docs/model.md, "Roadways with
+bends")."""
 
 
 def _closed_rings(corners: FloatArray) -> FloatArray:
@@ -337,12 +341,18 @@ def score(
 def _road_extent(region: Region, roadway: Roadway) -> tuple[float, float, float]:
     """``(s_lo, s_hi, depth)`` [m]: the region's extent along the line and its largest ``|d|``
     (at least the corridor's half width), each widened by ``_BAND_MARGIN_M``."""
-    x0, y0, x1, y1 = region.bounds
-    # |d| and s are affine in (x, y): their extremes over the region lie at the bounding box corners
-    sd = roadway.to_road(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    if roadway.centre_line is None:
+        x0, y0, x1, y1 = region.bounds
+        # |d| and s are affine in (x, y): their extremes lie at the bounding box corners
+        sd = roadway.to_road(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
+    else:  # on a bend they are not affine: take the region's own vertices (its edges are
+        # short chords of sub-poses, far shorter than the band margin)
+        sd = roadway.to_road(shapely.get_coordinates(region))
     s_lo = float(sd[:, 0].min()) - _BAND_MARGIN_M
     s_hi = float(sd[:, 0].max()) + _BAND_MARGIN_M
     depth = max(float(np.abs(sd[:, 1]).max()), roadway.half_width_m) + _BAND_MARGIN_M
+    if roadway.centre_line is not None:  # an offset curve may not pass an arc's centre
+        depth = min(depth, _BEND_DEPTH_SHARE * roadway.centre_line.min_radius_m)
     return s_lo, s_hi, depth
 
 

@@ -9,7 +9,7 @@ request (``NLPBounds``). Multiple shooting: the poses after every step are decis
 next to the per-step controls (v, omega). Where each variable, parameter and constraint row lies
 is named once, in the solver's ``layout`` (planner/planning/nlp_layout.py).
 
-Two variants share one construction:
+Two variants share one construction, each for a straight roadway or one with bends:
 
 - ``main``: minimise a smooth surrogate of the derived excavation area (docs/model.md,
   "The surrogate") plus a small smoothness term, subject to every limit and requirement;
@@ -17,6 +17,12 @@ Two variants share one construction:
   head-crossing requirement and the final along-line bounds get non-negative slacks whose
   normalised sum is minimised; a zero optimum proves feasibility, a positive one measures the
   smallest relaxation. It never reports infeasibility itself, so it answers quickly.
+
+On a roadway with bends (the ``-bend`` variants) the frame is the centre line's tangent frame
+at the start's chainage and the dynamics are the same exact arcs, but every lateral offset (the
+corridor's, the head's, the terminal one) and the final chainage and tangent are the centre
+line's, from ``PIECES`` pieces of constant curvature passed as parameters
+(planner/planning/bend_frame.py): one compiled solver per step count serves every roadway.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from planner.model.units import FloatArray
+from planner.planning.bend_frame import PIECE_PARAMS, PIECES, ca_road_frame
 from planner.planning.nlp_layout import (
     PARAM_NAMES,
     BlockStack,
@@ -41,7 +48,10 @@ from planner.planning.nlp_layout import (
     NLPParams,
 )
 
-Variant = Literal["main", "elastic"]
+Variant = Literal["main", "elastic", "main-bend", "elastic-bend"]
+BEND_PARAMS = PIECES * len(PIECE_PARAMS) + 1
+"""Extra parameters of a ``-bend`` solver: the pieces (``bend_frame.pieces_in_window``
+flattened), then the first follow-on step's length [m] (its turn follows the curvature)."""
 
 NLP_SUBSTEPS = 3
 """Sub-poses per step at which the surrogate and the head-crossing constraint are evaluated."""
@@ -125,7 +135,7 @@ class CorrectionNLP:
     ----------
     steps : int
         Number of transition steps n.
-    variant : {"main", "elastic"}
+    variant : {"main", "elastic", "main-bend", "elastic-bend"}
         See the module docstring.
     """
 
@@ -133,11 +143,16 @@ class CorrectionNLP:
         t0 = time.perf_counter()
         self.steps = n = steps
         self.variant = variant
+        elastic = variant.startswith("elastic")
+        bend = variant.endswith("-bend")
         m = NLP_SUBSTEPS
 
         # --- parameters ---------------------------------------------------------------------
-        p = ca.SX.sym("p", len(PARAM_NAMES))
-        par = dict(zip(PARAM_NAMES, ca.vertsplit(p), strict=True))
+        n_p = len(PARAM_NAMES)
+        p = ca.SX.sym("p", n_p + (BEND_PARAMS if bend else 0))
+        par = dict(zip(PARAM_NAMES, ca.vertsplit(p)[:n_p], strict=True))
+        pieces = p[n_p : n_p + BEND_PARAMS - 1] if bend else ca.SX(0, 1)
+        follow_on_step = p[-1] if bend else ca.SX(0.0)  # [m]
         d0, th0, front, rear = par["d0"], par["th0"], par["front"], par["rear"]
         half_w, hw = par["half_width"], par["corridor_half_width"]
 
@@ -148,11 +163,15 @@ class CorrectionNLP:
         S = x.push("s", ca.SX.sym("S", n))  # [m] along-line coordinate of P after each step
         D = x.push("d", ca.SX.sym("D", n))  # [m] lateral offset of P after each step
         TH = x.push("th", ca.SX.sym("TH", n))  # [rad] heading after each step
-        n_slack = len(SLACK_NAMES) if variant == "elastic" else 0
+        n_slack = len(SLACK_NAMES) if elastic else 0
         slack_x = x.push("slack", ca.SX.sym("slack", n_slack))  # [m, rad, m, m] elastic only
         slack = dict(zip(SLACK_NAMES[:n_slack], ca.vertsplit(slack_x), strict=True))
 
         g = BlockStack()
+
+        def lateral(fs: ca.SX, fd: ca.SX) -> ca.SX:
+            """The corridor's lateral offset of a point of the NLP frame."""
+            return ca_road_frame(fs, fd, pieces)[1] if bend else fd
 
         # --- dynamics (multiple shooting) ---------------------------------------------------
         prev = (ca.SX(0.0), d0, th0)
@@ -166,12 +185,15 @@ class CorrectionNLP:
             nxt = ca_arc(s_k, d_k, th_k, v[k], om[k])
             dyn += [S[k] - nxt[0], D[k] - nxt[1], TH[k] - nxt[2]]
             for j in range(1, m + 1):
-                _, fd, fth = ca_arc(s_k, d_k, th_k, v[k] * j / m, om[k] * j / m)
+                fs, fd, fth = ca_arc(s_k, d_k, th_k, v[k] * j / m, om[k] * j / m)
                 cth, sth = ca.cos(fth), ca.sin(fth)
-                head_d.append(fd + front * sth)
+                head_d.append(lateral(fs + front * cth, fd + front * sth))
                 # Front corners lead the cut: all the ground they pass is new (docs/model.md).
                 for side in (1, -1):
-                    cd = fd + front * sth + side * half_w * cth
+                    cd = lateral(
+                        fs + front * cth - side * half_w * sth,
+                        fd + front * sth + side * half_w * cth,
+                    )
                     area += (v[k] / m) * (_softplus(cd - hw) + _softplus(-cd - hw))
             # Rear corners cut new ground only where they swing out of the start footprint and
             # of the front corners' track: sampled at step ends, outside the start footprint.
@@ -180,6 +202,7 @@ class CorrectionNLP:
                 cd = D[k] - rear * ca.sin(TH[k]) + side * half_w * ca.cos(TH[k])
                 u = c0 * cs + s0 * (cd - d0)  # corner in the start body frame
                 w = -s0 * cs + c0 * (cd - d0)
+                cd = lateral(cs, cd)
                 inside0 = (
                     _sigmoid(front - u)
                     * _sigmoid(u + rear)
@@ -196,25 +219,38 @@ class CorrectionNLP:
         wheel_r = (2.0 * v + om * gauge) / (2.0 * radius * (1.0 - par["slip_right"]))
         g.push("wheels", ca.vertcat(wheel_l, wheel_r))
 
+        # --- where the transition ends, against the centre line ----------------------------
+        if bend:
+            along_n, lateral_n, tangent_n, kappa_n = ca_road_frame(S[-1], D[-1], pieces, True)
+            heading_n = TH[-1] - tangent_n
+        else:
+            along_n, lateral_n, heading_n, kappa_n = S[-1], D[-1], TH[-1], ca.SX(0.0)
+
         # --- smoothness and constant controls ----------------------------------------------
-        # the first follow-on step turns by -TH_n (removing the residual heading), so the change
-        # from the last transition turn is om_n + TH_n
-        g.push("follow_on_turn", om[-1] + TH[-1])
+        # the first follow-on step turns by -TH_n (removing the residual heading), plus on a bend
+        # the centre line's turn over that step, so the change from the last transition turn is
+        # om_n + TH_n (- kappa_n * its length)
+        if bend:
+            g.push("follow_on_turn", om[-1] + heading_n - kappa_n * follow_on_step)
+        else:
+            g.push("follow_on_turn", om[-1] + TH[-1])
         none = ca.SX(0, 1)  # one step has no change between steps
         g.push("turn_change", om[1:] - om[:-1] if n > 1 else none)
         g.push("constant", ca.vertcat(v[1:] - v[0], om[1:] - om[0]) if n > 1 else none)
 
         # --- operational requirements -------------------------------------------------------
         head = ca.vertcat(*head_d)
-        if variant == "elastic":
+        if elastic:
+            lat, hdg = slack["lateral"], slack["heading"]
             g.push("head", head + slack["head"])
-            g.push(
-                "terminal_lateral", ca.vertcat(D[-1] - slack["lateral"], D[-1] + slack["lateral"])
-            )
-            g.push(
-                "terminal_heading", ca.vertcat(TH[-1] - slack["heading"], TH[-1] + slack["heading"])
-            )
-            g.push("along", ca.vertcat(S[-1] + slack["along"], S[-1] - slack["along"]))
+            g.push("terminal_lateral", ca.vertcat(lateral_n - lat, lateral_n + lat))
+            g.push("terminal_heading", ca.vertcat(heading_n - hdg, heading_n + hdg))
+            g.push("along", ca.vertcat(along_n + slack["along"], along_n - slack["along"]))
+        elif bend:  # the terminal offsets are the centre line's, rows of g
+            g.push("head", head)
+            g.push("terminal_lateral", lateral_n)
+            g.push("terminal_heading", heading_n)
+            g.push("along", along_n)
         else:  # the terminal tolerances are bounds on the last pose (NLPLayout x: d, th)
             g.push("head", head)
             g.push("along", S[-1])
@@ -228,7 +264,7 @@ class CorrectionNLP:
             / max(n, 1)
         )
         progress = -PROGRESS_WEIGHT * ca.sum1(v) / (STEP_SCALE_M * max(n, 1))
-        if variant == "elastic":
+        if elastic:
             relax = sum(
                 par[f"weight_{name}"] * slack[name] / SLACK_SCALE[name] for name in SLACK_NAMES
             )
@@ -248,7 +284,10 @@ class CorrectionNLP:
             "ipopt.mu_strategy": "adaptive",
         }
         problem = {"x": x.column(), "p": p, "f": f, "g": g.column()}
-        self._solver = ca.nlpsol(f"correction_{variant}_{n}", "ipopt", problem, opts)
+        self.bend = bend
+        self._solver = ca.nlpsol(
+            f"correction_{variant.replace('-', '_')}_{n}", "ipopt", problem, opts
+        )
         self._lock = threading.Lock()
         self.build_time_s = time.perf_counter() - t0
 
@@ -261,16 +300,16 @@ class CorrectionNLP:
     def box(self, b: NLPBounds) -> NLPBox:
         """The numeric bounds of a request: every limit and requirement of ``b``."""
         inf, xs, gs = np.inf, self.layout.x, self.layout.g
-        elastic = self.variant == "elastic"
+        elastic = self.variant.startswith("elastic")
 
         # --- decision variables: -inf <= x <= inf unless bounded here ------------------------
         x = Interval(xs, -inf, inf)
         x["v"] = b.v_min, b.v_max  # v_min <= v <= v_max
         x["omega"] = -b.turn_max, b.turn_max  # -turn_max <= omega <= turn_max
         x["slack"] = 0.0, inf  # 0 <= slack (elastic)
-        if not elastic:  # terminal tolerances, tightened: -tol <= D_n <= tol, -tol <= TH_n <= tol
-            lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
-            x["d", -1] = -lat, lat
+        lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
+        if not elastic and not self.bend:  # terminal tolerances, tightened: -tol <= D_n <= tol,
+            x["d", -1] = -lat, lat  # -tol <= TH_n <= tol
             x["th", -1] = -head, head
 
         # --- constraint rows: lo <= g <= hi -------------------------------------------------
@@ -294,6 +333,9 @@ class CorrectionNLP:
             g["along"] = np.array([b.along_min, -inf]), np.array([inf, b.along_max])
         else:
             g["along"] = b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN  # min <= S_n <= max
+            if self.bend:  # the same tolerances on the centre line's offset and tangent
+                g["terminal_lateral"] = -lat, lat
+                g["terminal_heading"] = -head, head
         return NLPBox(x.lo, x.hi, g.lo, g.hi)
 
     def shooting_point(self, params: NLPParams, v: FloatArray, omega: FloatArray) -> FloatArray:
@@ -325,13 +367,17 @@ class CorrectionNLP:
         box = self.box(bounds)
         x0 = np.clip(self.shooting_point(params, guess_v, guess_omega), box.lbx, box.ubx)
         p = params.vector()
+        if self.bend:
+            if params.bend is None:
+                raise ValueError(f"the {self.variant} solver needs NLPParams.bend")
+            p = np.concatenate([p, params.bend])
         t0 = time.perf_counter()
         with self._lock:  # a compiled casadi Function keeps per-call work memory
             sol = self._solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)
             stats = self._solver.stats()
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         x = np.asarray(sol["x"]).ravel()
-        names = SLACK_NAMES if self.variant == "elastic" else ()
+        names = SLACK_NAMES if self.variant.startswith("elastic") else ()
         slacks = {k: float(val) for k, val in zip(names, x[xs["slack"]], strict=True)}
         return NLPResult(
             status=str(stats.get("return_status", "unknown")),

@@ -38,14 +38,17 @@ class NLPParams:
     weight_heading: float = 1.0  # [1] elastic: weight of the terminal heading slack
     weight_head: float = 1.0  # [1] elastic: weight of the head-crossing slack
     weight_along: float = 1.0  # [1] elastic: weight of the final along-line slack
+    bend: tuple[float, ...] | None = None
+    """``-bend`` solvers only: the centre line's pieces and the first follow-on step's length
+    (``nlp.BEND_PARAMS`` values); None on a straight roadway."""
 
     def vector(self) -> FloatArray:
         """The parameter vector p, shape (len(PARAM_NAMES),)."""
         return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
 
 
-PARAM_NAMES = tuple(f.name for f in fields(NLPParams))
-"""Order of the NLP parameter vector."""
+PARAM_NAMES = tuple(f.name for f in fields(NLPParams) if f.name != "bend")
+"""Order of the NLP parameter vector (a ``-bend`` solver's ``bend`` values follow it)."""
 
 
 @dataclass(frozen=True)
