@@ -104,21 +104,36 @@ def pieces_in_window(
     return out
 
 
-def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX, curvature: bool = False) -> tuple[ca.SX, ...]:
-    """Chainage relative to ``s0``, lateral offset and tangent heading at a point (NLP frame),
-    and with ``curvature`` the centre line's curvature there [1/m].
+class CaCentreLine:
+    """The pieces as CasADi expressions, for the offsets of many points of one NLP.
+
+    Each point costs one dot product per piece (which start normal it has passed) and one
+    offset formula: the active piece's parameters are selected first, so the NLP's derivatives
+    see a single arc per point.
 
     Parameters
     ----------
-    x, y : casadi.SX
-        The point in the NLP frame [m].
     pieces : casadi.SX, shape (PIECES * 5,)
         ``pieces_in_window`` flattened row by row.
     """
-    rows = [pieces[i * 5 : (i + 1) * 5] for i in range(PIECES)]
-    local = []
-    for x0, y0, phi0, kappa, sigma0 in (ca.vertsplit(r) for r in rows):
-        c, s = ca.cos(phi0), ca.sin(phi0)
+
+    def __init__(self, pieces: ca.SX) -> None:
+        rows = [ca.vertsplit(pieces[i * 5 : (i + 1) * 5]) for i in range(PIECES)]
+        # per piece: x0, y0, cos phi0, sin phi0, phi0, kappa, sigma0 (computed once per NLP)
+        self._pieces = [
+            (x0, y0, ca.cos(phi0), ca.sin(phi0), phi0, kappa, sigma0)
+            for x0, y0, phi0, kappa, sigma0 in rows
+        ]
+
+    def frame(self, x: ca.SX, y: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """Chainage relative to ``s0`` [m], lateral offset [m], tangent heading [rad] and
+        curvature [1/m] of the centre line at the point ``(x, y)`` of the NLP frame."""
+        active = list(self._pieces[0])
+        for piece in self._pieces[1:]:
+            x0, y0, c, s = piece[:4]
+            passed = (x - x0) * c + (y - y0) * s >= 0.0  # beyond this piece's start normal
+            active = [ca.if_else(passed, new, old) for new, old in zip(piece, active, strict=True)]
+        x0, y0, c, s, phi0, kappa, sigma0 = active
         t = (x - x0) * c + (y - y0) * s
         n = -(x - x0) * s + (y - y0) * c
         root = ca.sqrt((kappa * t) ** 2 + (1.0 - kappa * n) ** 2)
@@ -126,10 +141,10 @@ def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX, curvature: bool = False) ->
         straight = ca.fabs(kappa) < _STRAIGHT_KAPPA
         safe = ca.if_else(straight, 1.0, kappa)
         along = ca.if_else(straight, t, ca.atan2(kappa * t, 1.0 - kappa * n) / safe)
-        local.append((t, sigma0 + along, d, phi0 + kappa * along, kappa))
-    out = list(local[-1][1:])
-    for i in range(PIECES - 2, -1, -1):
-        behind_next = local[i + 1][0] < 0.0
-        mine = local[i][1:]
-        out = [ca.if_else(behind_next, a, b) for a, b in zip(mine, out, strict=True)]
-    return tuple(out if curvature else out[:3])
+        return sigma0 + along, d, phi0 + kappa * along, kappa
+
+
+def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Chainage relative to ``s0``, lateral offset and tangent heading at one point (NLP frame);
+    ``CaCentreLine`` does the same for many points of one NLP."""
+    return CaCentreLine(pieces).frame(x, y)[:3]

@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from planner.model.units import FloatArray
-from planner.planning.bend_frame import PIECE_PARAMS, PIECES, ca_road_frame
+from planner.planning.bend_frame import PIECE_PARAMS, PIECES, CaCentreLine
 from planner.planning.nlp_layout import (
     PARAM_NAMES,
     BlockStack,
@@ -169,9 +169,11 @@ class CorrectionNLP:
 
         g = BlockStack()
 
+        centre = CaCentreLine(pieces) if bend else None
+
         def lateral(fs: ca.SX, fd: ca.SX) -> ca.SX:
             """The corridor's lateral offset of a point of the NLP frame."""
-            return ca_road_frame(fs, fd, pieces)[1] if bend else fd
+            return centre.frame(fs, fd)[1] if centre is not None else fd
 
         # --- dynamics (multiple shooting) ---------------------------------------------------
         prev = (ca.SX(0.0), d0, th0)
@@ -220,8 +222,8 @@ class CorrectionNLP:
         g.push("wheels", ca.vertcat(wheel_l, wheel_r))
 
         # --- where the transition ends, against the centre line ----------------------------
-        if bend:
-            along_n, lateral_n, tangent_n, kappa_n = ca_road_frame(S[-1], D[-1], pieces, True)
+        if centre is not None:
+            along_n, lateral_n, tangent_n, kappa_n = centre.frame(S[-1], D[-1])
             heading_n = TH[-1] - tangent_n
         else:
             along_n, lateral_n, heading_n, kappa_n = S[-1], D[-1], TH[-1], ca.SX(0.0)
