@@ -13,6 +13,7 @@ from planner.model.errors import (
     Relaxation,
     SolverFailed,
 )
+from planner.model.keep_out import KeepOutZone
 from planner.model.plan import AreaMetrics, Candidate, Plan, PlanMetrics, PlanStep, SolverInfo
 from planner.model.problem import Limits, PlanRequest, Pose, Requirements
 from planner.model.roadway import Roadway
@@ -29,6 +30,7 @@ __all__ = [
     "FloatArray",
     "InvalidGeometry",
     "InvalidParameter",
+    "KeepOutZone",
     "Limits",
     "LineElement",
     "Plan",

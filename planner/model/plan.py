@@ -60,6 +60,9 @@ class PlanMetrics:
     final_heading_error_rad: float
     """|heading - line heading| at the end of the transition [rad]."""
     head_crossed_centre_line: bool
+    keep_out_clearance_m: float | None = None
+    """Least distance of the swept region to any keep-out zone [m] (0 if it touches one);
+    None when the request has no zones."""
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from typing import Literal
 
 from planner.model._checks import finite, in_range, positive
 from planner.model.errors import InvalidGeometry, InvalidParameter
+from planner.model.keep_out import MAX_ZONES, KeepOutZone
 from planner.model.roadway import Roadway
 from planner.model.vehicle import Slip, Vehicle
 
@@ -126,8 +127,16 @@ class PlanRequest:
     """``"fast"``: the NLP's plan (tens of ms); ``"best"``: that plan refined on the exact
     derived area (planner/planning/refine.py; docs/model.md, "Exact-area refinement"), never
     worse."""
+    keep_out: tuple[KeepOutZone, ...] = ()
+    """Zones the swept region must not intersect (a hard requirement); none by default."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.keep_out, tuple | list) or len(self.keep_out) > MAX_ZONES:
+            raise InvalidParameter("keep_out", f"must be a list of at most {MAX_ZONES} zones")
+        object.__setattr__(self, "keep_out", tuple(self.keep_out))
+        for i, zone in enumerate(self.keep_out):
+            if not isinstance(zone, KeepOutZone):
+                raise InvalidParameter(f"keep_out[{i}]", "must be a KeepOutZone")
         if self.quality not in QUALITIES:
             raise InvalidParameter("quality", f"must be one of {QUALITIES}, got {self.quality!r}")
         if isinstance(self.follow_on_steps, bool) or not isinstance(self.follow_on_steps, int):
