@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench import warm_replans  # noqa: E402
+from bench import bends, warm_replans  # noqa: E402
 from bench._common import code_state, pct, slsqp  # noqa: E402
 from bench.slsqp_exact import ExactSLSQPPeer  # noqa: E402
 
@@ -1100,6 +1100,12 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument(
         "--gap-only", action="store_true", help="run only section 7, the exact-area gap"
     )
+    ap.add_argument(
+        "--bend-starts", type=int, default=40, help="starts of the bend section (default 40)"
+    )
+    ap.add_argument(
+        "--bend-only", action="store_true", help="run only section 8, roadways with bends"
+    )
     return ap.parse_args()
 
 
@@ -1108,6 +1114,8 @@ def main() -> int:
     load_start = os.getloadavg()
     if args.gap_only:
         return gap_only(args)
+    if args.bend_only:
+        return bend_only(args)
     build = measure_build()  # 1, before anything else
     print_header(args, load_start)
     print_build(build)
@@ -1122,6 +1130,7 @@ def main() -> int:
     from bench.exact_gap import gap_section
 
     rows += gap_section(args.gap_starts, args.seed, table)  # 7
+    rows += section_bends(args)  # 8
     print_summary(rows, f"Summary (N = {N_STEPS})", load_start)
     return 0
 
@@ -1136,6 +1145,36 @@ def gap_only(args: argparse.Namespace) -> int:
     print()
     rows = gap_section(args.gap_starts, args.seed, table)
     print_summary(rows, "Summary, section 7", load_start)
+    return 0
+
+
+def section_bends(args: argparse.Namespace) -> list[list[object]]:
+    """Section 8: plan latency on a roadway with bends against a straight one (bench/bends.py);
+    returns its summary row."""
+    res = bends.run(args.bend_starts, args.seed)
+    print(
+        table(
+            bends.HEADERS,
+            bends.rows(res),
+            title=(
+                f"8. Roadways with bends: {args.bend_starts} road-frame starts (chainage 0-20 m, "
+                "|d| <= 1.2 m, |heading| <= 6 deg), straight and bend interleaved"
+            ),
+        )
+    )
+    print()
+    ratio = bends.p95_ratio(res)
+    target = bends.BEND_P95_RATIO_TARGET
+    return [["plan p95 bend / straight", f"{ratio:.2f}", f"<= {target}", verdict(ratio <= target)]]
+
+
+def bend_only(args: argparse.Namespace) -> int:
+    """Section 8 alone (``--bend-only``)."""
+    load_start = os.getloadavg()
+    print(f"Planner benchmark, section 8 only; code: {code_state('planner')}")
+    print(f"args: --bend-starts {args.bend_starts} --seed {args.seed}; load {load_start[0]:.2f}")
+    print()
+    print_summary(section_bends(args), "Summary, section 8", load_start)
     return 0
 
 
