@@ -44,7 +44,6 @@ import os
 import platform
 import re
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -70,6 +69,7 @@ from planner.model.roadway import Roadway  # noqa: E402
 from planner.model.vehicle import Vehicle  # noqa: E402
 from planner.planning import search as planning  # noqa: E402
 from planner.sim.plant import NoiseModel, Plant  # noqa: E402
+from tests.servers import listening_socket  # noqa: E402
 
 WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
 SESSION_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_steps": 20}}
@@ -118,25 +118,6 @@ def cpu_model() -> str:
             if ln.startswith("model name"):
                 return ln.split(":", 1)[1].strip()
     return platform.processor() or "unknown CPU"
-
-
-def listening_socket() -> socket.socket:
-    """A TCP socket listening on 127.0.0.1 at a port the kernel chose (bound to port 0), for
-    ``uvicorn --fd``: no other process can take the port before the server serves on it.
-
-    ``TCP_NODELAY`` is set here because uvicorn wraps an ``--fd`` socket as ``AF_UNIX`` and asyncio
-    then leaves Nagle's algorithm on (about 40 ms more per answer, with delayed ACKs); Linux
-    passes the option on to every accepted connection (tests/api/conftest.py does the same).
-    """
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.bind(("127.0.0.1", 0))
-        sock.listen(128)
-    except BaseException:
-        sock.close()
-        raise
-    return sock
 
 
 _TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

@@ -41,9 +41,9 @@ from tests.api.conftest import (
     PLAN_BODY,
     TRACKING_PLAN_REQUEST,
     WORKED_START,
-    listening_socket,
     pose_json,
 )
+from tests.servers import listening_socket
 
 pytestmark = pytest.mark.slow
 

@@ -33,7 +33,8 @@ import pytest
 
 from api.routes_viewer import ASSETS
 from api.schemas import LimitsModel, RequirementsModel, RoadwayModel, VehicleModel
-from tests.api.conftest import PLAN_BODY, WORKED_START, listening_socket, raw, service
+from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
+from tests.servers import listening_socket
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL_HINT = (
