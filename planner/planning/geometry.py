@@ -276,11 +276,6 @@ def _polygonal(geom: shapely.Geometry) -> Region:
     return shapely.MultiPolygon(polys)
 
 
-def _band(roadway: Roadway, s_lo: float, s_hi: float, d_lo: float, d_hi: float) -> shapely.Polygon:
-    """The roadway-frame box ``s_lo <= s <= s_hi``, ``d_lo <= d <= d_hi`` in the mine frame."""
-    return roadway.band(s_lo, s_hi, d_lo, d_hi)
-
-
 def area_metrics(
     region: Region, start_pose: ArrayLike, roadway: Roadway, vehicle: Vehicle
 ) -> AreaMetrics:
@@ -313,9 +308,9 @@ def area_metrics(
     derived = derived_region(region, start_pose, roadway, vehicle)
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        left = shapely.intersection(derived, _band(roadway, s_lo, s_hi, 0.0, depth), grid_size=grid)
+        left = shapely.intersection(derived, roadway.band(s_lo, s_hi, 0.0, depth), grid_size=grid)
         right = shapely.intersection(
-            derived, _band(roadway, s_lo, s_hi, -depth, 0.0), grid_size=grid
+            derived, roadway.band(s_lo, s_hi, -depth, 0.0), grid_size=grid
         )
     return AreaMetrics(
         swept_area_m2=float(shapely.area(region)),
