@@ -216,8 +216,19 @@ def repair_faults(before: TrackerState, after: TrackerState) -> list[Fault]:
 
 
 def lateral_sigma(config: TrackerConfig, belief: UKFState | None) -> float:
-    """1-sigma uncertainty of the estimate across the roadway [m] (0 without a filter)."""
+    """1-sigma uncertainty of the estimate across the roadway [m] (0 without a filter).
+
+    Across means along the centre line's left normal at the estimate's chainage: on a bend the
+    normal turns with the tangent (on a straight roadway it is ``Roadway.normal``, the same
+    numbers bit for bit).
+    """
     if belief is None:
         return 0.0
-    n = config.request.roadway.normal
+    road = config.request.roadway
+    if road.centre_line is None:
+        n = road.normal
+    else:
+        s = float(road.to_road(belief.x[:2])[0])
+        h = float(road.tangent_heading_at(s))
+        n = np.array([-math.sin(h), math.cos(h)])
     return math.sqrt(max(float(n @ belief.P[:2, :2] @ n), 0.0))

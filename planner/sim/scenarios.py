@@ -2,9 +2,9 @@
 
 The worked example's start, the paper's figure-6 start offset, the gains and filter settings of
 the noise-free and noisy runs, and ``SCENARIOS`` (trajectories 1 and 2 without noise,
-trajectory 1 with slip and UWB noise raw, filtered and against the oracle, and the slip-bias
-pair; docs/tracking.md). ``scenario(name)`` gives one as a ``SimulationConfig`` for
-planner/sim/simulation.py to run.
+trajectory 1 with slip and UWB noise raw, filtered and against the oracle, the slip-bias
+pair, and trajectory 1 round a bend; docs/tracking.md). ``scenario(name)`` gives one as a
+``SimulationConfig`` for planner/sim/simulation.py to run.
 """
 
 from __future__ import annotations
@@ -14,8 +14,10 @@ from dataclasses import replace
 
 from planner.control.config import FilterConfig
 from planner.control.law import ControllerGains
+from planner.model.centre_line import ArcElement, CentreLine, LineElement
 from planner.model.errors import InvalidParameter
 from planner.model.problem import Limits, PlanRequest, Pose, Requirements
+from planner.model.roadway import Roadway
 from planner.sim.plant import CLEAN, NoiseModel
 from planner.sim.simulation import NOISY_BAND, SimulationConfig
 
@@ -35,7 +37,28 @@ mean (0.225) is known well; the slip states only absorb a small drift."""
 BIAS_FILTER = FilterConfig(kind="svd-ukf", slip_per_step_random=False, slip_walk_std=0.0)
 """The SVD-UKF for an unknown constant slip bias: a wide prior (that of U[0.1, 0.35]), no drift."""
 
+BEND_TANGENT_POINT_M = 8.0
+"""Chainage of the bend's first tangent point [m]: the worked example's start (s = 0) is 8 m
+before it, so the transition ends on the arc and the residual window lies well inside it."""
+BEND_RADIUS_M = 30.0
+"""Radius of the bend [m]: 1.4 deg of turn per 0.72 m step, about half the turn limit."""
+BEND_ROADWAY = Roadway.from_centre_line(
+    CentreLine(
+        2.0,
+        0.0,
+        math.pi / 2,  # the default straight roadway's first tangent: x = 2 m, north
+        (
+            LineElement(BEND_TANGENT_POINT_M),
+            ArcElement(BEND_RADIUS_M * math.radians(60.0), BEND_RADIUS_M, "right"),
+            LineElement(40.0),
+        ),
+    )
+)
+"""The default roadway bending right: 8 m of tangent, a 60 deg right bend of radius 30 m
+(31.4 m of arc, far longer than a 30-step run reaches), then 40 m of tangent."""
+
 _TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
+_BEND1 = replace(_TRAJ1, roadway=BEND_ROADWAY)
 _TRAJ2 = PlanRequest(
     start=WORKED_EXAMPLE,
     limits=Limits(max_steps=40),
@@ -80,8 +103,19 @@ SCENARIOS: dict[str, SimulationConfig] = {
         band=NOISY_BAND,
         slip_known=True,
     ),
+    "bend-clean": SimulationConfig(
+        _BEND1,
+        gains=CLEAN_GAINS,
+        filter=FilterConfig(kind="none"),
+        noise=CLEAN,
+        start_offset=PAPER_START_OFFSET,
+    ),
+    "bend-noisy-svdukf": SimulationConfig(
+        _BEND1, filter=PAPER_FILTER, noise=NoiseModel(), band=NOISY_BAND
+    ),
 }
-"""The paper's four scenarios, the oracle floor, and the slip-bias pair (docs/tracking.md)."""
+"""The paper's four scenarios, the oracle floor, the slip-bias pair, and ``traj1-clean`` and
+``traj1-noisy-svdukf`` on ``BEND_ROADWAY`` (docs/tracking.md, "Round a bend")."""
 
 
 def scenario(name: str, seed: int = 0, **overrides: object) -> SimulationConfig:

@@ -87,11 +87,13 @@ class SimulationConfig:
             )
         road = self.request.roadway
         planned = self.request.start.as_tuple()
-        planned_d = abs(float(road.to_road(planned[:2])[1]))
+        planned_s, planned_d = (float(c) for c in road.to_road(planned[:2]))
+        planned_d = abs(planned_d)
         true_d = abs(float(road.to_road(true_start(self)[:2])[1]))
         if true_d > max(road.half_width_m, planned_d) + 1e-9:
             # name the component that moves the start across the corridor the most
-            rel = planned[2] - road.heading_rad  # the start's heading against the line
+            tangent = float(road.tangent_heading_at(planned_s))  # the line's heading there
+            rel = planned[2] - tangent  # the start's heading against the line
             by_lat, by_along = abs(lat * math.cos(rel)), abs(along * math.sin(rel))
             raise InvalidParameter(
                 f"start_offset.{'lateral_m' if by_lat >= by_along else 'along_m'}",
