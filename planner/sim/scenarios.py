@@ -42,6 +42,9 @@ BEND_TANGENT_POINT_M = 8.0
 before it, so the transition ends on the arc and the residual window lies well inside it."""
 BEND_RADIUS_M = 30.0
 """Radius of the bend [m]: 1.4 deg of turn per 0.72 m step, about half the turn limit."""
+BEND_ANGLE_DEG = 90.0
+"""How far the roadway turns [deg]: 47 m of arc, so that a run of 45 steps and the follow-on
+of every plan it makes stay on the arc."""
 BEND_ROADWAY = Roadway.from_centre_line(
     CentreLine(
         2.0,
@@ -49,13 +52,13 @@ BEND_ROADWAY = Roadway.from_centre_line(
         math.pi / 2,  # the default straight roadway's first tangent: x = 2 m, north
         (
             LineElement(BEND_TANGENT_POINT_M),
-            ArcElement(BEND_RADIUS_M * math.radians(60.0), BEND_RADIUS_M, "right"),
+            ArcElement(BEND_RADIUS_M * math.radians(BEND_ANGLE_DEG), BEND_RADIUS_M, "right"),
             LineElement(40.0),
         ),
     )
 )
-"""The default roadway bending right: 8 m of tangent, a 60 deg right bend of radius 30 m
-(31.4 m of arc, far longer than a 30-step run reaches), then 40 m of tangent."""
+"""The default roadway bending right: 8 m of tangent, a 90 deg right bend of radius 30 m
+(47.1 m of arc), then 40 m of tangent."""
 
 _TRAJ1 = PlanRequest(start=WORKED_EXAMPLE, limits=Limits(max_steps=20))
 _BEND1 = replace(_TRAJ1, roadway=BEND_ROADWAY)
