@@ -23,7 +23,7 @@ from planner.model.plan import Plan
 from planner.model.problem import Limits
 from planner.model.roadway import Roadway
 from planner.sim.plant import NoiseModel, Plant
-from planner.sim.scenarios import scenario
+from planner.sim.scenarios import BEND_ROADWAY, scenario
 from planner.sim.simulation import run_seeds
 from tests.common import VEHICLE, json_round_trip, offset, request
 
@@ -98,6 +98,20 @@ def test_corridor_excess() -> None:
     assert corridor_excess_m([0.8, 3.0, 0.0], road) == pytest.approx(-1.3)
     assert corridor_excess_m([2.0 + 29.0, 0.0, 0.0], road) == pytest.approx(26.5)
     assert corridor_excess_m([2.0 - 4.5, 100.0, 0.0], road) == pytest.approx(2.0)
+
+
+def test_corridor_excess_round_a_bend() -> None:
+    """Against the curved line: the bend's centre is at (32, 8), 30 m right of its tangent
+    point (2, 8); a point at radius rho from it is |rho - 30| off the centre line."""
+    road = BEND_ROADWAY
+    for phi in (0.2, 0.8, 1.4):  # round from the tangent point, within the 90 deg arc
+        for rho, excess in ((30.0, -2.5), (33.5, 1.0), (25.0, 2.5), (31.0, -1.5)):
+            z = [32.0 - rho * math.cos(phi), 8.0 + rho * math.sin(phi), 0.0]
+            assert corridor_excess_m(z, road) == pytest.approx(excess, abs=1e-9)
+    # on the first tangent produced (x = 2 m) 22 m past the bend's start: on a straight
+    # roadway that is the centre line, round the bend 7.2 m outside it
+    rho = math.hypot(30.0, 22.0)
+    assert corridor_excess_m([2.0, 30.0, 0.0], road) == pytest.approx(rho - 30.0 - 2.5, abs=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -371,7 +385,9 @@ def test_an_infeasible_replan_from_a_real_pose_is_a_fault(plan) -> None:
     assert state.plan_start == plan.request.start.as_tuple()  # the current plan is kept
 
 
-@pytest.mark.parametrize("name", ["traj1-noisy-svdukf", "traj1-noisy-raw", "slip-bias"])
+@pytest.mark.parametrize(
+    "name", ["traj1-noisy-svdukf", "traj1-noisy-raw", "slip-bias", "bend-noisy-svdukf"]
+)
 def test_the_noisy_scenarios_reject_no_good_measurement(name: str) -> None:
     """Good poses pass the gates (docs/tracking.md: 0 of 3000 over 100 seeds); the filter's
     distances look like a chi-square with 3 dof (median 1.54), well under the 4.59 threshold."""
