@@ -155,6 +155,9 @@ def chi2_quantile(probability: float, dof: int) -> float:
 def corridor_excess_m(z: ArrayLike, roadway: Roadway) -> float:
     """How far the pose lies beyond the corridor's edge [m] (<= 0 inside the corridor).
 
+    ``d`` is the offset from the closest point of the centre line (``Roadway.to_road``), so on
+    a roadway with bends the corridor curves with the line.
+
     >>> corridor_excess_m([0.8, 0.0, 1.6], Roadway())  # 1.2 m left of x = 2, 2.5 m half width
     -1.3
     """
