@@ -44,7 +44,8 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     """Controls of the follow-on steps: the longest steps the step and wheel-speed limits allow,
     along the line, with the residual heading removed in the first step (it is within the
     terminal tolerance, far inside the turn limit). On a bend every step also turns with the
-    centre line: by the curvature at its start chainage times its length (constant on an arc)."""
+    centre line: by the tangent's change over the chainage it drives (the curvature times its
+    length on an arc; part of that where it crosses a tangent point)."""
     k, lim = request.follow_on_steps, request.limits
     omega = np.zeros(k)
     s_end = 0.0
@@ -55,15 +56,17 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
     v = np.clip(cap, lim.min_step_m, lim.max_step_m)
     if k and request.roadway.centre_line is not None:
-        turn = lim.max_turn_rad_per_step
+        road, turn = request.roadway, lim.max_turn_rad_per_step
         residual = omega.copy()
-        for _ in range(2):  # the turn depends on the step length, the step on the wheel cap
-            starts = s_end + np.concatenate([[0.0], np.cumsum(v)[:-1]])
-            omega = np.clip(residual + request.roadway.curvature_at(starts) * v, -turn, turn)
+        for _ in range(3):  # the turn depends on the step length, the step on the wheel cap
+            ends = s_end + np.cumsum(v)
+            tangent = road.tangent_heading_at(np.concatenate([[s_end], ends]))
+            omega = np.clip(residual + np.diff(tangent), -turn, turn)
             cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
             v = np.clip(cap, lim.min_step_m, lim.max_step_m)
-        starts = s_end + np.concatenate([[0.0], np.cumsum(v)[:-1]])
-        omega = np.clip(residual + request.roadway.curvature_at(starts) * v, -turn, turn)
+        ends = s_end + np.cumsum(v)
+        tangent = road.tangent_heading_at(np.concatenate([[s_end], ends]))
+        omega = np.clip(residual + np.diff(tangent), -turn, turn)
     return v, omega
 
 

@@ -143,6 +143,15 @@ class CaCentreLine:
         along = ca.if_else(straight, t, ca.atan2(kappa * t, 1.0 - kappa * n) / safe)
         return sigma0 + along, d, phi0 + kappa * along, kappa
 
+    def tangent_at(self, sigma: ca.SX) -> ca.SX:
+        """Tangent heading of the centre line at chainage ``sigma`` (relative to ``s0``) [rad]."""
+        phi0, kappa, sigma0 = self._pieces[0][4:]
+        heading = phi0 + kappa * (sigma - sigma0)
+        for piece in self._pieces[1:]:
+            phi0, kappa, sigma0 = piece[4:]
+            heading = ca.if_else(sigma >= sigma0, phi0 + kappa * (sigma - sigma0), heading)
+        return heading
+
 
 def ca_road_frame(x: ca.SX, y: ca.SX, pieces: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     """Chainage relative to ``s0``, lateral offset and tangent heading at one point (NLP frame);

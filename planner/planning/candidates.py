@@ -57,8 +57,8 @@ class NLPFrame:
     s0: float
     """The start's chainage [m]: the NLP frame's origin on the centre line."""
     follow_on_step_m: float
-    """Length of the first follow-on step when it does not turn [m] (the bend solvers' turn
-    change to it follows the curvature over that length)."""
+    """Length of the first follow-on step when it does not turn [m] (on a bend the solvers'
+    turn change to it includes the tangent's change over that length)."""
     bend: bool
     """Whether the roadway has bends: the ``-bend`` solvers, with the centre line's pieces."""
 

@@ -309,9 +309,7 @@ def area_metrics(
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
         left = shapely.intersection(derived, roadway.band(s_lo, s_hi, 0.0, depth), grid_size=grid)
-        right = shapely.intersection(
-            derived, roadway.band(s_lo, s_hi, -depth, 0.0), grid_size=grid
-        )
+        right = shapely.intersection(derived, roadway.band(s_lo, s_hi, -depth, 0.0), grid_size=grid)
     return AreaMetrics(
         swept_area_m2=float(shapely.area(region)),
         derived_area_m2=float(shapely.area(derived)),

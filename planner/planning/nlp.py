@@ -223,17 +223,18 @@ class CorrectionNLP:
 
         # --- where the transition ends, against the centre line ----------------------------
         if centre is not None:
-            along_n, lateral_n, tangent_n, kappa_n = centre.frame(S[-1], D[-1])
+            along_n, lateral_n, tangent_n, _ = centre.frame(S[-1], D[-1])
             heading_n = TH[-1] - tangent_n
         else:
-            along_n, lateral_n, heading_n, kappa_n = S[-1], D[-1], TH[-1], ca.SX(0.0)
+            along_n, lateral_n, heading_n = S[-1], D[-1], TH[-1]
 
         # --- smoothness and constant controls ----------------------------------------------
         # the first follow-on step turns by -TH_n (removing the residual heading), plus on a bend
-        # the centre line's turn over that step, so the change from the last transition turn is
-        # om_n + TH_n (- kappa_n * its length)
-        if bend:
-            g.push("follow_on_turn", om[-1] + heading_n - kappa_n * follow_on_step)
+        # the tangent's turn over that step, so the change from the last transition turn is
+        # om_n + TH_n (- the tangent's change over its length)
+        if centre is not None:
+            follow = centre.tangent_at(along_n + follow_on_step) - tangent_n
+            g.push("follow_on_turn", om[-1] + heading_n - follow)
         else:
             g.push("follow_on_turn", om[-1] + TH[-1])
         none = ca.SX(0, 1)  # one step has no change between steps
