@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
 from planner.model.plan import Plan, PlanMetrics, PlanStep, SolverInfo
 from planner.model.problem import PlanRequest, Pose
@@ -15,7 +16,12 @@ from planner.model.vehicle import (
     subposes,
     wheel_speeds,
 )
-from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP, score
+from planner.planning.geometry import (
+    DEFAULT_SAMPLES_PER_STEP,
+    Region,
+    area_metrics,
+    swept_region,
+)
 
 
 def transition_errors(request: PlanRequest, poses: FloatArray) -> tuple[float, float]:
@@ -67,27 +73,55 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     return v, omega
 
 
+def plan_controls(
+    request: PlanRequest, v: FloatArray, omega: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Every step's controls of a plan whose transition is ``(v, omega)``: the transition,
+    then the follow-on steps (``follow_on_controls``)."""
+    transition = rollout(request.start.as_tuple(), v, omega)
+    fv, fw = follow_on_controls(request, transition[-1])
+    return np.concatenate([v, fv]), np.concatenate([omega, fw])
+
+
+def plan_region(request: PlanRequest, v: FloatArray, omega: FloatArray) -> Region:
+    """The exact swept region (mine frame) of the plan whose transition is ``(v, omega)``,
+    follow-on steps included: the region ``make_plan`` scores."""
+    all_v, all_w = plan_controls(request, np.asarray(v, float), np.asarray(omega, float))
+    return swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle)
+
+
+def keep_out_clearance_m(request: PlanRequest, region: Region) -> float | None:
+    """Least distance [m] of ``region`` to any of the request's keep-out zones (0 if it touches
+    or enters one); None without zones."""
+    if not request.keep_out:
+        return None
+    return min(float(shapely.distance(region, zone.polygon)) for zone in request.keep_out)
+
+
 def make_plan(
     request: PlanRequest,
     v: FloatArray,
     omega: FloatArray,
     planner: str,
     solver: SolverInfo,
+    region: Region | None = None,
 ) -> Plan:
     """Assemble and score a plan from its transition controls (shared by every planner).
 
     The follow-on steps are appended, poses re-simulated with the exact arc step, wheel speeds
     computed with the request's nominal slip, and every area scored exactly with shapely.
+    ``region``, when the caller has it, is ``plan_region`` of the same controls (it is not
+    computed twice).
     """
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
     transition = rollout(request.start.as_tuple(), v, omega)
-    fv, fw = follow_on_controls(request, transition[-1])
-    all_v = np.concatenate([v, fv])
-    all_w = np.concatenate([omega, fw])
+    all_v, all_w = plan_controls(request, v, omega)
     poses = rollout(request.start.as_tuple(), all_v, all_w)
     points = body_points(poses, request.vehicle)
-    region, areas = score(request.start.as_tuple(), all_v, all_w, request.vehicle, request.roadway)
+    if region is None:
+        region = swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle)
+    areas = area_metrics(region, request.start.as_tuple(), request.roadway, request.vehicle)
     lat, head_err = transition_errors(request, transition)
     dt = request.limits.step_duration_s
     steps = tuple(
@@ -113,5 +147,6 @@ def make_plan(
         final_lateral_error_m=lat,
         final_heading_error_rad=head_err,
         head_crossed_centre_line=bool(v.size) and head_clearance_m(request, v, omega) < 0.0,
+        keep_out_clearance_m=keep_out_clearance_m(request, region),
     )
     return Plan(request, planner, steps, metrics, region, solver)

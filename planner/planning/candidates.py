@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from typing import cast
 
 import numpy as np
+import shapely
 
 from planner.model.plan import Candidate, Plan, SolverInfo
 from planner.model.problem import PlanRequest
@@ -31,12 +32,15 @@ from planner.planning.assemble import (
     follow_on_controls,
     head_clearance_m,
     make_plan,
+    plan_region,
     transition_errors,
 )
 from planner.planning.baselines import arc_policy, controls
 from planner.planning.bend_frame import pieces_in_window
-from planner.planning.nlp import NLPResult, Variant, get_nlp
+from planner.planning.geometry import Region
+from planner.planning.nlp import NLP_SUBSTEPS, SLACK_NAMES, NLPResult, Variant, get_nlp
 from planner.planning.nlp_layout import NLPBounds, NLPParams
+from planner.planning.zones import ZoneModel, zone_model
 
 AREA_TIE_M2 = 0.01
 """Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
@@ -61,17 +65,35 @@ class NLPFrame:
     change to it follows the curvature over that length)."""
     bend: bool
     """Whether the roadway has bends: the ``-bend`` solvers, with the centre line's pieces."""
+    zones: ZoneModel | None = None
+    """The keep-out zones near the plan as the NLP sees them (the ``-zones`` solvers); None
+    when no zone is near enough to touch: then the solvers of a request without zones."""
 
     def variant(self, kind: Variant) -> Variant:
-        """The solver variant of ``kind`` ("main" or "elastic") for this roadway."""
-        return cast(Variant, f"{kind}-bend") if self.bend else kind
+        """The solver variant of ``kind`` ("main" or "elastic") for this roadway and zones."""
+        bend = "-bend" if self.bend else ""
+        zones = "-zones" if self.zones is not None else ""
+        return cast(Variant, f"{kind}{bend}{zones}")
+
+    @property
+    def slack_names(self) -> tuple[str, ...]:
+        """The elastic slacks of this frame's requests: ``nlp.SLACK_NAMES``, then those of
+        the zone slots in use."""
+        return SLACK_NAMES + (self.zones.slack_names if self.zones is not None else ())
 
     def params_for(
-        self, request: PlanRequest, n: int, params: NLPParams | None = None
+        self,
+        request: PlanRequest,
+        n: int,
+        params: NLPParams | None = None,
+        zone_weights: dict[str, float] | None = None,
     ) -> NLPParams:
         """``params`` (default the frame's) with the pieces of the centre line an n-step plan
-        can reach, on a roadway with bends; unchanged on a straight one."""
+        can reach, on a roadway with bends, and the zone slots (their slacks weighted by
+        ``zone_weights``, default 1), with zones; unchanged otherwise."""
         params = params or self.params
+        if self.zones is not None:
+            params = replace(params, zones=tuple(self.zones.vector(zone_weights).tolist()))
         if not self.bend:
             return params
         veh, lim = request.vehicle, request.limits
@@ -121,14 +143,30 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
     w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
     straight_step = longest_step_m(np.zeros(1), veh, slip, w_max)[0]
     follow_on_step = float(np.clip(straight_step, lim.min_step_m, lim.max_step_m))
-    return NLPFrame(params, bounds, mirror, s0, follow_on_step, road.centre_line is not None)
+    zones = zone_model(request, s0, sign, follow_on_step, NLP_SUBSTEPS)
+    bend = road.centre_line is not None
+    return NLPFrame(params, bounds, mirror, s0, follow_on_step, bend, zones)
 
 
-def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[str]:
+def zone_violations(request: PlanRequest, region: Region) -> list[str]:
+    """The keep-out zones ``region`` (a plan's exact swept region) intersects, one message each."""
+    out = []
+    for i, zone in enumerate(request.keep_out):
+        if shapely.intersects(region, zone.polygon):
+            area = float(shapely.area(shapely.intersection(region, zone.polygon)))
+            out.append(f'keep_out[{i}] "{zone.name}": the swept region enters it by {area:.4f} m^2')
+    return out
+
+
+def violations(
+    request: PlanRequest, v: FloatArray, omega: FloatArray, region: Region | None = None
+) -> list[str]:
     """Every limit or requirement the transition controls break, re-simulated exactly.
 
     An empty list means the controls are a valid plan. Tolerances are those of the NLP solve
-    (1e-8 constraint violation) with margin.
+    (1e-8 constraint violation) with margin. The keep-out zones are checked against the plan's
+    exact swept region, follow-on steps included (``region`` when the caller has it, else
+    ``assemble.plan_region``; not computed without zones).
     """
     lim, req, veh = request.limits, request.requirements, request.vehicle
     out: list[str] = []
@@ -163,6 +201,9 @@ def violations(request: PlanRequest, v: FloatArray, omega: FloatArray) -> list[s
         out.append(f"requirements.final_along_max_m: ends at s = {s_end:.3f} m")
     if req.constant_controls and v.size > 1 and (np.ptp(v) > 1e-6 or np.ptp(omega) > 1e-7):
         out.append("requirements.constant_controls: the controls vary between steps")
+    if request.keep_out:
+        region = plan_region(request, v, omega) if region is None else region
+        out += zone_violations(request, region)
     return out
 
 
@@ -203,11 +244,13 @@ class CandidateSearch:
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
         w = self.sign * np.clip(res.omega, -b.turn_max, b.turn_max)
-        broken = violations(self.request, v, w) if res.success else []
+        # the exact swept region, once for the zones' check and the plan's score
+        region = plan_region(self.request, v, w) if res.success and self.request.keep_out else None
+        broken = violations(self.request, v, w, region) if res.success else []
         ok = res.success and not broken
         area: float | None = None
         if ok:
-            plan = make_plan(self.request, v, w, "optimal", _PENDING)
+            plan = make_plan(self.request, v, w, "optimal", _PENDING, region)
             area = plan.metrics.derived_area_m2
             self.results.append((plan, res))
         elif res.success:
@@ -228,9 +271,11 @@ class CandidateSearch:
     ) -> NLPResult:
         """Solve the elastic NLP; ``weights`` replace slack weights (default 1 each)."""
         b = bounds or self.frame.bounds
-        named = {f"weight_{name}": w for name, w in (weights or {}).items()}
+        weights = weights or {}
+        named = {f"weight_{k}": w for k, w in weights.items() if k in SLACK_NAMES}
+        zone_weights = {k: w for k, w in weights.items() if k not in SLACK_NAMES}
         weighted = replace(self.frame.params, **named)  # type: ignore[arg-type]
-        params = self.frame.params_for(self.request, n, weighted)
+        params = self.frame.params_for(self.request, n, weighted, zone_weights)
         res = get_nlp(n, self.frame.variant("elastic")).solve(
             params, b, fit(self.guess_v, n, b.v_max), fit(self.guess_w, n, 0.0)
         )

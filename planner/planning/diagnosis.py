@@ -12,10 +12,14 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+import shapely
+
 from planner.model.errors import PlanInfeasible, Relaxation
 from planner.model.problem import MAX_STEPS_CAP, PlanRequest
 from planner.model.vehicle import RAD_S_TO_RPM, max_wheel_speed_rad_per_step
 from planner.planning.candidates import SLACK_FEASIBLE, CandidateSearch, feasible
+from planner.planning.geometry import Region, footprints
 from planner.planning.nlp import SLACK_NAMES, NLPResult
 from planner.planning.step_search import step_count_bracket
 
@@ -36,20 +40,19 @@ def explain_infeasible(
     """
     request, frame = search.request, search.frame
     req, n_max = request.requirements, request.limits.max_steps
+    names = frame.slack_names
     alone_ok: list[Relaxation] = []
-    for name in _set_slacks(request):
-        others_zero = all(joint.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name)
+    for name in _set_slacks(search):
+        others_zero = all(joint.slacks[k] < SLACK_FEASIBLE for k in names if k != name)
         if others_zero:  # the joint solve already is that requirement's relaxation alone
             if joint.slacks[name] >= SLACK_FEASIBLE:
-                alone_ok.append(_relaxation(request, name, joint, True))
+                alone_ok.append(_relaxation(search, name, joint, True))
             continue
-        weights = {k: 1.0 if k == name else 1e4 for k in SLACK_NAMES}
+        weights = {k: 1.0 if k == name else 1e4 for k in names}
         alone = search.elastic(n_max, weights=weights)
-        works = alone.success and all(
-            alone.slacks[k] < SLACK_FEASIBLE for k in SLACK_NAMES if k != name
-        )
+        works = alone.success and all(alone.slacks[k] < SLACK_FEASIBLE for k in names if k != name)
         if works:
-            alone_ok.append(_relaxation(request, name, alone, True))
+            alone_ok.append(_relaxation(search, name, alone, True))
     # requirements that are switches or counts: does dropping them alone make it feasible?
     if req.constant_controls:
         free = replace(frame.bounds, constant_controls=False)
@@ -85,8 +88,8 @@ def explain_infeasible(
         )
     # a slack that works only jointly is not needed once one that works alone is relaxed
     blocking = alone_ok or [
-        _relaxation(request, name, joint, False)
-        for name in SLACK_NAMES
+        _relaxation(search, name, joint, False)
+        for name in names
         if joint.slacks[name] >= SLACK_FEASIBLE
     ]
     if feasible_at is None and n_max < MAX_STEPS_CAP:
@@ -104,9 +107,10 @@ def explain_infeasible(
     return PlanInfeasible(message, tuple(blocking))
 
 
-def _set_slacks(request: PlanRequest) -> tuple[str, ...]:
-    """The elastic slacks whose requirement the request sets (``nlp.SLACK_NAMES`` order)."""
-    req = request.requirements
+def _set_slacks(search: CandidateSearch) -> tuple[str, ...]:
+    """The elastic slacks whose requirement the request sets (``nlp.SLACK_NAMES`` order, then
+    the keep-out zones near the plan, one slack per slot)."""
+    req = search.request.requirements
     along = req.final_along_min_m is not None or req.final_along_max_m is not None
     present = {
         "lateral": True,
@@ -114,7 +118,41 @@ def _set_slacks(request: PlanRequest) -> tuple[str, ...]:
         "head": not req.head_may_cross_centre_line,
         "along": along,
     }
-    return tuple(name for name in SLACK_NAMES if present[name])
+    zones = search.frame.zones.slack_names if search.frame.zones is not None else ()
+    return tuple(name for name in SLACK_NAMES if present[name]) + zones
+
+
+def _zones_named(request: PlanRequest, indices: tuple[int, ...]) -> tuple[str, str]:
+    """The request field and the names of the zones of one slot: ``keep_out[0]`` and
+    ``keep_out[0] "old working"`` (merged zones joined by "and")."""
+    field = " and ".join(f"keep_out[{i}]" for i in indices)
+    named = " and ".join(f'keep_out[{i}] "{request.keep_out[i].name}"' for i in indices)
+    return field, named
+
+
+def start_in_zone(request: PlanRequest) -> PlanInfeasible | None:
+    """The error when the start footprint already meets a keep-out zone: every plan's swept
+    region holds it, so only dropping the zone helps; None when it meets none."""
+    start = footprints(np.array([request.start.as_tuple()]), request.vehicle)[0]
+    blocking = []
+    for i, zone in enumerate(request.keep_out):
+        if shapely.intersects(start, zone.polygon):
+            area = float(shapely.area(shapely.intersection(start, zone.polygon)))
+            blocking.append(
+                Relaxation(
+                    f"keep_out[{i}]",
+                    True,
+                    False,
+                    "",
+                    f'keep_out[{i}] "{zone.name}": the machine\'s start footprint already '
+                    f"enters it by {area:.4f} m^2; feasible only without this zone",
+                    True,
+                )
+            )
+    if not blocking:
+        return None
+    message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
+    return PlanInfeasible(message, tuple(blocking))
 
 
 def min_step_wheel_speed(request: PlanRequest) -> float:
@@ -153,11 +191,49 @@ def limits_conflict(request: PlanRequest) -> PlanInfeasible:
     return PlanInfeasible("no plan meets the requirements: " + relax.message, (relax,))
 
 
-def _relaxation(request: PlanRequest, name: str, res: NLPResult, alone: bool) -> Relaxation:
+def follow_on_blocked(request: PlanRequest, region: Region) -> PlanInfeasible | None:
+    """The error when a start already on the line leaves only the follow-on steps, and their
+    swept ``region`` meets keep-out zones; None when it meets none."""
+    blocking = []
+    for i, zone in enumerate(request.keep_out):
+        if shapely.intersects(region, zone.polygon):
+            area = float(shapely.area(shapely.intersection(region, zone.polygon)))
+            blocking.append(
+                Relaxation(
+                    f"keep_out[{i}]",
+                    True,
+                    False,
+                    "",
+                    f'keep_out[{i}] "{zone.name}": the start is on the line and the '
+                    f"follow-on steps along it enter the zone by {area:.4f} m^2; feasible "
+                    "without this zone",
+                    True,
+                )
+            )
+    if not blocking:
+        return None
+    message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
+    return PlanInfeasible(message, tuple(blocking))
+
+
+def _relaxation(search: CandidateSearch, name: str, res: NLPResult, alone: bool) -> Relaxation:
     """The Relaxation of one slackened requirement, from the elastic solve ``res``."""
+    request = search.request
     req = request.requirements
     slack = res.slacks[name]
     how = "" if alone else " (together with the others listed)"
+    zones = search.frame.zones
+    if zones is not None and name in zones.slack_names:
+        field, named = _zones_named(request, zones.slots[zones.slack_names.index(name)].zones)
+        return Relaxation(
+            field,
+            True,
+            False,
+            "",
+            f"{named}: every plan within the limits cuts into it (by {slack:.3f} m at least, "
+            f"as the planner models the zone); feasible without it{how}",
+            alone,
+        )
     if name == "head":
         return Relaxation(
             "requirements.head_may_cross_centre_line",

@@ -47,8 +47,25 @@ from planner.planning.nlp_layout import (
     NLPLayout,
     NLPParams,
 )
+from planner.planning.zones import (
+    ROW_EPS_M,
+    ZONE_BLOCK,
+    ZONE_SLACK_NAMES,
+    ZONE_SLACK_SCALE_M,
+    CaZones,
+    RoadFrame,
+)
 
-Variant = Literal["main", "elastic", "main-bend", "elastic-bend"]
+Variant = Literal[
+    "main",
+    "elastic",
+    "main-bend",
+    "elastic-bend",
+    "main-zones",
+    "elastic-zones",
+    "main-bend-zones",
+    "elastic-bend-zones",
+]
 BEND_PARAMS = PIECES * len(PIECE_PARAMS) + 1
 """Extra parameters of a ``-bend`` solver: the pieces (``bend_frame.pieces_in_window``
 flattened), then the first follow-on step's length [m] (its turn follows the curvature)."""
@@ -135,7 +152,7 @@ class CorrectionNLP:
     ----------
     steps : int
         Number of transition steps n.
-    variant : {"main", "elastic", "main-bend", "elastic-bend"}
+    variant : {"main", "elastic"} with "-bend" and/or "-zones"
         See the module docstring.
     """
 
@@ -144,15 +161,18 @@ class CorrectionNLP:
         self.steps = n = steps
         self.variant = variant
         elastic = variant.startswith("elastic")
-        bend = variant.endswith("-bend")
+        bend = "-bend" in variant
+        zoned = variant.endswith("-zones")
         m = NLP_SUBSTEPS
 
         # --- parameters ---------------------------------------------------------------------
         n_p = len(PARAM_NAMES)
-        p = ca.SX.sym("p", n_p + (BEND_PARAMS if bend else 0))
+        n_bend = BEND_PARAMS if bend else 0
+        p = ca.SX.sym("p", n_p + n_bend + (ZONE_BLOCK if zoned else 0))
         par = dict(zip(PARAM_NAMES, ca.vertsplit(p)[:n_p], strict=True))
         pieces = p[n_p : n_p + BEND_PARAMS - 1] if bend else ca.SX(0, 1)
-        follow_on_step = p[-1] if bend else ca.SX(0.0)  # [m]
+        follow_on_step = p[n_p + BEND_PARAMS - 1] if bend else ca.SX(0.0)  # [m]
+        zones = CaZones(p[n_p + n_bend :], bend, m) if zoned else None
         d0, th0, front, rear = par["d0"], par["th0"], par["front"], par["rear"]
         half_w, hw = par["half_width"], par["corridor_half_width"]
 
@@ -163,9 +183,10 @@ class CorrectionNLP:
         S = x.push("s", ca.SX.sym("S", n))  # [m] along-line coordinate of P after each step
         D = x.push("d", ca.SX.sym("D", n))  # [m] lateral offset of P after each step
         TH = x.push("th", ca.SX.sym("TH", n))  # [rad] heading after each step
-        n_slack = len(SLACK_NAMES) if elastic else 0
-        slack_x = x.push("slack", ca.SX.sym("slack", n_slack))  # [m, rad, m, m] elastic only
-        slack = dict(zip(SLACK_NAMES[:n_slack], ca.vertsplit(slack_x), strict=True))
+        self.slack_names = (SLACK_NAMES + (ZONE_SLACK_NAMES if zoned else ())) if elastic else ()
+        n_slack = len(self.slack_names)
+        slack_x = x.push("slack", ca.SX.sym("slack", n_slack))  # [m, rad, m, m (, m...)] elastic
+        slack = dict(zip(self.slack_names, ca.vertsplit(slack_x), strict=True))
 
         g = BlockStack()
 
@@ -180,16 +201,20 @@ class CorrectionNLP:
         dyn = []
         area = ca.SX(0.0)
         head_d = []
+        zone_rows: list[list[ca.SX]] = [[] for _ in (zones.slots if zones else ())]
+        road_frame = RoadFrame(centre)
         # start-footprint frame: excavated already, so points inside it cost nothing
         c0, s0 = ca.cos(th0), ca.sin(th0)
         for k in range(n):
             s_k, d_k, th_k = prev
+            step_poses: list[tuple[ca.SX, ca.SX, ca.SX]] = []
             nxt = ca_arc(s_k, d_k, th_k, v[k], om[k])
             dyn += [S[k] - nxt[0], D[k] - nxt[1], TH[k] - nxt[2]]
             for j in range(1, m + 1):
                 fs, fd, fth = ca_arc(s_k, d_k, th_k, v[k] * j / m, om[k] * j / m)
                 cth, sth = ca.cos(fth), ca.sin(fth)
                 head_d.append(lateral(fs + front * cth, fd + front * sth))
+                step_poses.append((fs, fd, fth))
                 # Front corners lead the cut: all the ground they pass is new (docs/model.md).
                 for side in (1, -1):
                     cd = lateral(
@@ -212,6 +237,10 @@ class CorrectionNLP:
                     * _sigmoid(half_w + w)
                 )
                 area += v[k] * (_softplus(cd - hw) + _softplus(-cd - hw)) * (1.0 - inside0)
+            if zones is not None:  # the body's edge facing each zone stays out of its strip
+                rows = zones.step_rows(step_poses, (front, rear, half_w), road_frame)
+                for slot_rows, row in zip(zone_rows, rows, strict=True):
+                    slot_rows.append(row)
             prev = (S[k], D[k], TH[k])
         g.push("dynamics", ca.vertcat(*dyn))
 
@@ -256,6 +285,15 @@ class CorrectionNLP:
         else:  # the terminal tolerances are bounds on the last pose (NLPLayout x: d, th)
             g.push("head", head)
             g.push("along", S[-1])
+        if zones is not None:  # rows <= ROW_EPS_M (the follow-on's <= 0), less the slot's slack
+            follow = zones.follow_on_rows(along_n, front, rear)
+            if elastic:
+                relaxed = [slack[name] for name in ZONE_SLACK_NAMES]
+                pairs = zip(zone_rows, relaxed, strict=True)
+                zone_rows = [[r - z for r in rows] for rows, z in pairs]
+                follow = [r - z for r, z in zip(follow, relaxed, strict=True)]
+            g.push("keep_out", ca.vertcat(*(r for rows in zone_rows for r in rows)))
+            g.push("keep_out_follow_on", ca.vertcat(*follow))
 
         # --- objective ----------------------------------------------------------------------
         om_prev = ca.vertcat(om[0], om[:-1])
@@ -267,13 +305,20 @@ class CorrectionNLP:
         )
         progress = -PROGRESS_WEIGHT * ca.sum1(v) / (STEP_SCALE_M * max(n, 1))
         if elastic:
-            relax = sum(
+            relax: Any = sum(
                 par[f"weight_{name}"] * slack[name] / SLACK_SCALE[name] for name in SLACK_NAMES
             )
+            if zones is not None:
+                relax += sum(
+                    w * slack[name] / ZONE_SLACK_SCALE_M
+                    for w, name in zip(zones.weights(), ZONE_SLACK_NAMES, strict=True)
+                )
             f = relax + ELASTIC_SURROGATE_WEIGHT * (area + smooth + progress)
         else:
             f = area + smooth + progress
 
+        self.zoned = zoned
+        self.zone_fold_shift = zones.fold_shift if zones is not None else 0.0
         self.layout = NLPLayout(n, x.blocks(), g.blocks())
         opts: dict[str, Any] = {
             "print_time": 0,
@@ -324,6 +369,9 @@ class CorrectionNLP:
         # v_k - v_0 = 0 and om_k - om_0 = 0 when the controls are constant, free otherwise
         g["constant"] = (0.0, 0.0) if b.constant_controls else (-inf, inf)
         g["head"] = -inf if b.head_may_cross else HEAD_MARGIN_M, inf  # margin <= head's d
+        if self.zoned:  # gate * (side * d - limit) <= eps: the body out of each zone's strip
+            g["keep_out"] = -inf, ROW_EPS_M + self.zone_fold_shift
+            g["keep_out_follow_on"] = -inf, 0.0
         if elastic:
             tol = b.lateral_tol
             g["terminal_lateral"] = np.array([-inf, -tol]), np.array([tol, inf])  # |D_n| - s <= tol
@@ -373,14 +421,17 @@ class CorrectionNLP:
             if params.bend is None:
                 raise ValueError(f"the {self.variant} solver needs NLPParams.bend")
             p = np.concatenate([p, params.bend])
+        if self.zoned:
+            if params.zones is None:
+                raise ValueError(f"the {self.variant} solver needs NLPParams.zones")
+            p = np.concatenate([p, params.zones])
         t0 = time.perf_counter()
         with self._lock:  # a compiled casadi Function keeps per-call work memory
             sol = self._solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)
             stats = self._solver.stats()
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         x = np.asarray(sol["x"]).ravel()
-        names = SLACK_NAMES if self.variant.startswith("elastic") else ()
-        slacks = {k: float(val) for k, val in zip(names, x[xs["slack"]], strict=True)}
+        slacks = {k: float(val) for k, val in zip(self.slack_names, x[xs["slack"]], strict=True)}
         return NLPResult(
             status=str(stats.get("return_status", "unknown")),
             success=bool(stats.get("success", False)),

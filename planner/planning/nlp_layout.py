@@ -41,14 +41,18 @@ class NLPParams:
     bend: tuple[float, ...] | None = None
     """``-bend`` solvers only: the centre line's pieces and the first follow-on step's length
     (``nlp.BEND_PARAMS`` values); None on a straight roadway."""
+    zones: tuple[float, ...] | None = None
+    """``-zones`` solvers only: the keep-out zones' slots (``zones.ZONE_BLOCK`` values, after
+    ``bend``); None without zones near the plan."""
 
     def vector(self) -> FloatArray:
         """The parameter vector p, shape (len(PARAM_NAMES),)."""
         return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
 
 
-PARAM_NAMES = tuple(f.name for f in fields(NLPParams) if f.name != "bend")
-"""Order of the NLP parameter vector (a ``-bend`` solver's ``bend`` values follow it)."""
+PARAM_NAMES = tuple(f.name for f in fields(NLPParams) if f.name not in ("bend", "zones"))
+"""Order of the NLP parameter vector (a ``-bend`` solver's ``bend`` values follow it, then a
+``-zones`` solver's ``zones`` values)."""
 
 
 @dataclass(frozen=True)
@@ -107,10 +111,12 @@ class NLPLayout:
     """Where everything lies in the NLP's vectors, for one solver (steps and variant).
 
     ``x`` (decision variables): ``v`` [m/step], ``omega`` [rad/step], the poses after each step
-    ``s`` [m], ``d`` [m], ``th`` [rad], and the elastic ``slack`` (``nlp.SLACK_NAMES``; empty in
-    ``main``). ``g`` (constraint rows): ``dynamics``, ``wheels``, ``follow_on_turn``,
-    ``turn_change``, ``constant``, ``head``, ``along`` and, elastic only, ``terminal_lateral``
-    and ``terminal_heading``. The parameters ``p`` are ``NLPParams.vector()``.
+    ``s`` [m], ``d`` [m], ``th`` [rad], and the elastic ``slack`` (``nlp.SLACK_NAMES``, then
+    ``zones.ZONE_SLACK_NAMES`` in a ``-zones`` solver; empty in ``main``). ``g`` (constraint
+    rows): ``dynamics``, ``wheels``, ``follow_on_turn``, ``turn_change``, ``constant``,
+    ``head``, ``along``, elastic or on a bend ``terminal_lateral`` and ``terminal_heading``, and
+    in a ``-zones`` solver ``keep_out`` (slot by slot, sub-pose by sub-pose) and
+    ``keep_out_follow_on`` (one per slot). The parameters ``p`` are ``NLPParams.vector()``.
     """
 
     steps: int

@@ -13,10 +13,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
-from planner.model.errors import InvalidParameter, SolverFailed
+from planner.model.errors import InvalidParameter, PlanInfeasible, SolverFailed
 from planner.model.plan import Plan, SolverInfo
 from planner.model.problem import PlanRequest
 from planner.model.vehicle import max_wheel_speed_rad_per_step
@@ -28,8 +29,15 @@ from planner.planning.candidates import (
     feasible,
     fit,
     violations,
+    zone_violations,
 )
-from planner.planning.diagnosis import explain_infeasible, limits_conflict, min_step_wheel_speed
+from planner.planning.diagnosis import (
+    explain_infeasible,
+    follow_on_blocked,
+    limits_conflict,
+    min_step_wheel_speed,
+    start_in_zone,
+)
 from planner.planning.nlp import NLPResult, Variant, get_nlp
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
@@ -95,6 +103,11 @@ def plan(
     cold search runs as well and the best of all candidates wins: a warm replan is never
     worse than the cold plan of the same request (docs/model.md, "Warm replans").
 
+    Keep-out zones are constraints added when needed (docs/model.md, "Keep-out zones"): the
+    request is planned without them first, and that plan is the answer when its swept region
+    clears every zone; otherwise the zone solvers plan it again, and the best verified
+    candidate of both searches wins.
+
     Raises
     ------
     PlanInfeasible
@@ -105,10 +118,17 @@ def plan(
     """
     options = options or PlannerOptions()
     req = request.requirements
+    blocked = start_in_zone(request) if request.keep_out else None
+    if blocked is not None:
+        raise blocked  # every swept region holds the start footprint
     _, d0, th0 = request.roadway.pose_to_road(request.start.as_tuple())
     if abs(d0) <= req.terminal_lateral_tol_m and abs(th0) <= req.terminal_heading_tol_rad:
         info = SolverInfo("already_on_line", 0, 0.0, ())
-        return make_plan(request, np.zeros(0), np.zeros(0), "optimal", info)
+        on_line = make_plan(request, np.zeros(0), np.zeros(0), "optimal", info)
+        blocked = follow_on_blocked(request, on_line.swept_region) if request.keep_out else None
+        if blocked is not None:
+            raise blocked
+        return on_line
 
     lim = request.limits
     if min_step_wheel_speed(request) > max_wheel_speed_rad_per_step(
@@ -116,6 +136,58 @@ def plan(
     ):
         raise limits_conflict(request)  # not even a straight minimum step is within the drive
     search = CandidateSearch(request)
+    if search.frame.zones is None:  # no zone near enough to touch: today's solvers
+        return _finish(search, _search(search, options, warm))
+    return _plan_with_zones(request, search, options, warm)
+
+
+def _plan_with_zones(
+    request: PlanRequest, search: CandidateSearch, options: PlannerOptions, warm: WarmStart | None
+) -> Plan:
+    """Plan a request with keep-out zones near the plan: without them first (``search`` is
+    the zone solvers' search, not yet run); that plan when it clears every zone, else the best
+    verified candidate of both searches."""
+    free = CandidateSearch(replace(request, keep_out=()))
+    try:
+        free_best: tuple[Plan, NLPResult] | None = _search(free, options, warm)
+    except (PlanInfeasible, SolverFailed):
+        free_best = None  # the zone search runs, and explains, on its own
+    # the zone-free candidates that clear every zone are plans of this request as well
+    clear = [
+        (_with_zones(request, p), res)
+        for p, res in free.results
+        if not zone_violations(request, p.swept_region)
+    ]
+    search.candidates[:0] = free.candidates
+    search.t0 = free.t0
+    if free_best is not None and not zone_violations(request, free_best[0].swept_region):
+        chosen = next(pr for pr in clear if pr[1] is free_best[1])
+        return _finish(search, chosen)  # the zone-free plan, to the bit
+    try:
+        best: tuple[Plan, NLPResult] | None = _search(search, options, warm)
+    except (PlanInfeasible, SolverFailed):
+        if not clear:
+            raise
+        best = None  # the zone model is conservative: a zone-free candidate cleared them all
+    search.results += clear
+    best = search.best()
+    assert best is not None  # _search returned one, or ``clear`` holds one
+    return _finish(search, best)
+
+
+def _with_zones(request: PlanRequest, free_plan: Plan) -> Plan:
+    """A plan of the zone-free request as a plan of ``request``: the same controls and region,
+    its keep-out clearance measured."""
+    k = free_plan.metrics.transition_steps
+    v, w = free_plan.v[:k], free_plan.omega[:k]
+    return make_plan(request, v, w, free_plan.planner, free_plan.solver, free_plan.swept_region)
+
+
+def _search(
+    search: CandidateSearch, options: PlannerOptions, warm: WarmStart | None
+) -> tuple[Plan, NLPResult]:
+    """The candidate search of ``plan``: the best verified candidate, not yet refined."""
+    request = search.request
     n_max = request.limits.max_steps
     fill_v = request.limits.max_step_m
     m = search.guess_v.size  # steps the arc heuristic needed
@@ -138,7 +210,7 @@ def plan(
         search.solve(few, "arc", fit(search.guess_v, few, fill_v), fit(search.guess_w, few, 0.0))
         early = search.best()
         if early is not None and early[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
-            return _finish(search, early)
+            return early
     if arc_valid:
         search.solve(
             n_max, "arc", fit(search.guess_v, n_max, fill_v), fit(search.guess_w, n_max, 0.0)
@@ -166,10 +238,10 @@ def plan(
             "verified one: " + "; ".join(search.rejected),
             search.candidates[-1].status,
         )
-    return _finish(search, best)
+    return best
 
 
-def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> Plan | None:
+def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> tuple[Plan, NLPResult] | None:
     """Solve the cold search's first step count ``n`` from the warm guess; the plan when it
     is final.
 
@@ -184,7 +256,7 @@ def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> Plan | None
     search.solve(n, WARM_GUESS, fit(gv, n, search.request.limits.max_step_m), fit(gw, n, 0.0))
     best = search.best()
     if best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
-        return _finish(search, best)
+        return best
     return None
 
 
@@ -213,33 +285,48 @@ def fewer_steps(n_max: int, options: PlannerOptions) -> int:
 
 
 def solvers_for(
-    max_steps: int, options: PlannerOptions | None = None
+    max_steps: int,
+    options: PlannerOptions | None = None,
+    *,
+    bend: bool = False,
+    zones: bool = False,
 ) -> tuple[tuple[int, Variant], ...]:
     """Every solver ``(steps, variant)`` a plan request with this step limit can use.
 
     The main NLP at N and at the tie-breaking count, the elastic NLP at N (the feasibility
     check and the single-requirement relaxations), and the elastic NLP at every count the
-    step-count diagnosis can probe. Sorted, as ``nlp.cached_solvers`` lists them.
+    step-count diagnosis can probe. Sorted, as ``nlp.cached_solvers`` lists them. ``bend``
+    and ``zones`` name the variants of a roadway with bends and of keep-out zones near the
+    plan (``"main-bend-zones"``...).
 
     >>> solvers_for(15)  # doctest: +NORMALIZE_WHITESPACE
     ((10, 'main'), (15, 'elastic'), (15, 'main'), (22, 'elastic'), (30, 'elastic'),
      (35, 'elastic'), (40, 'elastic'))
     """
     options = options or PlannerOptions()
+    suffix = ("-bend" if bend else "") + ("-zones" if zones else "")
+    main, elastic = cast(Variant, "main" + suffix), cast(Variant, "elastic" + suffix)
     keys: set[tuple[int, Variant]] = {
-        (max_steps, "main"),
-        (max_steps, "elastic"),
-        (fewer_steps(max_steps, options), "main"),
+        (max_steps, main),
+        (max_steps, elastic),
+        (fewer_steps(max_steps, options), main),
     }
-    keys |= {(n, "elastic") for n in diagnosis_step_counts(max_steps, options.diagnosis_bisections)}
+    keys |= {(n, elastic) for n in diagnosis_step_counts(max_steps, options.diagnosis_bisections)}
     return tuple(sorted(keys))
 
 
-def warm_up(max_steps: int = 15, options: PlannerOptions | None = None) -> float:
+def warm_up(
+    max_steps: int = 15,
+    options: PlannerOptions | None = None,
+    *,
+    bend: bool = False,
+    zones: bool = False,
+) -> float:
     """Build every solver a request with this step limit can use (``solvers_for``), so that no
-    request, its infeasibility diagnosis included, waits for a build; returns the time [s]."""
+    request, its infeasibility diagnosis included, waits for a build; returns the time [s].
+    ``bend`` and ``zones``: the solvers of such requests instead (``solvers_for``)."""
     t0 = time.perf_counter()
-    for steps, variant in solvers_for(max_steps, options):
+    for steps, variant in solvers_for(max_steps, options, bend=bend, zones=zones):
         get_nlp(steps, variant)
     return time.perf_counter() - t0
 
