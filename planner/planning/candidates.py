@@ -44,6 +44,12 @@ from planner.planning.zones import ZoneModel, zone_model
 
 AREA_TIE_M2 = 0.01
 """Derived areas closer than this [m^2] are a tie, which the plan with fewer steps wins."""
+KEEP_OUT_TOL_M = 1e-3
+"""A plan's swept region must keep at least this far [m] from every keep-out zone. The region
+(``geometry.swept_region``) joins each corner's positions at consecutive sub-poses by chords,
+which lie inside the arc the corner drives by up to its sagitta: under 0.7 mm at the default
+limits (3 sub-poses per step, 3 deg per step); so a region this far from a zone keeps the
+machine itself out of it."""
 SLACK_FEASIBLE = 1e-6
 """An elastic slack below this (in its unit, m or rad) counts as zero: feasible."""
 _REACH_MARGIN_M = 1.0
@@ -148,13 +154,30 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
     return NLPFrame(params, bounds, mirror, s0, follow_on_step, bend, zones)
 
 
+def zones_entered(request: PlanRequest, region: Region) -> list[int]:
+    """The indices of the keep-out zones ``region`` (a swept region or a footprint, mine frame)
+    comes within ``KEEP_OUT_TOL_M`` of: the zones it enters, for the verification."""
+    return [
+        i
+        for i, zone in enumerate(request.keep_out)
+        if shapely.dwithin(region, zone.polygon, KEEP_OUT_TOL_M)
+    ]
+
+
 def zone_violations(request: PlanRequest, region: Region) -> list[str]:
-    """The keep-out zones ``region`` (a plan's exact swept region) intersects, one message each."""
+    """The keep-out zones ``region`` (a plan's exact swept region) enters, one message each."""
     out = []
-    for i, zone in enumerate(request.keep_out):
-        if shapely.intersects(region, zone.polygon):
-            area = float(shapely.area(shapely.intersection(region, zone.polygon)))
+    for i in zones_entered(request, region):
+        zone = request.keep_out[i]
+        area = float(shapely.area(shapely.intersection(region, zone.polygon)))
+        if area > 0.0:
             out.append(f'keep_out[{i}] "{zone.name}": the swept region enters it by {area:.4f} m^2')
+        else:
+            gap = float(shapely.distance(region, zone.polygon))
+            out.append(
+                f'keep_out[{i}] "{zone.name}": the swept region comes within {gap:.4f} m of it '
+                f"(less than the {KEEP_OUT_TOL_M} m the sampled region may miss)"
+            )
     return out
 
 
@@ -231,6 +254,9 @@ class CandidateSearch:
         self.results: list[tuple[Plan, NLPResult]] = []
         self.rejected: list[str] = []
         """Why each main solve that gave no plan did not: its status, or what it violated."""
+        self.free_hits: tuple[int, ...] | None = None
+        """The keep-out zones a verified plan of this request without its zones enters (that
+        plan proves the request feasible without them); None when no such plan is known."""
         sign = -1.0 if self.frame.mirror else 1.0
         self.sign = sign
         self.guess_v, guess_w = controls(request, arc_policy(request))

@@ -18,7 +18,7 @@ import shapely
 from planner.model.errors import PlanInfeasible, Relaxation
 from planner.model.problem import MAX_STEPS_CAP, PlanRequest
 from planner.model.vehicle import RAD_S_TO_RPM, max_wheel_speed_rad_per_step
-from planner.planning.candidates import SLACK_FEASIBLE, CandidateSearch, feasible
+from planner.planning.candidates import SLACK_FEASIBLE, CandidateSearch, feasible, zones_entered
 from planner.planning.geometry import Region, footprints
 from planner.planning.nlp import SLACK_NAMES, NLPResult
 from planner.planning.step_search import step_count_bracket
@@ -86,6 +86,11 @@ def explain_infeasible(
                 True,
             )
         )
+    # a plan of the request without its zones proves it feasible without the zones it enters
+    zones_named = any(b.requirement.startswith("keep_out[") for b in alone_ok)
+    hits = search.free_hits
+    if hits and not zones_named:
+        alone_ok += _zones_proven(request, hits)
     # a slack that works only jointly is not needed once one that works alone is relaxed
     blocking = alone_ok or [
         _relaxation(search, name, joint, False)
@@ -130,25 +135,60 @@ def _zones_named(request: PlanRequest, indices: tuple[int, ...]) -> tuple[str, s
     return field, named
 
 
+def _zones_proven(request: PlanRequest, hits: tuple[int, ...]) -> list[Relaxation]:
+    """The zones a plan of the request without zones enters: feasible without them (one zone:
+    alone; several: together, each entry naming the others)."""
+    out = []
+    for i in hits:
+        others = [f"keep_out[{j}]" for j in hits if j != i]
+        together = f" together with {' and '.join(others)}" if others else ""
+        out.append(
+            Relaxation(
+                f"keep_out[{i}]",
+                True,
+                False,
+                "",
+                f'keep_out[{i}] "{request.keep_out[i].name}": blocks every plan within the '
+                f"limits; feasible without it{together} (the plan without zones enters it)",
+                not others,
+            )
+        )
+    return out
+
+
 def start_in_zone(request: PlanRequest) -> PlanInfeasible | None:
     """The error when the start footprint already meets a keep-out zone: every plan's swept
     region holds it, so only dropping the zone helps; None when it meets none."""
     start = footprints(np.array([request.start.as_tuple()]), request.vehicle)[0]
+    return _zones_met(request, start, "the machine's start footprint already enters it")
+
+
+def follow_on_blocked(request: PlanRequest, region: Region) -> PlanInfeasible | None:
+    """The error when a start already on the line leaves only the follow-on steps, and their
+    swept ``region`` meets keep-out zones; None when it meets none."""
+    return _zones_met(
+        request, region, "the start is on the line and the follow-on steps along it enter it"
+    )
+
+
+def _zones_met(request: PlanRequest, region: Region, how: str) -> PlanInfeasible | None:
+    """``PlanInfeasible`` naming every zone ``region`` meets (``candidates.zones_entered``),
+    which nothing but dropping the zone can clear; None when it meets none."""
     blocking = []
-    for i, zone in enumerate(request.keep_out):
-        if shapely.intersects(start, zone.polygon):
-            area = float(shapely.area(shapely.intersection(start, zone.polygon)))
-            blocking.append(
-                Relaxation(
-                    f"keep_out[{i}]",
-                    True,
-                    False,
-                    "",
-                    f'keep_out[{i}] "{zone.name}": the machine\'s start footprint already '
-                    f"enters it by {area:.4f} m^2; feasible only without this zone",
-                    True,
-                )
+    for i in zones_entered(request, region):
+        zone = request.keep_out[i]
+        area = float(shapely.area(shapely.intersection(region, zone.polygon)))
+        blocking.append(
+            Relaxation(
+                f"keep_out[{i}]",
+                True,
+                False,
+                "",
+                f'keep_out[{i}] "{zone.name}": {how} (by {area:.4f} m^2); feasible only '
+                "without this zone",
+                True,
             )
+        )
     if not blocking:
         return None
     message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
@@ -189,31 +229,6 @@ def limits_conflict(request: PlanRequest) -> PlanInfeasible:
             True,
         )
     return PlanInfeasible("no plan meets the requirements: " + relax.message, (relax,))
-
-
-def follow_on_blocked(request: PlanRequest, region: Region) -> PlanInfeasible | None:
-    """The error when a start already on the line leaves only the follow-on steps, and their
-    swept ``region`` meets keep-out zones; None when it meets none."""
-    blocking = []
-    for i, zone in enumerate(request.keep_out):
-        if shapely.intersects(region, zone.polygon):
-            area = float(shapely.area(shapely.intersection(region, zone.polygon)))
-            blocking.append(
-                Relaxation(
-                    f"keep_out[{i}]",
-                    True,
-                    False,
-                    "",
-                    f'keep_out[{i}] "{zone.name}": the start is on the line and the '
-                    f"follow-on steps along it enter the zone by {area:.4f} m^2; feasible "
-                    "without this zone",
-                    True,
-                )
-            )
-    if not blocking:
-        return None
-    message = "no plan meets the requirements: " + "; ".join(b.message for b in blocking)
-    return PlanInfeasible(message, tuple(blocking))
 
 
 def _relaxation(search: CandidateSearch, name: str, res: NLPResult, alone: bool) -> Relaxation:

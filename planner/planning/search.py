@@ -30,6 +30,7 @@ from planner.planning.candidates import (
     fit,
     violations,
     zone_violations,
+    zones_entered,
 )
 from planner.planning.diagnosis import (
     explain_infeasible,
@@ -44,6 +45,8 @@ from planner.planning.step_search import diagnosis_step_counts
 
 WARM_GUESS = "warm"
 """The guess name of a candidate solved from a warm start (``plan.solver.candidates``)."""
+ZONE_FREE_GUESS = "zone-free"
+"""The guess name of a zone solver's candidate solved from the zone-free plan."""
 
 
 @dataclass(frozen=True)
@@ -144,9 +147,14 @@ def plan(
 def _plan_with_zones(
     request: PlanRequest, search: CandidateSearch, options: PlannerOptions, warm: WarmStart | None
 ) -> Plan:
-    """Plan a request with keep-out zones near the plan: without them first (``search`` is
-    the zone solvers' search, not yet run); that plan when it clears every zone, else the best
-    verified candidate of both searches."""
+    """Plan a request with keep-out zones near the plan (``search``: the zone solvers' search,
+    not yet run), adding the zones only when needed (docs/model.md, "Keep-out zones").
+
+    1. The request without its zones: that plan, when it clears every zone, is the answer.
+    2. Otherwise the zone solvers, from that plan's controls at its step count: a verified
+       candidate is the answer (the best with the zone-free candidates that clear the zones).
+    3. Otherwise the whole search again, with the zone solvers (its diagnosis names the zones).
+    """
     free = CandidateSearch(replace(request, keep_out=()))
     try:
         free_best: tuple[Plan, NLPResult] | None = _search(free, options, warm)
@@ -160,18 +168,25 @@ def _plan_with_zones(
     ]
     search.candidates[:0] = free.candidates
     search.t0 = free.t0
-    if free_best is not None and not zone_violations(request, free_best[0].swept_region):
-        chosen = next(pr for pr in clear if pr[1] is free_best[1])
-        return _finish(search, chosen)  # the zone-free plan, to the bit
-    try:
-        best: tuple[Plan, NLPResult] | None = _search(search, options, warm)
-    except (PlanInfeasible, SolverFailed):
-        if not clear:
-            raise
-        best = None  # the zone model is conservative: a zone-free candidate cleared them all
+    if free_best is not None:
+        free_plan = free_best[0]
+        hits = zones_entered(request, free_plan.swept_region)
+        if not hits:
+            chosen = next(pr for pr in clear if pr[1] is free_best[1])
+            return _finish(search, chosen)  # the zone-free plan, to the bit
+        search.free_hits = tuple(hits)
+        n = free_plan.metrics.transition_steps
+        search.solve(n, ZONE_FREE_GUESS, free_plan.v[:n], search.sign * free_plan.omega[:n])
+    if not search.results:
+        try:
+            _search(search, options, warm)
+        except (PlanInfeasible, SolverFailed):
+            if not clear:
+                raise
+            # the zone model is conservative: a zone-free candidate cleared every zone
     search.results += clear
     best = search.best()
-    assert best is not None  # _search returned one, or ``clear`` holds one
+    assert best is not None  # a zone candidate verified, or ``clear`` holds one
     return _finish(search, best)
 
 
