@@ -86,6 +86,11 @@ def explain_infeasible(
                 True,
             )
         )
+    zones = frame.zones
+    if zones is not None and request.follow_on_steps and any(z.follow_on for z in zones.slots):
+        follow = _follow_on_relaxation(request)
+        if follow is not None:
+            alone_ok.append(follow)
     # a plan of the request without its zones proves it feasible without the zones it enters
     zones_named = any(b.requirement.startswith("keep_out[") for b in alone_ok)
     hits = search.free_hits
@@ -148,8 +153,8 @@ def _zones_proven(request: PlanRequest, hits: tuple[int, ...]) -> list[Relaxatio
                 True,
                 False,
                 "",
-                f'keep_out[{i}] "{request.keep_out[i].name}": blocks every plan within the '
-                f"limits; feasible without it{together} (the plan without zones enters it)",
+                f'keep_out[{i}] "{request.keep_out[i].name}": no plan within the limits clears '
+                f"it; feasible without it{together} (the plan without zones enters it)",
                 not others,
             )
         )
@@ -245,8 +250,8 @@ def _relaxation(search: CandidateSearch, name: str, res: NLPResult, alone: bool)
             True,
             False,
             "",
-            f"{named}: every plan within the limits cuts into it (by {slack:.3f} m at least, "
-            f"as the planner models the zone); feasible without it{how}",
+            f"{named}: no plan within the limits clears it (the least relaxed plan comes "
+            f"{slack:.3f} m into the planner's model of the zone); feasible without it{how}",
             alone,
         )
     if name == "head":
@@ -296,6 +301,33 @@ def _relaxation(search: CandidateSearch, name: str, res: NLPResult, alone: bool)
         "m",
         f"{field} {bound} m: feasible from {s_end:.3f} m{how}",
         alone,
+    )
+
+
+def _follow_on_relaxation(request: PlanRequest) -> Relaxation | None:
+    """The most follow-on steps with which the request is feasible, when a zone blocks their
+    band along the line: the elastic NLP of the request with fewer of them (none first, then
+    a bisection: at most log2 of the count solves); None if even none is infeasible."""
+    count = request.follow_on_steps
+
+    def ok(k: int) -> bool:
+        probe = CandidateSearch(replace(request, follow_on_steps=k))
+        return feasible(probe.elastic(request.limits.max_steps))
+
+    if not ok(0):
+        return None
+    lo, hi = 0, count  # feasible with lo, infeasible with hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return Relaxation(
+        "follow_on_steps",
+        count,
+        lo,
+        "steps",
+        f"follow_on_steps {count}: feasible with at most {lo} follow-on steps (infeasible with "
+        f"{lo + 1}): a keep-out zone lies across their way along the line",
+        True,
     )
 
 

@@ -213,6 +213,24 @@ def test_a_zone_across_the_corridor_ahead_is_infeasible_and_named() -> None:
     assert steps.feasible_from is None  # no step count gets past a wall
 
 
+def test_a_zone_across_the_follow_on_steps_names_how_many_fit() -> None:
+    """A wall 15 m ahead: the transition cannot end early enough for five follow-on steps;
+    with the number the diagnosis names, the plan stops short of the wall."""
+    wall = road_box(WORKED.roadway, 15.0, 16.0, -3.0, 3.0, "collapsed drive")
+    req = with_zones(WORKED, wall)
+    with pytest.raises(PlanInfeasible) as info:
+        plan(req)
+    follow = by_name(info.value)["follow_on_steps"]
+    assert follow.current == 5
+    assert isinstance(follow.feasible_from, int) and 0 <= follow.feasible_from < 5
+    assert follow.message.startswith(
+        f"follow_on_steps 5: feasible with at most {follow.feasible_from} follow-on steps"
+    )
+    p = plan(replace(req, follow_on_steps=follow.feasible_from))
+    check_plan(p)
+    assert_clears(p)
+
+
 def test_a_start_in_a_zone_is_infeasible_at_once() -> None:
     zone = road_box(WORKED.roadway, -2.0, 2.0, 2.0, 4.0, "services")
     with pytest.raises(PlanInfeasible) as info:
