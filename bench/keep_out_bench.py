@@ -103,8 +103,8 @@ def main() -> None:
         req = replace(base, keep_out=(zone,))
         ms, out = timed(req)
         if isinstance(out, PlanInfeasible):
-            at_start = "start footprint" in out.message
-            outcomes["cut: infeasible" + (" (start in the zone)" if at_start else "")] += 1
+            named = any(b.requirement.startswith("keep_out[") for b in out.blocking)
+            outcomes["cut: infeasible, zone named" if named else "cut: infeasible, not named"] += 1
             continue
         if isinstance(out, SolverFailed):
             outcomes["cut: solver failed"] += 1

@@ -3,7 +3,8 @@
 ``geometry`` (the swept region and its exact areas, shapely), ``nlp`` (the CasADi NLP on a
 smooth surrogate of that area, its variables, parameters and constraint rows named by its
 layout), ``candidates`` (a request in the NLP frame, each solve verified and scored exactly),
-``search`` (which candidates to solve and which plan wins; warm starts), ``diagnosis`` (what an
+``search`` (which candidates to solve and which plan wins; warm starts; keep-out zones added
+when needed), ``zones`` (keep-out zones as the NLP sees them), ``diagnosis`` (what an
 infeasible request needs) with ``step_search`` (its step-count search), ``refine``
 (improvement on the exact area itself), ``assemble`` (a plan from controls) and ``baselines``
 (the arc heuristic and pure pursuit, also the NLP's initial guess).

@@ -3,10 +3,10 @@
 The request is mapped into the NLP frame (roadway frame, start at s = 0, mirrored so the start
 head is on the d >= 0 side; ``nlp_frame``); candidates are solved with cached solvers
 (planner/planning/nlp.py); every solution is re-simulated with the exact arc step and checked
-against every limit and requirement (``violations``) before it may become a plan, which is then
-scored by the exact shapely metric. Which candidates are solved, and which wins, is the search's
-(planner/planning/search.py); what an infeasible request needs is the diagnosis's
-(planner/planning/diagnosis.py).
+against every limit and requirement (``violations``, keep-out zones included, against the exact
+swept region) before it may become a plan, which is then scored by the exact shapely metric.
+Which candidates are solved, and which wins, is the search's (planner/planning/search.py); what
+an infeasible request needs is the diagnosis's (planner/planning/diagnosis.py).
 """
 
 from __future__ import annotations

@@ -23,6 +23,13 @@ at the start's chainage and the dynamics are the same exact arcs, but every late
 corridor's, the head's, the terminal one) and the final chainage and tangent are the centre
 line's, from ``PIECES`` pieces of constant curvature passed as parameters
 (planner/planning/bend_frame.py): one compiled solver per step count serves every roadway.
+
+With keep-out zones near the plan (the ``-zones`` variants, straight or bend) up to
+``zones.ZONE_SLOTS`` zones are parameters too, each a lateral limit over a chainage interval
+that one row per step and zone keeps the body's edge facing it out of, and one more the
+follow-on steps' band (planner/planning/zones.py; docs/model.md, "Keep-out zones"); in
+``elastic-zones`` each row has a slack of its own. The other variants are built exactly as
+without zones.
 """
 
 from __future__ import annotations
