@@ -129,6 +129,7 @@ class NumpyCorrectionNLP:
 
     def __init__(self, steps: int, params: Any, bounds: Any) -> None:
         from planner.planning import nlp as cnlp
+        from planner.planning import nlp_terms
 
         self.n = steps
         self.m = cnlp.NLP_SUBSTEPS
@@ -138,8 +139,8 @@ class NumpyCorrectionNLP:
         self.slip_l, self.slip_r = params.slip_left, params.slip_right
         self.hw = params.corridor_half_width
         self.b = bounds
-        self.beta = cnlp.SOFTPLUS_SHARPNESS
-        self.edge = cnlp.START_EDGE_SOFTNESS_M
+        self.beta = nlp_terms.SOFTPLUS_SHARPNESS
+        self.edge = nlp_terms.START_EDGE_SOFTNESS_M
         self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
         self.w_progress = cnlp.PROGRESS_WEIGHT
         self.turn_scale, self.step_scale = cnlp.TURN_SCALE_RAD, cnlp.STEP_SCALE_M

@@ -4,7 +4,7 @@
 exact derivatives, so its time ratio measures automatic differentiation as much as the solver.
 Here the compiled NLP's own oracle (``CorrectionNLP.oracle``: objective and constraints of the
 multiple-shooting NLP) is called with the poses rolled out from the controls by the NLP's arc
-step (``nlp.ca_arc``), which makes it the same single-shooting problem as the numpy peer, and
+step (``nlp_terms.ca_arc``), which makes it the same single-shooting problem as the numpy peer, and
 CasADi differentiates it: one compiled Function gives the objective, its gradient, the
 constraints and their Jacobian. The dynamics rows vanish identically and are dropped; the
 terminal tolerances, bounds on the last pose in the multiple-shooting NLP (``NLPLayout`` blocks
@@ -25,8 +25,8 @@ class ExactSLSQPPeer:
     """SLSQP with CasADi's exact gradient and Jacobian on the ``main`` NLP of ``nlp``."""
 
     def __init__(self, nlp: Any, params: Any, bounds: Any) -> None:
-        from planner.planning.nlp import ca_arc
         from planner.planning.nlp_layout import PARAM_NAMES
+        from planner.planning.nlp_terms import ca_arc
 
         n = self.n = nlp.steps
         xs, gs = nlp.layout.x, nlp.layout.g

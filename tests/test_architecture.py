@@ -87,3 +87,18 @@ def test_roles_import_only_towards_the_model(role: str) -> None:
     for path in (PLANNER / role).rglob("*.py"):
         stray = _planner_roles(path) - ALLOWED[role] - {role}
         assert not stray, f"planner/{role}/{path.name} imports {sorted(stray)}"
+
+
+MAX_MODULE_LINES = 400
+"""A module is read in one sitting: none in planner/ or api/ is longer (docs/architecture.md)."""
+
+
+@pytest.mark.parametrize("package", ["planner", "api"])
+def test_no_module_is_over_400_lines(package: str) -> None:
+    root = PLANNER.parent / package
+    long = {
+        str(p.relative_to(root.parent)): n
+        for p in root.rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
+    }
+    assert long == {}

@@ -38,8 +38,8 @@ from planner.planning.assemble import (
 from planner.planning.baselines import arc_policy, controls
 from planner.planning.bend_frame import pieces_in_window
 from planner.planning.geometry import Region
-from planner.planning.nlp import NLP_SUBSTEPS, SLACK_NAMES, NLPResult, Variant, get_nlp
-from planner.planning.nlp_layout import NLPBounds, NLPParams
+from planner.planning.nlp import NLP_SUBSTEPS, SLACK_NAMES, Variant, get_nlp
+from planner.planning.nlp_layout import NLPBounds, NLPParams, NLPResult
 from planner.planning.zones import ZoneModel, zone_model
 
 AREA_TIE_M2 = 0.01

@@ -20,7 +20,8 @@ from planner.model.problem import MAX_STEPS_CAP, PlanRequest
 from planner.model.vehicle import RAD_S_TO_RPM, max_wheel_speed_rad_per_step
 from planner.planning.candidates import SLACK_FEASIBLE, CandidateSearch, feasible, zones_entered
 from planner.planning.geometry import Region, footprints
-from planner.planning.nlp import SLACK_NAMES, NLPResult
+from planner.planning.nlp import SLACK_NAMES
+from planner.planning.nlp_layout import NLPResult
 from planner.planning.step_search import step_count_bracket
 
 

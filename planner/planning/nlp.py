@@ -18,18 +18,10 @@ Two variants share one construction, each for a straight roadway or one with ben
   normalised sum is minimised; a zero optimum proves feasibility, a positive one measures the
   smallest relaxation. It never reports infeasibility itself, so it answers quickly.
 
-On a roadway with bends (the ``-bend`` variants) the frame is the centre line's tangent frame
-at the start's chainage and the dynamics are the same exact arcs, but every lateral offset (the
-corridor's, the head's, the terminal one) and the final chainage and tangent are the centre
-line's, from ``PIECES`` pieces of constant curvature passed as parameters
-(planner/planning/bend_frame.py): one compiled solver per step count serves every roadway.
-
-With keep-out zones near the plan (the ``-zones`` variants, straight or bend) up to
-``zones.ZONE_SLOTS`` zones are parameters too, each a lateral limit over a chainage interval
-that one row per step and zone keeps the body's edge facing it out of, and one more the
-follow-on steps' band (planner/planning/zones.py; docs/model.md, "Keep-out zones"); in
-``elastic-zones`` each row has a slack of its own. The other variants are built exactly as
-without zones.
+Variants for a roadway with bends (``-bend``: offsets, chainage and tangent from the centre
+line's pieces, planner/planning/bend_frame.py) and for keep-out zones near the plan (``-zones``:
+each zone a lateral limit over a chainage interval, planner/planning/zones.py) keep one compiled
+solver per step count: the centre line and the zones are parameters (docs/model.md).
 """
 
 from __future__ import annotations
@@ -37,7 +29,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import casadi as ca
@@ -53,7 +44,9 @@ from planner.planning.nlp_layout import (
     NLPBox,
     NLPLayout,
     NLPParams,
+    NLPResult,
 )
+from planner.planning.nlp_terms import ca_arc, shooting_poses, sigmoid, softplus
 from planner.planning.zones import (
     ROW_EPS_M,
     ZONE_BLOCK,
@@ -79,8 +72,6 @@ flattened), then the first follow-on step's length [m] (its turn follows the cur
 
 NLP_SUBSTEPS = 3
 """Sub-poses per step at which the surrogate and the head-crossing constraint are evaluated."""
-SOFTPLUS_SHARPNESS = 20.0  # [1/m] softplus(beta*x)/beta ~ max(x, 0) with 5 cm rounding
-START_EDGE_SOFTNESS_M = 0.05  # [m] width of the smooth start-footprint indicator
 SMOOTHNESS_WEIGHT = 0.2  # [m^2] weight of the normalised turn-change and step-change penalty
 PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step / STEP_SCALE_M: long steps on area ties
 TURN_SCALE_RAD = math.radians(3.0)  # [rad/step] turn-change normaliser (the default turn limit)
@@ -95,61 +86,6 @@ SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "alo
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
 SLACK_NAMES = tuple(SLACK_SCALE)
 """The elastic slacks, in their order in the decision vector."""
-
-
-@dataclass(frozen=True)
-class NLPResult:
-    """One IPOPT solve: controls and poses (NLP frame), status and effort."""
-
-    status: str
-    success: bool
-    v: FloatArray  # (n,) [m/step]
-    omega: FloatArray  # (n,) [rad/step]
-    poses: FloatArray  # (n, 3) (s, d, heading) after each step
-    objective: float
-    slacks: dict[str, float]  # elastic variant only: the relaxation of each requirement
-    iterations: int
-    solve_time_ms: float
-
-
-def ca_sinc(u: ca.SX) -> ca.SX:
-    """sin(u)/u with its Taylor series near 0; the safe divisor keeps both branches finite."""
-    small = ca.fabs(u) < 1e-3
-    u_safe = ca.if_else(small, 1.0, u)
-    return ca.if_else(small, 1.0 - u**2 / 6.0 + u**4 / 120.0, ca.sin(u_safe) / u_safe)
-
-
-def ca_arc(s: ca.SX, d: ca.SX, th: ca.SX, v: ca.SX, om: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-    """Exact arc update in the sinc form (docs/model.md, "The arc step")."""
-    chord = v * ca_sinc(om / 2.0)
-    mid = th + om / 2.0
-    return s + chord * ca.cos(mid), d + chord * ca.sin(mid), th + om
-
-
-def _softplus(x: ca.SX) -> ca.SX:
-    beta = SOFTPLUS_SHARPNESS
-    # log(1 + exp(beta x)) / beta, written to stay finite for large |x|
-    return (ca.fmax(beta * x, 0.0) + ca.log1p(ca.exp(-ca.fabs(beta * x)))) / beta
-
-
-def _sigmoid(x: ca.SX) -> ca.SX:
-    return 0.5 * (1.0 + ca.tanh(x / (2.0 * START_EDGE_SOFTNESS_M)))
-
-
-def shooting_poses(
-    params: NLPParams, v: FloatArray, omega: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The poses ``(s, d, th)`` after each step of the controls, rolled out from the start with
-    the NLP's arc step: the multiple-shooting point whose dynamics rows vanish."""
-    n = v.size
-    gs, gd, gth = np.zeros(n), np.zeros(n), np.zeros(n)
-    s, d, th = 0.0, float(params.d0), float(params.th0)
-    for k in range(n):
-        chord = v[k] * float(np.sinc(omega[k] / 2.0 / np.pi))
-        mid = th + omega[k] / 2.0
-        s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + omega[k]
-        gs[k], gd[k], gth[k] = s, d, th
-    return gs, gd, gth
 
 
 class CorrectionNLP:
@@ -228,7 +164,7 @@ class CorrectionNLP:
                         fs + front * cth - side * half_w * sth,
                         fd + front * sth + side * half_w * cth,
                     )
-                    area += (v[k] / m) * (_softplus(cd - hw) + _softplus(-cd - hw))
+                    area += (v[k] / m) * (softplus(cd - hw) + softplus(-cd - hw))
             # Rear corners cut new ground only where they swing out of the start footprint and
             # of the front corners' track: sampled at step ends, outside the start footprint.
             for side in (1, -1):
@@ -238,12 +174,12 @@ class CorrectionNLP:
                 w = -s0 * cs + c0 * (cd - d0)
                 cd = lateral(cs, cd)
                 inside0 = (
-                    _sigmoid(front - u)
-                    * _sigmoid(u + rear)
-                    * _sigmoid(half_w - w)
-                    * _sigmoid(half_w + w)
+                    sigmoid(front - u)
+                    * sigmoid(u + rear)
+                    * sigmoid(half_w - w)
+                    * sigmoid(half_w + w)
                 )
-                area += v[k] * (_softplus(cd - hw) + _softplus(-cd - hw)) * (1.0 - inside0)
+                area += v[k] * (softplus(cd - hw) + softplus(-cd - hw)) * (1.0 - inside0)
             if zones is not None:  # the body's edge facing each zone stays out of its strip
                 rows = zones.step_rows(step_poses, (front, rear, half_w), road_frame)
                 for slot_rows, row in zip(zone_rows, rows, strict=True):
@@ -269,8 +205,8 @@ class CorrectionNLP:
         # the tangent's turn over that step, so the change from the last transition turn is
         # om_n + TH_n (- the tangent's change over its length)
         if centre is not None:
-            follow = centre.tangent_at(along_n + follow_on_step) - tangent_n
-            g.push("follow_on_turn", om[-1] + heading_n - follow)
+            line_turn = centre.tangent_at(along_n + follow_on_step) - tangent_n
+            g.push("follow_on_turn", om[-1] + heading_n - line_turn)
         else:
             g.push("follow_on_turn", om[-1] + TH[-1])
         none = ca.SX(0, 1)  # one step has no change between steps
@@ -381,13 +317,9 @@ class CorrectionNLP:
             g["keep_out"] = -inf, ROW_EPS_M + self.zone_fold_shift
             g["keep_out_follow_on"] = -inf, 0.0
         if elastic:
-            tol = b.lateral_tol
-            g["terminal_lateral"] = np.array([-inf, -tol]), np.array([tol, inf])  # |D_n| - s <= tol
-            tol = b.heading_tol
-            g["terminal_heading"] = (
-                np.array([-inf, -tol]),
-                np.array([tol, inf]),
-            )  # |TH_n| - s <= tol
+            for name, tol in (("lateral", b.lateral_tol), ("heading", b.heading_tol)):
+                # |D_n| - s <= tol and |TH_n| - s <= tol, as two rows each
+                g[f"terminal_{name}"] = np.array([-inf, -tol]), np.array([tol, inf])
             g["along"] = np.array([b.along_min, -inf]), np.array([inf, b.along_max])
         else:
             g["along"] = b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN  # min <= S_n <= max
@@ -424,15 +356,7 @@ class CorrectionNLP:
         xs = self.layout.x
         box = self.box(bounds)
         x0 = np.clip(self.shooting_point(params, guess_v, guess_omega), box.lbx, box.ubx)
-        p = params.vector()
-        if self.bend:
-            if params.bend is None:
-                raise ValueError(f"the {self.variant} solver needs NLPParams.bend")
-            p = np.concatenate([p, params.bend])
-        if self.zoned:
-            if params.zones is None:
-                raise ValueError(f"the {self.variant} solver needs NLPParams.zones")
-            p = np.concatenate([p, params.zones])
+        p = params.vector(bend=self.bend, zones=self.zoned)
         t0 = time.perf_counter()
         with self._lock:  # a compiled casadi Function keeps per-call work memory
             sol = self._solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)

@@ -45,9 +45,16 @@ class NLPParams:
     """``-zones`` solvers only: the keep-out zones' slots (``zones.ZONE_BLOCK`` values, after
     ``bend``); None without zones near the plan."""
 
-    def vector(self) -> FloatArray:
-        """The parameter vector p, shape (len(PARAM_NAMES),)."""
-        return np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
+    def vector(self, bend: bool = False, zones: bool = False) -> FloatArray:
+        """The parameter vector p: ``PARAM_NAMES`` in order, then (for a ``-bend`` solver) the
+        ``bend`` values, then (for a ``-zones`` solver) the ``zones`` values."""
+        p = np.array([getattr(self, name) for name in PARAM_NAMES], dtype=float)
+        for wanted, name, extra in ((bend, "bend", self.bend), (zones, "zones", self.zones)):
+            if wanted:
+                if extra is None:
+                    raise ValueError(f"this solver needs NLPParams.{name}")
+                p = np.concatenate([p, extra])
+        return p
 
 
 PARAM_NAMES = tuple(f.name for f in fields(NLPParams) if f.name not in ("bend", "zones"))
@@ -152,3 +159,18 @@ class Interval:
             rows, index = self.blocks[key[0]], key[1]
             where = (rows.start if index >= 0 else rows.stop) + index
         self.lo[where], self.hi[where] = bounds
+
+
+@dataclass(frozen=True)
+class NLPResult:
+    """One IPOPT solve: controls and poses (NLP frame), status and effort."""
+
+    status: str
+    success: bool
+    v: FloatArray  # (n,) [m/step]
+    omega: FloatArray  # (n,) [rad/step]
+    poses: FloatArray  # (n, 3) (s, d, heading) after each step
+    objective: float
+    slacks: dict[str, float]  # elastic variant only: the relaxation of each requirement
+    iterations: int
+    solve_time_ms: float

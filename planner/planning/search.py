@@ -39,7 +39,8 @@ from planner.planning.diagnosis import (
     min_step_wheel_speed,
     start_in_zone,
 )
-from planner.planning.nlp import NLPResult, Variant, get_nlp
+from planner.planning.nlp import Variant, get_nlp
+from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
 

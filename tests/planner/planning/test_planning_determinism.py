@@ -15,7 +15,8 @@ import pytest
 from planner.model.errors import PlanInfeasible, SolverFailed
 from planner.model.problem import MAX_STEPS_CAP, Requirements
 from planner.planning import candidates
-from planner.planning.nlp import CorrectionNLP, NLPResult, cached_solvers
+from planner.planning.nlp import CorrectionNLP, cached_solvers
+from planner.planning.nlp_layout import NLPResult
 from planner.planning.search import PlannerOptions, fewer_steps, plan, solvers_for, warm_up
 from planner.planning.step_search import diagnosis_step_counts, step_count_search
 from tests.common import request
