@@ -3,7 +3,8 @@
 
 A comparison is a base plan request and variants; each variant names a planner ("optimal" or a
 baseline) and the parts of the request it overrides, deep-merged onto the base
-(``schemas.merge``). The stages, where they live, and who uses them::
+(``schemas.merge_request``: one form of the roadway replaces the other; a variant's keep-out
+zones replace the base's). The stages, where they live, and who uses them::
 
     scenario file (TOML)       --load_scenario------>  Scenario      compare_scenario   CLI
     CompareRequestModel        --variants----------->  [Variant]; errors variants.N.*   both
@@ -40,10 +41,11 @@ from api.schemas import (
     PlannerName,
     PlanOut,
     PlanRequestModel,
-    merge,
+    merge_request,
     plan_id_for,
     plan_out,
     prefixed_errors,
+    wire_field,
 )
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlannerError
 from planner.model.plan import Plan
@@ -123,7 +125,7 @@ def variants(body: CompareRequestModel) -> list[Variant]:
             )
         seen.add(variant.name)
         try:
-            merged = merge(base, variant.overrides())
+            merged = merge_request(base, variant.overrides())
             if "quality" not in body.base.model_fields_set and variant.quality is None:
                 merged.pop("quality", None)  # unset: with_default_quality may fill it in
             model = PlanRequestModel.model_validate(merged)
@@ -133,7 +135,9 @@ def variants(body: CompareRequestModel) -> list[Variant]:
         except (InvalidParameter, InvalidGeometry) as exc:
             errors.append(
                 FieldErrorOut(
-                    field=f"variants.{i}.{exc.field}", message=exc.message, type=type(exc).__name__
+                    field=f"variants.{i}.{wire_field(exc.field)}",
+                    message=exc.message,
+                    type=type(exc).__name__,
                 )
             )
     if errors:

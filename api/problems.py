@@ -40,7 +40,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Match, Route
 
-from api.schemas import FieldErrorOut, ProblemOut, RelaxationOut
+from api.schemas import ELEMENT_KINDS, FieldErrorOut, ProblemOut, RelaxationOut, wire_field
 from api.store import (
     SequenceConflict,
     SessionClosed,
@@ -152,10 +152,18 @@ def field_path(loc: Sequence[int | str], prefix: Sequence[int | str] = ()) -> st
     'limits.max_step_m'
     >>> field_path(("limits", "max_steps"), ("variants", 1))
     'variants.1.limits.max_steps'
+    >>> field_path(("body", "roadway", "centre_line", "elements", 2, "arc", "radius_m"))
+    'roadway.centre_line.elements.2.radius_m'
     """
     parts = list(prefix) + list(loc)
     if parts and parts[0] == "body":
         parts = parts[1:]
+    # pydantic names a tagged union's member after the list index: not part of the field's path
+    parts = [
+        p
+        for i, p in enumerate(parts)
+        if not (p in ELEMENT_KINDS and i and isinstance(parts[i - 1], int))
+    ]
     return ".".join(str(p) for p in parts) or "body"
 
 
@@ -196,7 +204,7 @@ def relaxation_out(r: Relaxation) -> RelaxationOut:
         return None if isinstance(x, float) and not math.isfinite(x) else x
 
     return RelaxationOut(
-        requirement=r.requirement,
+        requirement=wire_field(r.requirement),
         current=clean(r.current),
         feasible_from=clean(r.feasible_from),
         unit=r.unit,
@@ -212,8 +220,9 @@ def planner_problem(request: Request | None, exc: PlannerError) -> ProblemOut:
     deadline is the edge's ``WorkerTimeout`` (503 solver-timeout), never a planner error.
     """
     if isinstance(exc, InvalidParameter | InvalidGeometry):
-        err = FieldErrorOut(field=exc.field, message=exc.message, type=type(exc).__name__)
-        return problem(request, "invalid-input", f"{exc.field}: {exc.message}", errors=[err])
+        field = wire_field(exc.field)
+        err = FieldErrorOut(field=field, message=exc.message, type=type(exc).__name__)
+        return problem(request, "invalid-input", f"{field}: {exc.message}", errors=[err])
     if isinstance(exc, PlanInfeasible):
         blocking = [relaxation_out(r) for r in exc.blocking]
         return problem(request, "plan-infeasible", exc.message, blocking=blocking)

@@ -5,10 +5,12 @@ docs/model.md. Field names are fixed by the contract (docs/api.md); fields may b
 model is strict (no string-to-number coercion), rejects unknown fields, and rejects NaN and
 infinities, so bad input fails here with the offending field's path.
 
-Modules: ``base`` (number types, the strict base model, poses, field-path prefixes), ``plans``
-(plans), ``comparisons`` (plan comparisons), ``tracker`` (the tracker's parameters and one step's
-outputs, shared by sessions and simulations), ``sessions`` (tracking sessions), ``simulations``
-(closed-loop runs), ``problems`` (problem details, health). Import the models from this package.
+Modules: ``base`` (number types, the strict base model, poses, field-path prefixes), ``roadway``
+(the straight form or a centre line with bends; the answer's corridor), ``keep_out`` (keep-out
+zones), ``plans`` (plans), ``comparisons`` (plan comparisons), ``tracker`` (the tracker's
+parameters and one step's outputs, shared by sessions and simulations), ``sessions`` (tracking
+sessions), ``simulations`` (closed-loop runs), ``problems`` (problem details, health). Import the
+models from this package.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from api.schemas.base import (
     pose_out,
     prefixed,
     prefixed_errors,
+    wire_field,
 )
 from api.schemas.comparisons import (
     MAX_VARIANTS,
@@ -38,7 +41,9 @@ from api.schemas.comparisons import (
     CompareRowOut,
     VariantModel,
     merge,
+    merge_request,
 )
+from api.schemas.keep_out import KeepOutModel, PolygonModel
 from api.schemas.plans import (
     CandidateOut,
     GeometryOut,
@@ -47,7 +52,6 @@ from api.schemas.plans import (
     PlanOut,
     PlanRequestModel,
     RequirementsModel,
-    RoadwayModel,
     SlipModel,
     SolverOut,
     StepOut,
@@ -62,6 +66,16 @@ from api.schemas.problems import (
     ProblemOut,
     ReadyzOut,
     RelaxationOut,
+)
+from api.schemas.roadway import (
+    ELEMENT_KINDS,
+    ArcElementModel,
+    CentreLineModel,
+    ChainageTickOut,
+    CorridorOut,
+    LineElementModel,
+    LineStringOut,
+    RoadwayModel,
 )
 from api.schemas.sessions import (
     RFC3339,
@@ -109,18 +123,23 @@ from api.schemas.tracker import (
 )
 
 __all__ = [
+    "ELEMENT_KINDS",
     "INTEGRAL",
     "MAX_SIMULATION_STEPS",
     "MAX_VARIANTS",
     "RFC3339",
     "Angle",
+    "ArcElementModel",
     "CandidateOut",
+    "CentreLineModel",
+    "ChainageTickOut",
     "CommandOut",
     "CompareOut",
     "CompareRequestModel",
     "CompareRowOut",
     "ControllerModel",
     "Coord",
+    "CorridorOut",
     "EstimateOut",
     "FaultOut",
     "FieldErrorOut",
@@ -128,8 +147,11 @@ __all__ = [
     "Gain",
     "GateModel",
     "GeometryOut",
+    "KeepOutModel",
     "Length",
     "LimitsModel",
+    "LineElementModel",
+    "LineStringOut",
     "LivezOut",
     "MeasurementCheckOut",
     "MeasurementModel",
@@ -142,6 +164,7 @@ __all__ = [
     "PlannerName",
     "PointModel",
     "PointOut",
+    "PolygonModel",
     "PoolOut",
     "PoseErrorOut",
     "PoseModel",
@@ -181,6 +204,7 @@ __all__ = [
     "faults_out",
     "measurement_out",
     "merge",
+    "merge_request",
     "plan_id_for",
     "plan_out",
     "pose_array_out",
@@ -189,4 +213,5 @@ __all__ = [
     "prefixed",
     "prefixed_errors",
     "simulation_out",
+    "wire_field",
 ]

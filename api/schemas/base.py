@@ -4,6 +4,7 @@ speeds, and the field paths of planner errors raised for a nested request."""
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -91,6 +92,19 @@ class WheelSpeedsOut(BaseModel):
 
 def pose_out(x_m: float, y_m: float, heading_rad: float) -> PoseOut:
     return PoseOut(x_m=x_m, y_m=y_m, heading_deg=math.degrees(heading_rad))
+
+
+_INDEX = re.compile(r"\[(\d+)\]")
+
+
+def wire_field(path: str) -> str:
+    """A planner field path in the wire's dotted form, list indices as ``.N`` (as pydantic's
+    locations and ``variants.1.limits.max_steps`` have them).
+
+    >>> wire_field("keep_out[0]")
+    'keep_out.0'
+    """
+    return _INDEX.sub(r".\1", path)
 
 
 def prefixed(exc: PlannerError, prefix: str) -> PlannerError:

@@ -8,17 +8,18 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args
 from pydantic import BaseModel, Field, create_model
 
 from api.schemas.base import INTEGRAL, PlannerName, PoseModel, Wire
+from api.schemas.keep_out import KeepOutList
 from api.schemas.plans import (
     LimitsModel,
     MetricsOut,
     PlanOut,
     PlanRequestModel,
     RequirementsModel,
-    RoadwayModel,
     SlipModel,
     VehicleModel,
 )
 from api.schemas.problems import ProblemOut
+from api.schemas.roadway import RoadwayModel
 from planner.model import problem as pp
 
 
@@ -65,6 +66,9 @@ class VariantModel(Wire):
     follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
     quality: Literal["fast", "best"] | None = Field(
         None, description="The variant's plan quality; unset: the base's (the CLI: best)."
+    )
+    keep_out: KeepOutList | None = Field(
+        default=None, description="The variant's keep-out zones, in place of the base's ([]: none)."
     )
 
     def overrides(self) -> dict[str, Any]:
@@ -122,6 +126,31 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
             out[key] = merge(out[key], value)
         else:
             out[key] = value
+    return out
+
+
+def merge_request(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """A variant's ``override`` merged onto the plan request ``base`` (``merge``), where one form
+    of the roadway replaces the other: a variant's ``roadway.centre_line`` drops the base's
+    ``point`` and ``heading_deg``, and a variant's ``point`` or ``heading_deg`` the base's
+    ``centre_line`` (a variant that gives both gets the error a request with both gets).
+
+    >>> base = {"roadway": {"point": {"x_m": 2.0, "y_m": 0.0}, "heading_deg": 90.0}}
+    >>> line = {"start": {"x_m": 0.0, "y_m": 0.0}, "heading_deg": 0.0, "elements": []}
+    >>> merge_request(base, {"roadway": {"centre_line": line}})["roadway"] == {"centre_line": line}
+    True
+    """
+    out = merge(base, override)
+    road, merged = override.get("roadway"), out.get("roadway")
+    if isinstance(road, dict) and isinstance(merged, dict):
+        merged = dict(merged)
+        if road.get("centre_line") is not None:
+            for key in ("point", "heading_deg"):
+                if key not in road:
+                    merged.pop(key, None)
+        elif ("point" in road or "heading_deg" in road) and "centre_line" not in road:
+            merged.pop("centre_line", None)
+        out["roadway"] = merged
     return out
 
 

@@ -1,5 +1,7 @@
 """Wire models of a plan: the ``POST /v1/plans`` request, its answer, and ``plan_out`` (planner
-``Plan`` to ``PlanOut``: degrees for radians, GeoJSON for the shapely region)."""
+``Plan`` to ``PlanOut``: degrees for radians, GeoJSON for the shapely region and the corridor).
+The roadway's models are in ``api.schemas.roadway``, the keep-out zones' in
+``api.schemas.keep_out``."""
 
 from __future__ import annotations
 
@@ -8,14 +10,11 @@ import math
 from typing import Annotated, Any, Literal
 
 import shapely
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from api.schemas.base import (
     INTEGRAL,
-    Angle,
     Coord,
-    Length,
-    PointModel,
     PointOut,
     PoseModel,
     PoseOut,
@@ -24,22 +23,16 @@ from api.schemas.base import (
     Wire,
     pose_out,
 )
+from api.schemas.keep_out import KeepOutList, zones_to_planner
+from api.schemas.roadway import CorridorOut, RoadwayModel, check_centre_line, corridor_out
 from planner.model import problem as pp
 from planner.model.plan import Plan, PlanStep
-from planner.model.roadway import Roadway
 from planner.model.vehicle import VEHICLE_RANGES, Slip, Vehicle
 
 _DEFAULT_VEHICLE = Vehicle()
-_DEFAULT_ROADWAY = Roadway()
 _DEFAULT_LIMITS = pp.Limits()
 _DEFAULT_REQ = pp.Requirements()
 _DEFAULT_SLIP = Slip()
-
-
-class RoadwayModel(Wire):
-    point: PointModel = PointModel(x_m=_DEFAULT_ROADWAY.point_x_m, y_m=_DEFAULT_ROADWAY.point_y_m)
-    heading_deg: Angle = math.degrees(_DEFAULT_ROADWAY.heading_rad)
-    width_m: Length = _DEFAULT_ROADWAY.width_m
 
 
 def _vehicle_range(name: str) -> Any:
@@ -123,13 +116,27 @@ class PlanRequestModel(Wire):
             "(the solve timeout applies). The CLI's plan and compare default to best."
         ),
     )
+    keep_out: KeepOutList = Field(
+        default_factory=list,
+        description="Keep-out zones: ground the swept region must not touch (a hard "
+        "requirement), each a named GeoJSON Polygon in the mine frame; none by default.",
+    )
+
+    @model_serializer(mode="wrap")
+    def _without_empty_zones(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """No ``keep_out`` when there are none: a request serialises as it did before the
+        field existed (its plan id is what it was)."""
+        data: dict[str, Any] = handler(self)
+        if not self.keep_out:
+            data.pop("keep_out", None)
+        return data
 
     def to_planner(self) -> pp.PlanRequest:
         """The planner's request; raises planner InvalidParameter/InvalidGeometry."""
-        r, v, lim, q = self.roadway, self.vehicle, self.limits, self.requirements
-        return pp.PlanRequest(
+        v, lim, q = self.vehicle, self.limits, self.requirements
+        request = pp.PlanRequest(
             start=pp.Pose(self.start.x_m, self.start.y_m, math.radians(self.start.heading_deg)),
-            roadway=Roadway(r.point.x_m, r.point.y_m, math.radians(r.heading_deg), r.width_m),
+            roadway=self.roadway.to_planner(),
             vehicle=Vehicle(
                 v.length_m,
                 v.width_m,
@@ -157,7 +164,11 @@ class PlanRequestModel(Wire):
             slip=Slip(self.slip.left, self.slip.right),
             follow_on_steps=self.follow_on_steps,
             quality=self.quality,
+            keep_out=zones_to_planner(self.keep_out),
         )
+        if self.roadway.centre_line is not None:
+            check_centre_line(request, self.roadway.centre_line)
+        return request
 
 
 # --- responses ---------------------------------------------------------------------------------
@@ -184,6 +195,11 @@ class MetricsOut(BaseModel):
     final_lateral_error_m: float
     final_heading_error_deg: float
     head_crossed_centre_line: bool
+    keep_out_clearance_m: float | None = Field(
+        default=None,
+        description="Least distance of the swept region to any keep-out zone [m] (0 if it "
+        "touches one); null when the request has no zones.",
+    )
 
 
 class GeometryOut(BaseModel):
@@ -228,6 +244,12 @@ class PlanOut(BaseModel):
     metrics: MetricsOut
     swept_region: GeometryOut
     solver: SolverOut
+    corridor: CorridorOut | None = Field(
+        default=None,
+        description="The designed corridor along the plan's stretch of roadway, to draw it: "
+        "the centre line, both edges and the chainage every 5 m (null only in plans stored "
+        "before the field existed).",
+    )
 
 
 def _step_out(s: PlanStep) -> StepOut:
@@ -269,9 +291,11 @@ def plan_out(plan: Plan, plan_id: str) -> PlanOut:
             final_lateral_error_m=m.final_lateral_error_m,
             final_heading_error_deg=math.degrees(m.final_heading_error_rad),
             head_crossed_centre_line=m.head_crossed_centre_line,
+            keep_out_clearance_m=m.keep_out_clearance_m,
         ),
         swept_region=GeometryOut(type=geo["type"], coordinates=_lists(geo["coordinates"])),
         solver=SolverOut.model_validate(plan.solver),
+        corridor=corridor_out(plan.request.roadway, plan.swept_region),
     )
 
 

@@ -23,11 +23,16 @@ from fastapi import FastAPI
 from api.client import AsyncRoadheaderClient
 from api.main import create_app
 from api.settings import Settings
+from tests.common import PLAN_METRIC_KEYS
 
 WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
 """The worked example of docs/model.md: 1.2 m left of the line x = 2, 5 deg away from it."""
 
 PLAN_BODY: dict[str, Any] = {"start": WORKED_START}
+
+WIRE_METRIC_KEYS = PLAN_METRIC_KEYS | {"keep_out_clearance_m"}
+"""Fields of a plan answer's ``metrics``: the contract's (issue 4) and the keep-out clearance
+that issue 11 added (null without zones)."""
 
 TRACKING_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_steps": 20}}
 """The tracking scenarios' request (their plans keep a margin on the step and turn limits, which

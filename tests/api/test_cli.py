@@ -11,7 +11,8 @@ import pytest
 
 from api.cli import EXIT_INFEASIBLE, EXIT_INVALID, EXIT_OUT_OF_TIME, main
 from api.schemas import PlanOut
-from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
+from tests.api.conftest import WIRE_METRIC_KEYS
+from tests.common import PLAN_STEP_KEYS
 
 
 def test_plan_json_has_the_contract_shape(capsys: pytest.CaptureFixture[str]) -> None:
@@ -19,7 +20,7 @@ def test_plan_json_has_the_contract_shape(capsys: pytest.CaptureFixture[str]) ->
     data = json.loads(capsys.readouterr().out)
     assert {"plan_id", "steps", "metrics", "swept_region", "solver"} <= set(data)
     assert set(data["steps"][0]) == PLAN_STEP_KEYS
-    assert set(data["metrics"]) == PLAN_METRIC_KEYS
+    assert set(data["metrics"]) == WIRE_METRIC_KEYS
     assert set(data["steps"][0]["wheel_speeds"]) == {
         "left_rad_s",
         "right_rad_s",

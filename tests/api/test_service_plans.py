@@ -13,8 +13,8 @@ from api.problems import PROBLEM_BASE, planner_problem
 from api.schemas import PlannerName
 from planner.model.errors import SolverFailed
 from planner.planning.search import PLANNER_NAMES
-from tests.api.conftest import PLAN_BODY, WORKED_START, raw, service
-from tests.common import PLAN_METRIC_KEYS, PLAN_STEP_KEYS
+from tests.api.conftest import PLAN_BODY, WIRE_METRIC_KEYS, WORKED_START, raw, service
+from tests.common import PLAN_STEP_KEYS
 
 pytestmark = pytest.mark.anyio
 
@@ -45,7 +45,7 @@ async def test_plan_of_the_worked_example_has_the_contract_shape(
         "right_rpm",
     }
     assert set(data["steps"][0]["pose"]) == {"x_m", "y_m", "heading_deg"}
-    assert set(data["metrics"]) == PLAN_METRIC_KEYS
+    assert set(data["metrics"]) == WIRE_METRIC_KEYS
     assert data["swept_region"]["type"] in {"Polygon", "MultiPolygon"}
     assert {"status", "iterations", "solve_time_ms", "candidates"} <= set(data["solver"])
     assert {s["section"] for s in data["steps"]} == {"transition", "follow_on"}
