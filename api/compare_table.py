@@ -35,6 +35,9 @@ class TableRow:
     mean_track_speed_difference_rpm: float | None
     """Mean of |left - right| wheel speed over the transition steps: the skid steering that
     turns the machine, a proxy for track slip and drive power [rpm]."""
+    keep_out_clearance_m: float | None
+    """Least distance of the swept region to a keep-out zone (0: it touches one); None without
+    zones, or without a plan [m]."""
     seeds: int
     """Closed-loop runs (0: not simulated)."""
     converged_runs: int
@@ -93,6 +96,7 @@ def table_row(
             "overcut_right_m2": m.overcut_right_m2,
             "max_wheel_speed_change_rpm": wheels.max_change_rpm,
             "mean_track_speed_difference_rpm": wheels.mean_track_difference_rpm,
+            "keep_out_clearance_m": m.keep_out_clearance_m,
         }
     loop = closed_loop_summary(runs)
     return TableRow(
@@ -133,13 +137,14 @@ def format_table(rows: Sequence[TableRow]) -> str:
     name_w = max(12, *(len(r.name) for r in rows))
     head = (
         f"{'variant':<{name_w}} {'planner':<12} {'steps':>5} {'head':>5} {'swept':>7} "
-        f"{'derived':>7} {'left':>6} {'right':>6} {'max dw':>7} {'|wL-wR|':>7} | {'conv':>5} "
+        f"{'derived':>7} {'left':>6} {'right':>6} {'max dw':>7} {'|wL-wR|':>7} {'keep':>5} | "
+        f"{'conv':>5} "
         f"{'conv step':>11} {'resid lat [m]':>13} {'derived':>7}"
     )
     units = (
         f"{'':<{name_w}} {'':<12} {'':>5} {'cross':>5} {'[m^2]':>7} {'[m^2]':>7} {'[m^2]':>6} "
         f"{'[m^2]':>6} "
-        f"{'[rpm]':>7} {'[rpm]':>7} | {'runs':>5} {'mean':>5} {'worst':>5} {'mean':>6} "
+        f"{'[rpm]':>7} {'[rpm]':>7} {'out':>5} | {'runs':>5} {'mean':>5} {'worst':>5} {'mean':>6} "
         f"{'worst':>6} {'[m^2]':>7}"
     )
     lines = [head, units, "-" * len(head)]
@@ -154,7 +159,8 @@ def format_table(rows: Sequence[TableRow]) -> str:
             f"{yes_no(r.head_crossed_centre_line):>5} {_num(r.swept_area_m2, 7, 2)} "
             f"{_num(r.derived_area_m2, 7, 3)} {_num(r.overcut_left_m2, 6, 3)} "
             f"{_num(r.overcut_right_m2, 6, 3)} {_num(r.max_wheel_speed_change_rpm, 7, 4)} "
-            f"{_num(r.mean_track_speed_difference_rpm, 7, 4)} | {runs:>5} "
+            f"{_num(r.mean_track_speed_difference_rpm, 7, 4)} "
+            f"{_num(r.keep_out_clearance_m, 5, 2)} | {runs:>5} "
             f"{_num(r.converged_step_mean, 5, 1)} {conv_worst:>5} "
             f"{_num(r.residual_lateral_mean_m, 6, 3)} {_num(r.residual_lateral_worst_m, 6, 3)} "
             f"{_num(r.derived_area_closed_loop_mean_m2, 7, 3)}"
@@ -170,7 +176,8 @@ def format_table(rows: Sequence[TableRow]) -> str:
         "Left of |: the plan. head cross: the cutting head crosses the centre line; swept,",
         "derived, left, right: excavated areas (transition and follow-on); max dw: largest",
         "wheel-speed change between steps; |wL-wR|: mean difference between the tracks over the",
-        "transition. Right of |: the closed loop over the seeds (slip, UWB noise, SVD-UKF):",
+        "transition; keep out: least distance of the cut to a keep-out zone [m] (- without",
+        "zones). Right of |: the closed loop over the seeds (slip, UWB noise, SVD-UKF):",
         "converged runs, converged step, residual lateral error, and the derived area of the",
         "path really driven.",
     ]

@@ -92,6 +92,7 @@ def _table_rows(outcomes: Sequence[Outcome]) -> list[dict[str, Any]]:
             _fmt(r.overcut_right_m2, 3),
             _fmt(r.max_wheel_speed_change_rpm, 4),
             _fmt(r.mean_track_speed_difference_rpm, 4),
+            _fmt(r.keep_out_clearance_m, 3),
             conv,
             step,
             _fmt(r.residual_lateral_mean_m, 3),

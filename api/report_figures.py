@@ -1,9 +1,10 @@
 """The figures of ``roadheader compare`` (PNG and SVG), one colour per variant throughout:
 
 (a) ``paths``: one panel per planned variant in the roadway frame (``s`` along the centre line,
-    ``d`` left of it, equal axes): the corridor, the region the body sweeps, its derived part
-    (outside the corridor and the start footprint, ``geometry.derived_region``) in red, the paths
-    of P, of the head H and of the rear R (the paper's figure 3);
+    ``d`` left of it, equal axes; a roadway with bends unrolled): the corridor, the region the
+    body sweeps, its derived part (outside the corridor and the start footprint,
+    ``geometry.derived_region``) in red, the keep-out zones, the paths of P, of the head H and of
+    the rear R (the paper's figure 3);
 (b) ``wheel_speeds``: the planned left and right drive-wheel speeds per step [rpm], one panel per
     variant, the follow-on steps shaded;
 (c) ``pose_errors``: the true along, lateral and heading errors against the reference per step,
@@ -56,6 +57,9 @@ _COLOURS = (  # matplotlib's tab10 without its red, which marks the derived exca
     "#17becf",
 )
 _LOCUS_SAMPLES = 4  # sub-poses per step of the head and rear loci (they are arcs, not chords)
+_UNROLL_PIECE_M = 0.2  # longest straight piece of a polygon mapped into the frame of a bend [m]
+ZONE_COLOUR = "#7a1f1f"
+_ZONE_REACH_M = 4.0  # how far beside the corridor panel (a) shows the keep-out zones [m]
 
 
 def colour(index: int) -> str:
@@ -71,7 +75,11 @@ def _wrap(text: str, width: int = 48) -> str:
 
 
 def _to_road(plan: Plan, geom: Any) -> Any:
+    """``geom`` in the roadway frame; on a bend its straight edges are cut into short pieces
+    first, since a straight edge is a curve once the roadway is unrolled."""
     road = plan.request.roadway
+    if road.centre_line is not None:
+        geom = shapely.segmentize(geom, _UNROLL_PIECE_M)
     return shapely.transform(geom, lambda xy: road.to_road(xy))
 
 
@@ -114,6 +122,15 @@ def _panel_paths_and_excavation(ax: Axes, plan: Plan, name: str, index: int) -> 
         edgecolor="k",
         lw=0.8,
     )
+    for zone in plan.request.keep_out:
+        _fill(
+            ax,
+            _to_road(plan, zone.polygon),
+            facecolor="none",
+            edgecolor=ZONE_COLOUR,
+            lw=1.1,
+            hatch="//",
+        )
     sub = subposes(start, plan.v, plan.omega, _LOCUS_SAMPLES)
     points = body_points(sub, plan.request.vehicle)
     head, rear = road.to_road(points["head"]), road.to_road(points["rear"])
@@ -126,9 +143,12 @@ def _panel_paths_and_excavation(ax: Axes, plan: Plan, name: str, index: int) -> 
     ax.plot(p[1 : n + 1, 0], p[1 : n + 1, 1], "o", ms=2.2, color=c)
     ax.plot(*p[n], "D", ms=4.5, color=c, mec="k", mew=0.6)
     m = plan.metrics
+    clearance = ""
+    if m.keep_out_clearance_m is not None:
+        clearance = f"; {m.keep_out_clearance_m:.2f} m clear of the keep-out zones"
     ax.set_title(
         f"{name}: {m.transition_steps} steps, derived {m.derived_area_m2:.2f} m² "
-        f"(left {m.overcut_left_m2:.2f}, right {m.overcut_right_m2:.2f})",
+        f"(left {m.overcut_left_m2:.2f}, right {m.overcut_right_m2:.2f}){clearance}",
         loc="left",
         fontsize=9,
     )
@@ -152,6 +172,11 @@ def figure_paths(outcomes: Sequence[Outcome]) -> Figure:
         x0, y0, x1, y1 = _to_road(o.plan, o.plan.swept_region).bounds
         lo = np.minimum(lo, [x0, min(y0, -road.half_width_m)])
         hi = np.maximum(hi, [x1, max(y1, road.half_width_m)])
+        reach = road.half_width_m + _ZONE_REACH_M  # zones beside the corridor, not far off
+        for zone in o.plan.request.keep_out:
+            _, z0, _, z1 = _to_road(o.plan, zone.polygon).bounds
+            lo[1] = min(lo[1], max(z0, -reach))
+            hi[1] = max(hi[1], min(z1, reach))
     fig, axes = plt.subplots(
         len(planned),
         1,
@@ -177,9 +202,15 @@ def figure_paths(outcomes: Sequence[Outcome]) -> Figure:
         Line2D([], [], color="0.15", ls=":", label="head H"),
         Line2D([], [], color="0.35", ls="--", label="rear R"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncol=8, fontsize=8, frameon=False)
+    if any(o.plan is not None and o.plan.request.keep_out for _, o in planned):
+        handles.append(
+            Rectangle((0, 0), 1, 1, fc="none", ec=ZONE_COLOUR, hatch="//", label="keep-out zone")
+        )
+    fig.legend(handles=handles, loc="outside lower center", ncol=9, fontsize=8, frameon=False)
     missing = [o.variant.name for o in outcomes if o.plan is None]
     title = "(a) paths and excavation, roadway frame: d > 0 left of the line's direction"
+    if any(o.plan is not None and o.plan.request.roadway.centre_line for _, o in planned):
+        title += " (unrolled along the bends)"
     if missing:
         title += f"\nwithout a plan (not drawn): {', '.join(missing)}"
     fig.suptitle(title, fontsize=10)

@@ -1,6 +1,7 @@
 // Plan viewer: reads the form, sends POST /v1/plans (same origin), draws the answer as SVG.
 // No dependencies, no build step. Everything shown comes from the request the page sent (the
-// roadway and the vehicle body) and the plan the service answered (steps, swept region, metrics).
+// vehicle body, the keep-out zones, a straight roadway) and the plan the service answered (steps,
+// swept region, metrics, and the corridor: centre line, edges and chainage ticks, curved or not).
 "use strict";
 
 (function () {
@@ -8,7 +9,8 @@
   const KEY_STORAGE = "roadheader.viewer.apiKey";
 
   // Form fields: input id (= query parameter), where it goes in the request, and its kind.
-  // "number": required number; "optional": number or omitted when empty; "int"; "bool".
+  // "number": required number; "optional": number or omitted when empty; "int"; "bool";
+  // "json": a JSON value (an object or a list, `expect`) or omitted when empty.
   const FIELDS = [
     { id: "x_m", path: ["start", "x_m"], kind: "number" },
     { id: "y_m", path: ["start", "y_m"], kind: "number" },
@@ -27,6 +29,24 @@
     { id: "vehicle_reference_from_front_m", path: ["vehicle", "reference_from_front_m"], kind: "number" },
     { id: "terminal_lateral_tol_m", path: ["requirements", "terminal_lateral_tol_m"], kind: "number" },
     { id: "terminal_heading_tol_deg", path: ["requirements", "terminal_heading_tol_deg"], kind: "number" },
+    { id: "roadway_json", path: ["roadway"], kind: "json", expect: "object" },
+    { id: "keep_out_json", path: ["keep_out"], kind: "json", expect: "array" },
+  ];
+  // Examples the buttons insert: the worked example's roadway, bending right 30 deg on a 30 m
+  // radius 5 m ahead of the worked start, and a zone beside the bend's outer edge.
+  const EXAMPLE_BEND = {
+    centre_line: {
+      start: { x_m: 2.0, y_m: -10.0 },
+      heading_deg: 90.0,
+      elements: [
+        { kind: "line", length_m: 15.0 },
+        { kind: "arc", length_m: 15.707963267948966, radius_m: 30.0, direction: "right" },
+        { kind: "line", length_m: 40.0 },
+      ],
+    },
+  };
+  const EXAMPLE_ZONE = [
+    { name: "old working", polygon: { type: "Polygon", coordinates: [[[-3.0, 9.0], [-1.2, 9.0], [-1.2, 14.0], [-3.0, 14.0], [-3.0, 9.0]]] } },
   ];
   const OTHER_PARAMS = ["planner", "orientation"];
   const BY_PATH = new Map(FIELDS.map((f) => [f.path.join("."), f]));
@@ -98,6 +118,10 @@
         continue;
       }
       const text = input.value.trim();
+      if (f.kind === "json") {
+        if (text !== "") readJson(f, text, body, errors);
+        continue;
+      }
       if (text === "") {
         if (f.kind !== "optional") errors.push({ field: f.path.join("."), message: "enter a number" });
         continue;
@@ -111,6 +135,30 @@
       setPath(body, f.path, value);
     }
     return { body, planner: $("planner").value, errors };
+  }
+
+  /** A JSON field into the body: the roadway replaces the straight one (keeping the width field's
+   *  value unless it has its own width_m), the zones are the request's keep_out. */
+  function readJson(f, text, body, errors) {
+    const field = f.path.join(".");
+    let value;
+    try {
+      value = JSON.parse(text);
+    } catch (err) {
+      errors.push({ field, message: `not JSON: ${err.message}` });
+      return;
+    }
+    const isList = Array.isArray(value);
+    if ((f.expect === "array") !== isList || value === null || typeof value !== "object") {
+      errors.push({ field, message: f.expect === "array" ? "enter a JSON list [...]" : "enter a JSON object {...}" });
+      return;
+    }
+    if (f.id === "roadway_json") {
+      const width = body.roadway ? body.roadway.width_m : undefined;
+      body.roadway = width === undefined ? value : { width_m: width, ...value };
+    } else {
+      setPath(body, f.path, value);
+    }
   }
 
   function prefill(params) {
@@ -149,9 +197,22 @@
     }
   }
 
+  /** The form field of a request field path: its own input, or the JSON box it came from
+   *  (roadway.centre_line.elements.2.radius_m, keep_out.0.polygon). */
+  function fieldFor(field) {
+    const own = BY_PATH.get(field);
+    const jsonRoadway = $("roadway_json").value.trim() !== "";
+    if (own && !(jsonRoadway && own.path[0] === "roadway" && own.id !== "roadway_width_m")) return own;
+    if (field === "keep_out" || field.startsWith("keep_out.")) return BY_PATH.get("keep_out");
+    if (field.startsWith("roadway.centre_line") || (jsonRoadway && field.startsWith("roadway."))) {
+      return BY_PATH.get("roadway");
+    }
+    return own;
+  }
+
   /** Marks the input of a request field path (start.x_m, limits.max_steps); true if found. */
   function markField(field, message) {
-    const f = BY_PATH.get(field);
+    const f = fieldFor(field);
     if (!f) return false;
     const input = $(f.id);
     const id = `${f.id}-error`;
@@ -264,7 +325,7 @@
       const list = el("ul", { id: "problem-errors", class: "errors" });
       for (const e of p.errors) {
         const li = el("li");
-        const f = BY_PATH.get(e.field);
+        const f = fieldFor(e.field);
         if (f) {
           const go = el("a", { href: `#${f.id}` });
           go.appendChild(el("code", {}, e.field));
@@ -320,7 +381,7 @@
   /** A button that puts a relaxation's feasible value into the form, if the form has it. */
   function relaxButton(r) {
     const f = BY_PATH.get(r.requirement);
-    if (!f || r.feasible_from === null || r.feasible_from === undefined) return null;
+    if (!f || f.kind === "json" || r.feasible_from === null || r.feasible_from === undefined) return null;
     const value = f.kind === "int" ? Math.ceil(r.feasible_from) : r.feasible_from;
     const label = f.kind === "bool" ? (value ? "Allow it" : "Forbid it") : `Use ${value}`;
     const button = el("button", { type: "button", class: "small" }, label);
@@ -374,7 +435,7 @@
     }
     drawPlan(request, plan, $("orientation").value);
     $("request-summary").textContent = requestSummary(request, plan);
-    renderMetrics(plan);
+    renderMetrics(plan, request);
     renderSteps(request, plan);
   }
 
@@ -383,15 +444,33 @@
     const st = request.start, q = request.requirements, r = request.roadway;
     const parts = [
       `Start x ${fmt(st.x_m, 3)} m, y ${fmt(st.y_m, 3)} m, heading ${fmt(st.heading_deg, 2)}°`,
-      `roadway through (${fmt(r.point.x_m, 2)}, ${fmt(r.point.y_m, 2)}) m at ${fmt(r.heading_deg, 1)}°, ${fmt(r.width_m, 2)} m wide`,
+      roadwaySummary(r),
       q.head_may_cross_centre_line ? "head may cross the centre line" : "head may not cross the centre line",
       q.constant_controls ? "constant controls" : "controls may vary",
       `at most ${request.limits.max_steps} steps`,
     ];
     if (q.final_along_min_m !== undefined) parts.push(`final along ≥ ${q.final_along_min_m} m`);
     if (q.final_along_max_m !== undefined) parts.push(`final along ≤ ${q.final_along_max_m} m`);
+    const zones = request.keep_out || [];
+    if (zones.length) parts.push(`keep out of ${zones.map((z) => z.name).join(", ")}`);
     if (plan) parts.push(`planner ${plan.planner}`);
     return parts.join(" · ");
+  }
+
+  function roadwaySummary(r) {
+    const width = typeof r.width_m === "number" ? `${fmt(r.width_m, 2)} m wide` : "5 m wide";
+    const c = r.centre_line;
+    if (!c || typeof c !== "object" || !c.start || !Array.isArray(c.elements)) {
+      const p = r.point || { x_m: 2, y_m: 0 };
+      const h = typeof r.heading_deg === "number" ? r.heading_deg : 90;
+      return `roadway through (${fmt(p.x_m, 2)}, ${fmt(p.y_m, 2)}) m at ${fmt(h, 1)}°, ${width}`;
+    }
+    const elements = c.elements.map((e) =>
+      e && e.kind === "arc"
+        ? `arc ${fmt(e.length_m, 2)} m on R ${fmt(e.radius_m, 1)} m ${e.direction}`
+        : `line ${fmt(e && e.length_m, 2)} m`);
+    return `roadway with bends from (${fmt(c.start.x_m, 2)}, ${fmt(c.start.y_m, 2)}) m at ` +
+      `${fmt(c.heading_deg, 1)}°: ${elements.join(", ")}; ${width}`;
   }
 
   function metricItem(label, value, unit, attrs) {
@@ -408,13 +487,17 @@
     return div;
   }
 
-  function renderMetrics(plan) {
+  function renderMetrics(plan, request) {
     const m = plan.metrics;
     const items = METRICS.map((d) =>
       d.bool
         ? metricItem(d.label, m[d.key] ? "yes" : "no", "", { id: `metric-${d.key}`, raw: m[d.key] })
         : metricItem(d.label, fmt(m[d.key], d.digits), d.unit, { id: `metric-${d.key}`, raw: m[d.key], lead: d.lead })
     );
+    const clearance = m.keep_out_clearance_m;
+    items.push(typeof clearance === "number"
+      ? metricItem("Keep-out clearance (least distance of the cut to a zone)", fmt(clearance, 3), "m", { id: "metric-keep_out_clearance_m", raw: clearance })
+      : metricItem("Keep-out clearance", (request.keep_out || []).length ? "not reported" : "no zones", "", { id: "metric-keep_out_clearance_m" }));
     const s = plan.solver;
     items.push(metricItem("Planner", plan.planner, "", { id: "metric-planner" }));
     items.push(metricItem("Solver", `${s.status}, ${s.iterations} iterations`, "", { id: "metric-solver" }));
@@ -450,23 +533,100 @@
 
   // --- the drawing ---------------------------------------------------------------------------
 
-  /** Mine frame <-> roadway frame (s along the centre line, d to its left). */
-  function roadwayFrame(request) {
+  const DENSIFY_M = 0.2; // longest piece of a straight edge drawn in the unrolled frame of a bend
+
+  /** Mine frame <-> roadway frame (s along the centre line, d to its left), and the corridor.
+   *
+   * From the plan's answer when there is one (its centre line, straight or curved, as a polyline
+   * from chainage_from_m), else from the request's straight roadway; null for a roadway with bends
+   * without a plan (the page does not compute a centre line of its own). */
+  function roadwayFrame(request, plan) {
+    const half = request.roadway.width_m / 2;
+    if (plan && plan.corridor) return polylineFrame(plan.corridor, half);
     const r = request.roadway;
+    if (r.centre_line) return null;
     const h = (r.heading_deg * Math.PI) / 180;
     const dir = [Math.cos(h), Math.sin(h)];
     const nrm = [-Math.sin(h), Math.cos(h)];
     const p0 = [r.point.x_m, r.point.y_m];
+    const toXY = ([s, d]) => [p0[0] + s * dir[0] + d * nrm[0], p0[1] + s * dir[1] + d * nrm[1]];
+    const along = (lo, hi, d) => [toXY([lo, d]), toXY([hi, d])];
     return {
-      half: r.width_m / 2,
+      half,
+      curved: false,
       toSD: ([x, y]) => {
         const dx = x - p0[0], dy = y - p0[1];
         return [dx * dir[0] + dy * dir[1], dx * nrm[0] + dy * nrm[1]];
       },
-      toXY: ([s, d]) => [p0[0] + s * dir[0] + d * nrm[0], p0[1] + s * dir[1] + d * nrm[1]],
-      dir,
-      nrm,
+      toXY,
+      // a straight corridor is drawn far past the plot on both sides (the plot clips it)
+      centre: (lo, hi) => along(lo, hi, 0),
+      edges: (lo, hi) => [along(lo, hi, half), along(lo, hi, -half)],
+      ticks: [],
     };
+  }
+
+  /** The frame of an answer's corridor: the projection onto its centre-line polyline (the nearest
+   * chord; before the first and past the last vertex the end chords go on straight, as the
+   * roadway does), chainage measured along the chords from chainage_from_m. */
+  function polylineFrame(corridor, half) {
+    const pts = corridor.centre_line.coordinates;
+    const n = pts.length - 1;
+    const cum = [corridor.chainage_from_m];
+    const seg = [];
+    for (let i = 0; i < n; i++) {
+      const dx = pts[i + 1][0] - pts[i][0], dy = pts[i + 1][1] - pts[i][1];
+      const len = Math.hypot(dx, dy);
+      seg.push({ dx, dy, len });
+      cum.push(cum[i] + len);
+    }
+    const toSD = ([x, y]) => {
+      let best = null;
+      for (let i = 0; i < n; i++) {
+        const { dx, dy, len } = seg[i];
+        const rx = x - pts[i][0], ry = y - pts[i][1];
+        let t = (rx * dx + ry * dy) / (len * len);
+        if (i > 0) t = Math.max(t, 0);
+        if (i < n - 1) t = Math.min(t, 1);
+        const ex = rx - t * dx, ey = ry - t * dy;
+        const dist = Math.hypot(ex, ey);
+        if (best === null || dist < best.dist) {
+          const side = rx * dy - ry * dx > 0 ? -1 : 1;
+          best = { dist, s: cum[i] + t * len, d: side * dist };
+        }
+      }
+      return [best.s, best.d];
+    };
+    const toXY = ([s, d]) => {
+      let i = 0;
+      while (i < n - 1 && s > cum[i + 1]) i++;
+      const { dx, dy, len } = seg[i];
+      const t = (s - cum[i]) / len;
+      return [pts[i][0] + t * dx - (d * dy) / len, pts[i][1] + t * dy + (d * dx) / len];
+    };
+    return {
+      half,
+      curved: n > 1,
+      toSD,
+      toXY,
+      centre: () => pts,
+      edges: () => [corridor.left_edge.coordinates, corridor.right_edge.coordinates],
+      ticks: corridor.chainage_ticks,
+    };
+  }
+
+  /** A ring with its edges cut into pieces of at most `step` metres (mine frame), so that it
+   * keeps its shape when unrolled along a bend. */
+  function densify(ring, step) {
+    const out = [];
+    for (let i = 0; i < ring.length; i++) {
+      const a = ring[i], b = ring[(i + 1) % ring.length];
+      out.push(a);
+      if (i === ring.length - 1) break;
+      const pieces = Math.ceil(Math.hypot(b[0] - a[0], b[1] - a[1]) / step);
+      for (let j = 1; j < pieces; j++) out.push([a[0] + ((b[0] - a[0]) * j) / pieces, a[1] + ((b[1] - a[1]) * j) / pieces]);
+    }
+    return out;
   }
 
   /** The rings of a GeoJSON Polygon or MultiPolygon, as lists of [x, y]. */
@@ -475,6 +635,14 @@
     if (geometry.type === "Polygon") return geometry.coordinates;
     if (geometry.type === "MultiPolygon") return geometry.coordinates.flat();
     return [];
+  }
+
+  /** The request's keep-out zones that can be drawn: name and exterior ring. */
+  function zonesOf(request) {
+    const zones = Array.isArray(request.keep_out) ? request.keep_out : [];
+    return zones
+      .filter((z) => z && z.polygon && Array.isArray(z.polygon.coordinates) && Array.isArray(z.polygon.coordinates[0]))
+      .map((z) => ({ name: String(z.name), ring: z.polygon.coordinates[0] }));
   }
 
   function footprint(request, pose) {
@@ -498,9 +666,9 @@
   }
 
   function drawPlan(request, plan, orientation) {
-    const frame = roadwayFrame(request);
-    const along = orientation === "roadway";
-    // view coordinates (u right, v up): roadway frame (s, d) or the mine frame (x, y)
+    const frame = roadwayFrame(request, plan);
+    const along = orientation === "roadway" && frame !== null;
+    // view coordinates (u right, v up): roadway frame (s, d), unrolled on a bend, or the mine frame
     const toUV = along ? frame.toSD : (p) => p;
     const start = request.start;
     const startFoot = footprint(request, start);
@@ -508,20 +676,31 @@
     const poses = [[start.x_m, start.y_m], ...steps.map((s) => [s.pose.x_m, s.pose.y_m])];
     const heads = [startFoot.head, ...steps.map((s) => [s.head.x_m, s.head.y_m])];
     const rears = [startFoot.rear, ...steps.map((s) => [s.rear.x_m, s.rear.y_m])];
-    const swept = plan ? rings(plan.swept_region) : [];
+    // straight edges of polygons are curves once unrolled along a bend: drawn through more points
+    const shaped = (ring) => (along && frame.curved ? densify(ring, DENSIFY_M) : ring);
+    const swept = (plan ? rings(plan.swept_region) : []).map(shaped);
+    const zones = zonesOf(request).map((z) => ({ ...z, ring: shaped(z.ring) }));
 
-    // extent: everything drawn, and the corridor across the same stretch of roadway
+    // extent: everything drawn, and the corridor across the same stretch of roadway (without a
+    // frame, the start and the zones)
     const data = [...poses, ...heads, ...rears, ...startFoot.corners, ...swept.flat()];
-    const sd = data.map(frame.toSD);
-    const s0 = Math.min(...sd.map((p) => p[0])), s1 = Math.max(...sd.map((p) => p[0]));
-    const corridorSpan = (lo, hi) => [
-      frame.toXY([lo, frame.half]), frame.toXY([hi, frame.half]),
-      frame.toXY([hi, -frame.half]), frame.toXY([lo, -frame.half]),
-    ];
-    const uv = [...data, ...corridorSpan(s0, s1)].map(toUV);
+    let s0 = 0, s1 = 0;
+    const extent = [...data];
+    if (frame) {
+      const sd = data.map(frame.toSD);
+      s0 = Math.min(...sd.map((p) => p[0]));
+      s1 = Math.max(...sd.map((p) => p[0]));
+      for (let s = s0; ; s = Math.min(s + 1, s1)) {
+        extent.push(frame.toXY([s, frame.half]), frame.toXY([s, -frame.half]));
+        if (s >= s1) break;
+      }
+    } else {
+      extent.push(...zones.flatMap((z) => z.ring));
+    }
+    const uv = extent.map(toUV);
     let u0 = Math.min(...uv.map((p) => p[0])), u1 = Math.max(...uv.map((p) => p[0]));
     let v0 = Math.min(...uv.map((p) => p[1])), v1 = Math.max(...uv.map((p) => p[1]));
-    if (!plan) { // no plan: show a stretch of roadway ahead of the start
+    if (!plan && along) { // no plan: show a stretch of roadway ahead of the start
       u0 = Math.min(u0, -2); u1 = Math.max(u1, 12);
     }
     const margin = 0.04 * Math.max(u1 - u0, v1 - v0, 1);
@@ -547,23 +726,30 @@
     if (plan) root.dataset.planId = plan.plan_id;
     else root.removeAttribute("data-plan-id");
     const m = plan ? plan.metrics : null;
+    const bends = Boolean(request.roadway.centre_line);
+    const roadway = `${bends ? "roadway with bends" : "roadway"}, ${fmt(request.roadway.width_m, 2)} m wide`;
+    const zoneText = zones.length ? `; keep-out zones: ${zones.map((z) => z.name).join(", ")}` : "";
     root.querySelector("desc").textContent = !m
       ? `No plan. The vehicle at its start, x ${fmt(start.x_m, 2)} m, y ${fmt(start.y_m, 2)} m, heading ` +
-        `${fmt(start.heading_deg, 1)}°, beside a ${fmt(request.roadway.width_m, 2)} m roadway.`
+        `${fmt(start.heading_deg, 1)}°, beside a ${roadway}${zoneText}.`
       : `Path of P from x ${fmt(start.x_m, 2)} m, y ${fmt(start.y_m, 2)} m, heading ${fmt(start.heading_deg, 1)}° ` +
-      `in ${m.transition_steps} transition steps onto the centre line of a ${fmt(request.roadway.width_m, 2)} m roadway; ` +
-      `swept area ${fmt(m.swept_area_m2, 3)} m², of it ${fmt(m.derived_area_m2, 3)} m² outside the corridor (derived area).`;
+      `in ${m.transition_steps} transition steps onto the centre line of a ${roadway}; ` +
+      `swept area ${fmt(m.swept_area_m2, 3)} m², of it ${fmt(m.derived_area_m2, 3)} m² outside the corridor (derived area)${zoneText}.`;
 
     const defs = root.appendChild(svg("defs"));
     const clipPlot = defs.appendChild(svg("clipPath", { id: "clip-plot" }));
     clipPlot.appendChild(svg("rect", { x: left, y: pad.t, width: plotW, height: plotH }));
     const big = 10 * (Math.abs(s0) + Math.abs(s1) + (u1 - u0) + (v1 - v0));
-    const corridorD = ring(corridorSpan(s0 - big, s1 + big));
-    const clipCorr = defs.appendChild(svg("clipPath", { id: "clip-corridor" }));
-    clipCorr.appendChild(svg("path", { d: corridorD }));
-    const mask = defs.appendChild(svg("mask", { id: "mask-outside", maskUnits: "userSpaceOnUse", x: 0, y: 0, width: W, height: H }));
-    mask.appendChild(svg("rect", { x: 0, y: 0, width: W, height: H, fill: "white" }));
-    mask.appendChild(svg("path", { d: corridorD, fill: "black" }));
+    let corridorD = null;
+    if (frame) {
+      const [leftEdge, rightEdge] = frame.edges(s0 - big, s1 + big);
+      corridorD = ring([...leftEdge, ...rightEdge.slice().reverse()]);
+      const clipCorr = defs.appendChild(svg("clipPath", { id: "clip-corridor" }));
+      clipCorr.appendChild(svg("path", { d: corridorD }));
+      const mask = defs.appendChild(svg("mask", { id: "mask-outside", maskUnits: "userSpaceOnUse", x: 0, y: 0, width: W, height: H }));
+      mask.appendChild(svg("rect", { x: 0, y: 0, width: W, height: H, fill: "white" }));
+      mask.appendChild(svg("path", { d: corridorD, fill: "black" }));
+    }
     const hatch = defs.appendChild(svg("pattern", { id: "hatch-outside", patternUnits: "userSpaceOnUse", width: 8, height: 8, patternTransform: "rotate(45)" }));
     hatch.appendChild(svg("rect", { width: 8, height: 8, class: "hatch-bg" }));
     hatch.appendChild(svg("line", { x1: 0, y1: 0, x2: 0, y2: 8, class: "hatch-line" }));
@@ -580,19 +766,29 @@
       grid.appendChild(svg("text", { x: left - 6, y: Y(v) + 4, "text-anchor": "end", class: "tick" }, fmt(v, step < 1 ? 1 : 0)));
     }
     grid.appendChild(svg("rect", { x: left, y: pad.t, width: plotW, height: plotH, class: "frame" }));
-    const uLabel = along ? "s: along the centre line [m]" : "x: east [m]";
+    const uLabel = along ? "s: chainage along the centre line [m]" : "x: east [m]";
     const vLabel = along ? "d: left of the centre line [m]" : "y: north [m]";
     grid.appendChild(svg("text", { x: left + plotW / 2, y: H - 12, "text-anchor": "middle", class: "axis" }, uLabel));
     grid.appendChild(svg("text", { x: 16, y: pad.t + plotH / 2, "text-anchor": "middle", class: "axis", transform: `rotate(-90 16 ${pad.t + plotH / 2})` }, vLabel));
 
     const plot = root.appendChild(svg("g", { "clip-path": "url(#clip-plot)" }));
-    // the corridor and its edges
-    plot.appendChild(svg("path", { id: "corridor", d: corridorD, class: "corridor" }));
-    for (const side of [1, -1]) {
-      const edge = [frame.toXY([s0 - big, side * frame.half]), frame.toXY([s1 + big, side * frame.half])];
-      plot.appendChild(svg("path", { d: line(edge), class: "corridor-edge" }));
+    // the corridor, its edges, the centre line and the chainage every 5 m
+    if (frame) {
+      plot.appendChild(svg("path", { id: "corridor", d: corridorD, class: "corridor" }));
+      const [leftEdge, rightEdge] = frame.edges(s0 - big, s1 + big);
+      plot.appendChild(svg("path", { id: "corridor-left", d: line(leftEdge), class: "corridor-edge" }));
+      plot.appendChild(svg("path", { id: "corridor-right", d: line(rightEdge), class: "corridor-edge" }));
+      plot.appendChild(svg("path", { id: "centre-line", d: line(frame.centre(s0 - big, s1 + big)), class: "centre-line" }));
+      const ticks = plot.appendChild(svg("g", { id: "chainage-ticks" }));
+      for (const t of frame.ticks) {
+        const h = (t.heading_deg * Math.PI) / 180;
+        const nrm = [-Math.sin(h), Math.cos(h)];
+        const at = (d) => [t.point.x_m + d * nrm[0], t.point.y_m + d * nrm[1]];
+        ticks.appendChild(svg("path", { d: line([at(frame.half), at(-frame.half)]), class: "chainage-tick", "data-chainage": t.chainage_m }));
+        const [x, y] = pt(at(-frame.half - 12 / k)).split(",").map(Number);
+        ticks.appendChild(svg("text", { x, y: y + 4, "text-anchor": "middle", class: "chainage-label", "data-chainage": t.chainage_m }, `${fmt(t.chainage_m, 0)} m`));
+      }
     }
-    plot.appendChild(svg("path", { id: "centre-line", d: line([frame.toXY([s0 - big, 0]), frame.toXY([s1 + big, 0])]), class: "centre-line" }));
 
     // the swept region: inside the corridor plain, outside it (the derived area) in warning colour
     if (m) {
@@ -603,8 +799,17 @@
       outline.appendChild(svg("title", {}, `swept region: ${fmt(m.swept_area_m2, 3)} m², derived area ${fmt(m.derived_area_m2, 3)} m²`));
     }
 
+    // the keep-out zones, named
+    const zoneGroup = plot.appendChild(svg("g", { id: "keep-out-zones" }));
+    zones.forEach((z, i) => {
+      const zone = zoneGroup.appendChild(svg("path", { id: `keep-out-${i}`, d: ring(z.ring), class: "keep-out" }));
+      zone.appendChild(svg("title", {}, `keep-out zone ${i}: ${z.name}`));
+      const c = z.ring.map(toUV).reduce((a, q) => [a[0] + q[0] / z.ring.length, a[1] + q[1] / z.ring.length], [0, 0]);
+      zoneGroup.appendChild(svg("text", { x: X(c[0]), y: Y(c[1]) + 4, "text-anchor": "middle", class: "label keep-out-name" }, z.name));
+    });
+
     // the start footprint, the head and rear loci, the path of P
-    const foot = plot.appendChild(svg("path", { id: "start-footprint", d: ring(startFoot.corners), class: "start-footprint" }));
+    const foot = plot.appendChild(svg("path", { id: "start-footprint", d: ring(shaped(startFoot.corners)), class: "start-footprint" }));
     foot.appendChild(svg("title", {}, "vehicle body at the start"));
     const nTransition = steps.filter((s) => s.section === "transition").length;
     if (steps.length) {
@@ -637,7 +842,7 @@
 
     // the overcut on each side, labelled inside the corridor beside where it is
     for (const [side, key, name] of [[1, "overcut_left_m2", "left"], [-1, "overcut_right_m2", "right"]]) {
-      if (!m || !(m[key] > 0.0005)) continue;
+      if (!m || !frame || !(m[key] > 0.0005)) continue;
       const out = swept.flat().map(frame.toSD).filter(([, d]) => side * d > frame.half + 1e-6);
       if (!out.length) continue;
       const sMid = out.reduce((a, p) => a + p[0], 0) / out.length;
@@ -647,12 +852,15 @@
         `overcut ${name} ${fmt(m[key], 3)} m²`));
     }
 
-    // mine-frame compass in the roadway view
+    // mine-frame compass in the roadway view (at the start's chainage, where the roadway turns)
     if (along) {
       const c = root.appendChild(svg("g", { class: "compass", "aria-hidden": "true" }));
       const cx = left + plotW - 40, cy = pad.t + 40;
+      const o = frame.toXY([frame.toSD(poses[0])[0], 0]);
+      const o0 = frame.toSD(o);
       const arrow = (vec, name) => {
-        const q = frame.toSD([frame.toXY([0, 0])[0] + vec[0], frame.toXY([0, 0])[1] + vec[1]]);
+        const q1 = frame.toSD([o[0] + vec[0], o[1] + vec[1]]);
+        const q = [q1[0] - o0[0], q1[1] - o0[1]];
         const x2 = cx + q[0] * 22, y2 = cy - q[1] * 22;
         c.appendChild(svg("line", { x1: cx, y1: cy, x2, y2 }));
         c.appendChild(svg("circle", { cx: x2, cy: y2, r: 2.2 }));
@@ -663,12 +871,14 @@
       arrow([1, 0], "E");
     }
     if (!plan) {
-      labels.appendChild(svg("text", { x: left + plotW / 2, y: pad.t + 22, "text-anchor": "middle", class: "label no-plan" },
-        "No plan: the start and the corridor only (see the problem above)"));
+      const text = frame
+        ? "No plan: the start and the corridor only (see the problem above)"
+        : "No plan: the start and the zones only; a roadway with bends is drawn from a plan's answer";
+      labels.appendChild(svg("text", { x: left + plotW / 2, y: pad.t + 22, "text-anchor": "middle", class: "label no-plan" }, text));
     }
-    const what = plan ? "Plan over the corridor" : "Start and corridor";
+    const what = plan ? "Plan over the corridor" : frame ? "Start and corridor" : "Start";
     $("drawing-caption").textContent = along
-      ? `${what}, drawn along the roadway (left of the centre line up)`
+      ? `${what}, drawn along the roadway (${frame.curved ? "unrolled: the centre line straightened, " : ""}left of the centre line up)`
       : `${what}, mine frame (north up, east right)`;
   }
 
@@ -685,6 +895,14 @@
     $("plan-form").addEventListener("submit", (event) => {
       event.preventDefault();
       submitPlan();
+    });
+    $("example-bend").addEventListener("click", () => {
+      $("roadway_json").value = JSON.stringify(EXAMPLE_BEND, null, 1);
+      $("status").textContent = "A 30 m right bend 5 m ahead of the worked start; press Plan.";
+    });
+    $("example-zone").addEventListener("click", () => {
+      $("keep_out_json").value = JSON.stringify(EXAMPLE_ZONE, null, 1);
+      $("status").textContent = "A keep-out zone beside the corridor; press Plan.";
     });
     $("orientation").addEventListener("change", () => {
       render();
