@@ -1,10 +1,12 @@
-"""``roadheader plan``: one plan from ``--start`` and a ``--config`` request body, as a table of
-steps and metrics or, with ``--json``, exactly as ``POST /v1/plans`` answers."""
+"""``roadheader plan``: one plan from ``--start`` and a ``--config`` request body (JSON or TOML),
+with ``--roadway`` (a roadway with bends) and ``--keep-out`` (zones) in place of the body's, as a
+table of steps and metrics or, with ``--json``, exactly as ``POST /v1/plans`` answers."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +22,7 @@ from api.cli.common import (
     deadline_of,
     within,
 )
+from api.problems import field_errors
 from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, SolverFailed
 from planner.model.problem import Quality
@@ -46,31 +49,90 @@ def _parse_start(text: str) -> dict[str, float]:
     return {"x_m": x, "y_m": y, "heading_deg": h}
 
 
+def _load_file(option: str, path: str) -> Any:
+    """The data of a JSON file, or of a TOML file (by its ``.toml`` suffix)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"{option}: cannot read {path}: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise CliError(f"{option}: {path} is not UTF-8 text: {exc.reason}") from exc
+    if Path(path).suffix.lower() == ".toml":
+        try:
+            return tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise CliError(f"{option}: {path}: TOML syntax error: {exc}") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CliError(f"{option}: {path} line {exc.lineno}: {exc.msg}") from exc
+
+
 def _load_config(path: str | None) -> dict[str, Any]:
     if path is None:
         return {}
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise CliError(f"--config: cannot read {path}: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise CliError(f"--config: {path} line {exc.lineno}: {exc.msg}") from exc
+    data = _load_file("--config", path)
     if not isinstance(data, dict):
-        raise CliError(f"--config: {path} must hold a JSON object (a POST /v1/plans body)")
+        raise CliError(f"--config: {path} must hold an object (a POST /v1/plans body)")
+    return data
+
+
+def _load_roadway(path: str) -> dict[str, Any]:
+    """A roadway object: the file's top level, or its ``roadway`` table."""
+    data = _load_file("--roadway", path)
+    if isinstance(data, dict) and set(data) == {"roadway"}:
+        data = data["roadway"]
+    if not isinstance(data, dict):
+        raise CliError(
+            f'--roadway: {path} must hold a roadway object ({{"centre_line": ..., '
+            '"width_m": ...} or a [roadway] table)'
+        )
+    return data
+
+
+def _load_keep_out(path: str) -> list[Any]:
+    """Keep-out zones: a list of ``{"name", "polygon"}``, an object (or TOML file) with a
+    ``keep_out`` list, or a GeoJSON FeatureCollection of Polygons named by ``properties.name``."""
+    data = _load_file("--keep-out", path)
+    if isinstance(data, dict) and data.get("type") == "FeatureCollection":
+        features = data.get("features")
+        if not isinstance(features, list):
+            raise CliError(f"--keep-out: {path}: a FeatureCollection needs a features list")
+        zones = []
+        for i, feature in enumerate(features):
+            props = feature.get("properties") if isinstance(feature, dict) else None
+            name = props.get("name") if isinstance(props, dict) else None
+            geometry = feature.get("geometry") if isinstance(feature, dict) else None
+            zones.append({"name": name if name is not None else f"zone {i}", "polygon": geometry})
+        return zones
+    if isinstance(data, dict) and set(data) == {"keep_out"}:
+        data = data["keep_out"]
+    if not isinstance(data, list):
+        raise CliError(
+            f"--keep-out: {path} must hold a list of zones, a keep_out list or a GeoJSON "
+            "FeatureCollection"
+        )
     return data
 
 
 def _validation_message(exc: ValidationError) -> str:
-    lines = []
-    for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(body)"
-        lines.append(f"{loc}: {err['msg']}")
-    return "invalid request: " + "; ".join(lines)
+    errors = field_errors(exc.errors())
+    return "invalid request: " + "; ".join(f"{e.field}: {e.message}" for e in errors)
 
 
-def build_request(start: str | None, config: str | None) -> PlanRequestModel:
-    """The plan request from ``--config`` with ``--start`` overriding its start."""
+def build_request(
+    start: str | None,
+    config: str | None,
+    roadway: str | None = None,
+    keep_out: str | None = None,
+) -> PlanRequestModel:
+    """The plan request from ``--config``, with ``--roadway`` and ``--keep-out`` in place of its
+    roadway and zones and ``--start`` overriding its start."""
     body = _load_config(config)
+    if roadway is not None:
+        body["roadway"] = _load_roadway(roadway)
+    if keep_out is not None:
+        body["keep_out"] = _load_keep_out(keep_out)
     if start is not None:
         body["start"] = _parse_start(start)
     if "start" not in body:
@@ -131,6 +193,8 @@ def format_plan(out: PlanOut) -> str:
         f"final heading error     {m.final_heading_error_deg:.3f} deg",
         f"head crossed the line   {'yes' if m.head_crossed_centre_line else 'no'}",
     ]
+    if m.keep_out_clearance_m is not None:
+        rows.append(f"keep-out clearance      {m.keep_out_clearance_m:.3f} m")
     return "\n".join(rows)
 
 
@@ -138,7 +202,8 @@ def format_plan(out: PlanOut) -> str:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    body = with_quality(build_request(args.start, args.config), args.quality)
+    request = build_request(args.start, args.config, args.roadway, args.keep_out)
+    body = with_quality(request, args.quality)
     deadline = deadline_of(args)
     if args.planner == "optimal":  # the baselines need no solver
         build_solvers(deadline, [body.limits.max_steps])
@@ -159,7 +224,19 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         epilog=EXIT_CODES,
     )
     p.add_argument("--start", help="start pose X_M,Y_M,HEADING_DEG (mine frame)")
-    p.add_argument("--config", help="JSON file with a POST /v1/plans body")
+    p.add_argument("--config", help="JSON (or .toml) file with a POST /v1/plans body")
+    p.add_argument(
+        "--roadway",
+        metavar="FILE",
+        help="JSON or .toml file with the roadway (e.g. a centre_line of line and arc elements), "
+        "in place of the --config body's",
+    )
+    p.add_argument(
+        "--keep-out",
+        metavar="FILE",
+        help="JSON or .toml file with keep-out zones (a list of {name, polygon}, a keep_out "
+        "list, or a GeoJSON FeatureCollection), in place of the --config body's",
+    )
     p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
     p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
     p.add_argument("--quality", choices=QUALITY_CHOICES, help=QUALITY_HELP)
