@@ -46,6 +46,29 @@ SESSION_BODY: dict[str, Any] = {
 """A tracking session of the worked example with the SVD-UKF, over 30 steps."""
 STEP_S = 300.0  # the default step duration [s]
 
+BEND_CENTRE_LINE: dict[str, Any] = {
+    "start": {"x_m": 2.0, "y_m": -10.0},
+    "heading_deg": 90.0,
+    "elements": [
+        {"kind": "line", "length_m": 15.0},
+        {"kind": "arc", "length_m": 5.0 * math.pi, "radius_m": 30.0, "direction": "right"},
+        {"kind": "line", "length_m": 40.0},
+    ],
+}
+"""The worked example's line x = 2 m, from y = -10 m, bending right 30 deg on a 30 m radius at
+its tangent point (2, 5) m (chainage 15 m, 5 m ahead of the worked start), then straight on at
+a heading of 60 deg (the arc's centre is (32, 5) m; it ends at (32 - 15 sqrt 3, 20) m)."""
+BEND_ROADWAY: dict[str, Any] = {"centre_line": BEND_CENTRE_LINE, "width_m": 5.0}
+AWAY_ZONE: dict[str, Any] = {
+    "name": "old working",
+    "polygon": {
+        "type": "Polygon",
+        "coordinates": [[[-5.0, -4.0], [-3.0, -4.0], [-3.0, 4.0], [-5.0, 4.0], [-5.0, -4.0]]],
+    },
+}
+"""A keep-out zone beside the worked example's corridor, 2.5 m beyond its left wall: clear of
+every plan from the worked start, with or without the bend."""
+
 BASE_URL = "http://roadheader.test"
 
 
