@@ -10,8 +10,9 @@ from typing import Any
 import pytest
 
 from api.cli import EXIT_INFEASIBLE, EXIT_INVALID, EXIT_OUT_OF_TIME, main
-from api.schemas import PlanOut
-from tests.api.conftest import WIRE_METRIC_KEYS
+from api.cli.plan import run_plan
+from api.schemas import PlanOut, PlanRequestModel, plan_id_for
+from tests.api.conftest import AWAY_ZONE, BEND_ROADWAY, WIRE_METRIC_KEYS, WORKED_START
 from tests.common import PLAN_STEP_KEYS
 
 
@@ -101,6 +102,90 @@ def test_infeasible_plan_exits_3_and_names_the_requirement(
     cfg.write_text(json.dumps({"requirements": {"constant_controls": True}}))
     assert main(["plan", "--start", "0.8,0,95", "--config", str(cfg)]) == EXIT_INFEASIBLE
     assert "per-step controls" in capsys.readouterr().err
+
+
+# --- roadways with bends and keep-out zones -----------------------------------------------------
+
+ROADWAY_TOML = """\
+width_m = 5.0
+
+[centre_line]
+start = { x_m = 2.0, y_m = -10.0 }
+heading_deg = 90.0
+elements = [
+    { kind = "line", length_m = 15.0 },
+    { kind = "arc", length_m = 15.707963267948966, radius_m = 30.0, direction = "right" },
+    { kind = "line", length_m = 40.0 },
+]
+"""
+
+
+def _feature_collection(*zones: dict[str, Any]) -> dict[str, Any]:
+    features = [
+        {"type": "Feature", "properties": {"name": z["name"]}, "geometry": z["polygon"]}
+        for z in zones
+    ]
+    return {"type": "FeatureCollection", "features": features}
+
+
+def test_plan_takes_a_roadway_with_bends_and_keep_out_zones_from_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    roadway = tmp_path / "roadway.toml"
+    roadway.write_text(ROADWAY_TOML)
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(_feature_collection(AWAY_ZONE)))
+    argv = ["plan", "--start", "0.8,0,95", "--roadway", str(roadway), "--keep-out", str(zones)]
+    assert main([*argv, "--quality", "fast", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    # the very plan POST /v1/plans gives that body (the same plan id: the same request)
+    body = PlanRequestModel.model_validate(
+        {"start": WORKED_START, "roadway": BEND_ROADWAY, "keep_out": [AWAY_ZONE]}
+    )
+    assert data["plan_id"] == plan_id_for(body, "optimal")
+    assert data == json.loads(run_plan(body, "optimal").model_dump_json()) | {
+        "solver": data["solver"]
+    }
+    assert len(data["corridor"]["left_edge"]["coordinates"]) > 2
+    # the same from a request file holding both (TOML), and from JSON zone lists
+    request = tmp_path / "request.toml"
+    request.write_text(
+        'start = { x_m = 0.8, y_m = 0.0, heading_deg = 95.0 }\nquality = "fast"\n\n'
+        + ROADWAY_TOML.replace("width_m", "[roadway]\nwidth_m", 1).replace(
+            "[centre_line]", "[roadway.centre_line]"
+        )
+    )
+    listed = tmp_path / "zones.json"
+    listed.write_text(json.dumps([AWAY_ZONE]))
+    assert main(["plan", "--config", str(request), "--keep-out", str(listed), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["plan_id"] == data["plan_id"]
+    assert main(["plan", "--config", str(request), "--keep-out", str(listed)]) == 0
+    table = capsys.readouterr().out
+    reported = data["metrics"]["keep_out_clearance_m"] is not None  # once the planner reports it
+    assert ("keep-out clearance" in table) == reported
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        ("roadway.toml", ROADWAY_TOML.replace("30.0,", "12.0,"), "elements.1.radius_m"),
+        ("roadway.toml", ROADWAY_TOML.replace('"arc"', '"spiral"'), "centre_line.elements.1"),
+        ("roadway.toml", "width_m = ", "TOML syntax error"),
+        ("roadway.json", "[1, 2]", "must hold a roadway object"),
+        ("zones.json", '{"zones": []}', "must hold a list of zones"),
+        ("zones.json", json.dumps([AWAY_ZONE, AWAY_ZONE]), "keep_out.1.name"),
+    ],
+)
+def test_bad_roadway_and_zone_files_name_the_field(
+    name: str, text: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / name
+    path.write_text(text)
+    option = "--roadway" if name.startswith("roadway") else "--keep-out"
+    assert main(["plan", "--start", "0.8,0,95", option, str(path)]) == EXIT_INVALID
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert err.count("\n") == 1 and err.startswith("roadheader: ")
 
 
 # --- --time-budget-s ----------------------------------------------------------------------------

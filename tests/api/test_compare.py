@@ -353,3 +353,47 @@ async def test_the_service_and_the_command_give_the_same_rows(tmp_path: Path) ->
                 assert s[key] == pytest.approx(c[key], rel=1e-9), (c["name"], key)
             else:
                 assert s[key] == c[key], (c["name"], key)
+
+
+# --- the bend example (issue 11) ----------------------------------------------------------------
+
+BEND = PAPER.parent / "bend.toml"
+
+
+def test_the_bend_example_compares_starts_round_a_bend_with_and_without_a_zone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = load_scenario(BEND)
+    names = [v.name for v in scenario.variants]
+    assert len(names) == 6
+    roads = {v.request.roadway.centre_line for v in scenario.variants}
+    [line] = roads  # every variant on the base's roadway with bends
+    assert line is not None and line.min_radius_m == 30.0
+    # the starts: before, on and after the tangent point (chainage 15 m), 1.2 m left of the line
+    starts = [v.request.roadway.pose_to_road(v.request.start.as_tuple()) for v in scenario.variants]
+    assert [round(float(s[0])) for s in starts] == [10, 15, 20] * 2
+    assert all(abs(float(s[1]) - 1.2) < 1e-3 for s in starts)
+    assert [len(v.request.keep_out) for v in scenario.variants] == [0, 0, 0, 1, 1, 1]
+    assert {z.name for v in scenario.variants for z in v.request.keep_out} == {"old working"}
+
+    out = tmp_path / "bend"
+    assert main(["compare", str(BEND), "--no-sim", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rows = _table(out)["rows"]
+    assert [r["name"] for r in rows] == names
+    zone = scenario.variants[3].request.keep_out[0].polygon
+    for variant, r in zip(scenario.variants, rows, strict=True):
+        if r["error"] is not None:  # a zone the planner enforces may leave a start without a plan
+            assert variant.request.keep_out
+            continue
+        if not variant.request.keep_out:
+            assert r["keep_out_clearance_m"] is None
+            continue
+        # null until the planner reports the clearance; its distance to the zone once it does
+        plan = plan_with(replace(variant.request, quality="best"), "optimal")  # the CLI's
+        if r["keep_out_clearance_m"] is not None:
+            distance = plan.swept_region.distance(zone)
+            assert r["keep_out_clearance_m"] == pytest.approx(distance, abs=1e-6)
+    assert "keep" in printed.splitlines()[2]
+    assert (out / "paths.png").read_bytes().startswith(PNG_SIGNATURE)
+    assert "keep-out clearance" in (out / "report.html").read_text()
