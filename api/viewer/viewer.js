@@ -534,6 +534,7 @@
   // --- the drawing ---------------------------------------------------------------------------
 
   const DENSIFY_M = 0.2; // longest piece of a straight edge drawn in the unrolled frame of a bend
+  const ZONE_REACH_M = 5; // zone vertices this near the plan's stretch of corridor widen the view
 
   /** Mine frame <-> roadway frame (s along the centre line, d to its left), and the corridor.
    *
@@ -693,6 +694,11 @@
       for (let s = s0; ; s = Math.min(s + 1, s1)) {
         extent.push(frame.toXY([s, frame.half]), frame.toXY([s, -frame.half]));
         if (s >= s1) break;
+      }
+      // the zones near the plan (beside the corridor along its stretch), not every zone there is
+      for (const p of zones.flatMap((z) => z.ring)) {
+        const [s, d] = frame.toSD(p);
+        if (s >= s0 - ZONE_REACH_M && s <= s1 + ZONE_REACH_M && Math.abs(d) <= frame.half + ZONE_REACH_M) extent.push(p);
       }
     } else {
       extent.push(...zones.flatMap((z) => z.ring));

@@ -12,6 +12,7 @@ Without Chromium the browser tests skip, unless ``CI`` or ``ROADHEADER_REQUIRE_B
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -32,8 +33,23 @@ import httpx
 import pytest
 
 from api.routes_viewer import ASSETS
-from api.schemas import LimitsModel, RequirementsModel, RoadwayModel, VehicleModel
-from tests.api.conftest import PLAN_BODY, WORKED_START, listening_socket, raw, service
+from api.schemas import (
+    LimitsModel,
+    PlanRequestModel,
+    RequirementsModel,
+    RoadwayModel,
+    VehicleModel,
+)
+from tests.api.conftest import (
+    AWAY_ZONE,
+    BEND_CENTRE_LINE,
+    BEND_ROADWAY,
+    PLAN_BODY,
+    WORKED_START,
+    listening_socket,
+    raw,
+    service,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL_HINT = (
@@ -404,6 +420,72 @@ def test_viewer_shows_an_infeasible_plan_with_its_relaxations(
     screenshot(chromium, tmp_path, url, artifacts / "viewer-infeasible.png")
 
 
+def test_viewer_draws_a_bend_with_its_chainage_and_a_keep_out_zone(
+    chromium: str, server: str, artifacts: Path, tmp_path: Path
+) -> None:
+    roadway = {"centre_line": BEND_CENTRE_LINE}  # the form's width (the default) is added
+    params = {
+        **WORKED_START,
+        "roadway_json": json.dumps(roadway),
+        "keep_out_json": json.dumps([AWAY_ZONE]),
+    }
+    body = {"start": WORKED_START, "roadway": BEND_ROADWAY, "keep_out": [AWAY_ZONE]}
+    plan = httpx.post(f"{server}/v1/plans", json=body, timeout=60.0).raise_for_status().json()
+    corridor = plan["corridor"]
+    ticks = corridor["chainage_ticks"]
+    for orientation in ("roadway", "north"):
+        url = viewer_url(server, **params, orientation=orientation)
+        dom = dump_dom(chromium, tmp_path, url)
+        assert dom.find_all("body")[0].attrs.get("data-state") == "plan", dom.by_id("status").text()
+        drawing = dom.by_id("plan-svg")
+        assert drawing.attrs["data-plan-id"] == plan["plan_id"]  # the page sent this request
+        paths = {p.attrs["id"]: p for p in drawing.find_all("path") if "id" in p.attrs}
+        # the curved corridor: its edges and centre line through the answer's vertices
+        assert path_vertices(paths["corridor-left"].attrs["d"]) == [
+            len(corridor["left_edge"]["coordinates"])
+        ]
+        assert path_vertices(paths["corridor-right"].attrs["d"]) == [
+            len(corridor["right_edge"]["coordinates"])
+        ]
+        assert path_vertices(paths["centre-line"].attrs["d"]) == [
+            len(corridor["centre_line"]["coordinates"])
+        ]
+        n_edges = len(corridor["left_edge"]["coordinates"]) + len(
+            corridor["right_edge"]["coordinates"]
+        )
+        assert path_vertices(paths["corridor"].attrs["d"]) == [n_edges]
+        # the chainage every 5 m, labelled
+        group = drawing.by_id("chainage-ticks")
+        labels = [t for t in group.find_all("text") if "chainage-label" in t.classes()]
+        assert [t.text() for t in labels] == [f"{js_fixed(t['chainage_m'], 0)} m" for t in ticks]
+        marks = [p for p in group.find_all("path") if "chainage-tick" in p.classes()]
+        assert [float(p.attrs["data-chainage"]) for p in marks] == [t["chainage_m"] for t in ticks]
+        # the zone, named, and the swept region (unrolled along the bend: more vertices)
+        zone = paths["keep-out-0"]
+        assert zone.find_all("title")[0].text() == "keep-out zone 0: old working"
+        names = [t.text() for t in drawing.find_all("text") if "keep-out-name" in t.classes()]
+        assert names == ["old working"]
+        rings = plan["swept_region"]["coordinates"]
+        if plan["swept_region"]["type"] == "MultiPolygon":
+            rings = [r for polygon in rings for r in polygon]
+        drawn = path_vertices(paths["swept-outline"].attrs["d"])
+        if orientation == "north":
+            assert drawn == [len(r) for r in rings]
+            assert path_vertices(zone.attrs["d"]) == [5]
+        else:
+            assert len(drawn) == len(rings) and all(
+                a > b for a, b in zip(drawn, map(len, rings), strict=True)
+            )
+        assert "roadway with bends" in dom.by_id("request-summary").text()
+        assert "keep out of old working" in dom.by_id("request-summary").text()
+        clearance = plan["metrics"]["keep_out_clearance_m"]
+        shown = dom.by_id("metric-keep_out_clearance_m").text()
+        assert shown == ("not reported" if clearance is None else f"{js_fixed(clearance, 3)} m")
+        caption = dom.by_id("drawing-caption").text()
+        assert ("unrolled" in caption) == (orientation == "roadway")
+        screenshot(chromium, tmp_path, url, artifacts / f"viewer-bend-{orientation}.png")
+
+
 def test_viewer_marks_invalid_fields(chromium: str, server: str, tmp_path: Path) -> None:
     dom = dump_dom(chromium, tmp_path, viewer_url(server, **{**WORKED_START, "x_m": 1e7}))
     answer = httpx.post(f"{server}/v1/plans", json={"start": {**WORKED_START, "x_m": 1e7}})
@@ -415,6 +497,32 @@ def test_viewer_marks_invalid_fields(chromium: str, server: str, tmp_path: Path)
     assert items == [f"{e['field']}: {e['message']}" for e in errors]
     assert dom.by_id("x_m").attrs.get("aria-invalid") == "true"
     assert dom.by_id("x_m-error").text() == errors[0]["message"]
+
+
+def test_viewer_marks_the_json_box_of_a_bad_element(
+    chromium: str, server: str, tmp_path: Path
+) -> None:
+    tight = json.loads(json.dumps(BEND_CENTRE_LINE))
+    tight["elements"][1]["radius_m"] = 12.0
+    params = {**WORKED_START, "roadway_json": json.dumps({"centre_line": tight})}
+    dom = dump_dom(chromium, tmp_path, viewer_url(server, **params))
+    assert dom.by_id("problem").attrs["data-type"] == "invalid-input"
+    [item] = [li.text() for li in dom.by_id("problem-errors").find_all("li")]
+    assert item.startswith("roadway.centre_line.elements.1.radius_m: must be at least")
+    assert dom.by_id("roadway_json").attrs.get("aria-invalid") == "true"
+    # a roadway with bends and no plan: the start and the zones only, in the mine frame
+    params = {
+        **WORKED_START,
+        "roadway_json": json.dumps({"centre_line": BEND_CENTRE_LINE}),
+        "keep_out_json": json.dumps([AWAY_ZONE]),
+        "final_along_max_m": 1.0,
+    }
+    dom = dump_dom(chromium, tmp_path, viewer_url(server, **params))
+    assert dom.by_id("problem").attrs["data-type"] == "plan-infeasible"
+    drawing = dom.by_id("plan-svg")
+    drawn = {p.attrs.get("id") for p in drawing.find_all("path")}
+    assert {"start-footprint", "keep-out-0"} <= drawn and "corridor" not in drawn
+    assert dom.by_id("drawing-caption").text() == "Start, mine frame (north up, east right)"
 
 
 # --- in-process ----------------------------------------------------------------------------------
@@ -438,8 +546,18 @@ async def test_get_viewer_serves_the_page_open_under_an_api_key(tmp_path: Path) 
         assert {"x_m", "y_m", "heading_deg", "max_steps", "api_key"} <= names
         assert {"head_may_cross_centre_line", "constant_controls"} <= names
         assert {"final_along_min_m", "final_along_max_m"} <= names
-        for inp in form.find_all("input"):  # every input has a label
+        for inp in form.find_all("input") + form.find_all("textarea"):  # each has a label
             assert page.find_all("label", for_=inp.attrs["id"]), inp.attrs["id"]
+        assert {t.attrs["name"] for t in form.find_all("textarea")} == {
+            "roadway_json",
+            "keep_out_json",
+        }
+        # the placeholders are valid requests' roadway and zones
+        roadway = json.loads(page.by_id("roadway_json").attrs["placeholder"])
+        zones = json.loads(page.by_id("keep_out_json").attrs["placeholder"])
+        PlanRequestModel.model_validate(
+            {"start": WORKED_START, "roadway": roadway, "keep_out": zones}
+        ).to_planner()
         assert page.by_id("plan-svg").attrs["role"] == "img"
 
         # the form's defaults are the API's
