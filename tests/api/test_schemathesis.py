@@ -180,8 +180,20 @@ rejection of its form."""
 CROSS_FIELD_RULES = {
     "limits.min_step_m": "at most limits.max_step_m",
     "requirements.final_along_max_m": "at least requirements.final_along_min_m",
-    "roadway.width_m": "wider than vehicle.width_m",
-    "start": "within 10 scene sizes of the centre line (scene: vehicle length, roadway width)",
+    "roadway.width_m": "wider than vehicle.width_m; half of it below the smallest arc radius",
+    "start": "within 10 scene sizes of the centre line (scene: vehicle length, roadway width); "
+    "on a roadway with bends within the corridor plus half its width and at most a machine "
+    "length behind the centre line's start",
+    "roadway.point": "not with roadway.centre_line",
+    "roadway.heading_deg": "not with roadway.centre_line",
+    "roadway.centre_line": "a corridor that does not overlap itself",
+    "roadway.centre_line.elements": "reach past the plan (the start's chainage plus (max_steps + "
+    "follow_on_steps) x max_step_m); at most 4 elements within the plan's reach",
+    "roadway.centre_line.elements.N.radius_m": "at least limits.max_step_m / "
+    "limits.max_turn_deg_per_step (in rad)",
+    "roadway.centre_line.elements.N.length_m": "an arc turns less than a full circle",
+    "keep_out.N.polygon": "a simple polygon with 3 to 256 distinct vertices and a positive area",
+    "keep_out.N.name": "zone names are unique",
     "vehicle.reference_from_front_m": "at most vehicle.length_m",
     "vehicle.track_gauge_m": "at most vehicle.width_m",
     "filter.slip_high": "at least filter.slip_low",
@@ -195,9 +207,20 @@ CROSS_FIELD_RULES = {
 """The constraints between fields that a JSON schema cannot state, by the field a 422
 invalid-input names (after its ``plan_request.``, ``base.`` or ``variants.N.`` prefix). The
 service checks them and answers 422 (declared on every /v1 operation); a schema-valid request
-rejected for any other field is a failure: its constraint belongs in the schema."""
+rejected for any other field is a failure: its constraint belongs in the schema. A list index
+in the path is ``N`` here (``keep_out.N.polygon``)."""
 
 _PREFIX = re.compile(r"^(plan_request\.|base\.|variants\.\d+\.)+")
+_INDEX = re.compile(r"\.\d+(?=\.|$)")
+
+
+def _rule_of(field: str) -> str:
+    """The ``CROSS_FIELD_RULES`` key of an error's field: no request prefix, indices as N.
+
+    >>> _rule_of("variants.2.roadway.centre_line.elements.1.radius_m")
+    'roadway.centre_line.elements.N.radius_m'
+    """
+    return _INDEX.sub(".N", _PREFIX.sub("", field))
 
 
 def _planner_rejection(response: Any) -> bool:
@@ -209,7 +232,7 @@ def _planner_rejection(response: Any) -> bool:
         return True
     if body.get("type") != PROBLEM_BASE + "invalid-input" or not body.get("errors"):
         return False
-    return all(_PREFIX.sub("", e["field"]) in CROSS_FIELD_RULES for e in body["errors"])
+    return all(_rule_of(e["field"]) in CROSS_FIELD_RULES for e in body["errors"])
 
 
 def positive_data_accepted(ctx: Any, response: Any, case: Any) -> bool | None:
