@@ -2,10 +2,13 @@
 
 The page (``api/viewer/index.html`` with ``viewer.js`` and ``viewer.css``, no build step, no
 third-party code) sends ``POST /v1/plans`` from the browser, same origin, and draws the answer as
-inline SVG: the corridor, the centre line, the path of P with the head and rear loci, the swept
-region with the part outside the corridor (the derived area) highlighted, the step table and the
-metrics. Query parameters prefill the form (``/viewer?x_m=0.8&y_m=0&heading_deg=95&submit=1``);
-``submit=1`` plans at once. The files ship as package data and are read once, at router build.
+inline SVG: the corridor and the centre line (the answer's ``corridor``, curved round a bend, with
+its chainage every 5 m), the keep-out zones of the request, the path of P with the head and rear
+loci, the swept region with the part outside the corridor (the derived area) highlighted, the
+step table and the metrics. A roadway with bends and the zones are entered as JSON (two text
+boxes). Query parameters prefill the form (``/viewer?x_m=0.8&y_m=0&heading_deg=95&submit=1``,
+``roadway_json=...``, ``keep_out_json=...``); ``submit=1`` plans at once. The files ship as
+package data and are read once, at router build.
 
 The viewer is outside ``/v1`` and so open; with an API key configured the page sends the key the
 user types as ``X-API-Key``.

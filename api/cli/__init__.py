@@ -1,7 +1,8 @@
 """The ``roadheader`` command line: plan, simulate, tune, serve, compare.
 
-``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json] [--json]`` prints a
-table of steps and metrics, or with ``--json`` the plan exactly as ``POST /v1/plans`` answers.
+``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json|.toml] [--roadway FILE]
+[--keep-out FILE] [--json]`` prints a table of steps and metrics, or with ``--json`` the plan
+exactly as ``POST /v1/plans`` answers (``--roadway``: a roadway with bends, ``--keep-out``: zones).
 
 ``roadheader simulate --scenario NAME [--seeds N] [--first-seed S] [--steps K] [--plot F]
 [--json]`` runs a closed-loop scenario once per seed and prints the metrics over the seeds (mean,
