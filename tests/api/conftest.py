@@ -22,11 +22,16 @@ from fastapi import FastAPI
 from api.client import AsyncRoadheaderClient
 from api.main import create_app
 from api.settings import Settings
+from tests.common import PLAN_METRIC_KEYS
 
 WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
 """The worked example of docs/model.md: 1.2 m left of the line x = 2, 5 deg away from it."""
 
 PLAN_BODY: dict[str, Any] = {"start": WORKED_START}
+
+WIRE_METRIC_KEYS = PLAN_METRIC_KEYS | {"keep_out_clearance_m"}
+"""Fields of a plan answer's ``metrics``: the contract's (issue 4) and the keep-out clearance
+that issue 11 added (null without zones)."""
 
 TRACKING_PLAN_REQUEST: dict[str, Any] = {"start": WORKED_START, "limits": {"max_steps": 20}}
 """The tracking scenarios' request (their plans keep a margin on the step and turn limits, which
@@ -39,6 +44,29 @@ SESSION_BODY: dict[str, Any] = {
 }
 """A tracking session of the worked example with the SVD-UKF, over 30 steps."""
 STEP_S = 300.0  # the default step duration [s]
+
+BEND_CENTRE_LINE: dict[str, Any] = {
+    "start": {"x_m": 2.0, "y_m": -10.0},
+    "heading_deg": 90.0,
+    "elements": [
+        {"kind": "line", "length_m": 15.0},
+        {"kind": "arc", "length_m": 5.0 * math.pi, "radius_m": 30.0, "direction": "right"},
+        {"kind": "line", "length_m": 40.0},
+    ],
+}
+"""The worked example's line x = 2 m, from y = -10 m, bending right 30 deg on a 30 m radius at
+its tangent point (2, 5) m (chainage 15 m, 5 m ahead of the worked start), then straight on at
+a heading of 60 deg (the arc's centre is (32, 5) m; it ends at (32 - 15 sqrt 3, 20) m)."""
+BEND_ROADWAY: dict[str, Any] = {"centre_line": BEND_CENTRE_LINE, "width_m": 5.0}
+AWAY_ZONE: dict[str, Any] = {
+    "name": "old working",
+    "polygon": {
+        "type": "Polygon",
+        "coordinates": [[[-5.0, -4.0], [-3.0, -4.0], [-3.0, 4.0], [-5.0, 4.0], [-5.0, -4.0]]],
+    },
+}
+"""A keep-out zone beside the worked example's corridor, 2.5 m beyond its left wall: clear of
+every plan from the worked start, with or without the bend."""
 
 BASE_URL = "http://roadheader.test"
 
