@@ -20,6 +20,7 @@ from api.schemas import (
 from api.settings import Settings
 from api.workers import WorkerError, WorkerPool
 from planner.model.errors import PlannerError
+from planner.planning.search import solver_set
 
 
 def build(pool: WorkerPool, settings: Settings) -> APIRouter:
@@ -46,8 +47,10 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         """
         request = body.to_planner()
         pid = plan_id_for(body, planner)
-        steps = request.limits.max_steps
-        text = await pool.run("plan", timeout_s, jobs.plan_job, request, planner, pid, steps=steps)
+        solvers = solver_set(request)
+        text = await pool.run(
+            "plan", timeout_s, jobs.plan_job, request, planner, pid, solvers=solvers
+        )
         return PlanOut.model_validate_json(text)
 
     @router.post(
@@ -81,7 +84,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                     v.planner,
                     v.plan_id,
                     bulk=True,  # at most solver_workers - 1 variants at once
-                    steps=v.request.limits.max_steps,
+                    solvers=solver_set(v.request),
                 )
 
         async with pool.admission(len(variants)):

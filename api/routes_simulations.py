@@ -11,6 +11,7 @@ from api.problems import responses
 from api.schemas import SimulationOut, SimulationRequestModel, prefixed_errors
 from api.settings import Settings
 from api.workers import WorkerPool
+from planner.planning.search import solver_set
 
 
 def build(pool: WorkerPool, settings: Settings) -> APIRouter:
@@ -42,7 +43,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                 config,
                 pid,
                 bulk=True,  # never on every solver worker: a plan always finds one
-                steps=config.request.limits.max_steps,
+                solvers=solver_set(config.request),
             )
         return SimulationOut.model_validate_json(text)
 

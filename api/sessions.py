@@ -64,6 +64,7 @@ from planner.control.config import TrackerConfig
 from planner.control.state import TrackerOutput, TrackerState
 from planner.control.tracking import relocalise, start, step
 from planner.model.plan import Plan
+from planner.planning.search import solver_set
 
 T = TypeVar("T")
 
@@ -203,8 +204,10 @@ class SessionService:
     async def track(self, kind: str, config_json: str, fn: Callable[..., T], *args: Any) -> T:
         """Run a tracking job (a measurement, a relocalisation) of the session with
         ``config_json`` in the tracking lane (its replans' solvers built outside the deadline)."""
-        steps = tracker_config_from_json(config_json).request.limits.max_steps
-        return await self.tracking.run(kind, self.timeout_s, fn, config_json, *args, steps=steps)
+        solvers = solver_set(tracker_config_from_json(config_json).request)
+        return await self.tracking.run(
+            kind, self.timeout_s, fn, config_json, *args, solvers=solvers
+        )
 
     def _lock(self, session_id: str) -> asyncio.Lock:
         lock = self._locks.get(session_id)
@@ -227,7 +230,7 @@ class SessionService:
                 start_job,
                 config_json,
                 session_id,
-                steps=tracker_config_from_json(config_json).request.limits.max_steps,
+                solvers=solver_set(tracker_config_from_json(config_json).request),
             )
         plan = PlanOut.model_validate_json(plan_json)
         status = state_from_json(state_json).status

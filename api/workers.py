@@ -8,10 +8,10 @@ themselves (start-up, warmth, liveness, replacement) are ``api.worker_slots``', 
 them is ``api.jobs``'.
 
 Solver builds never count against a job's deadline. Every worker builds the solvers of
-``warm_steps`` in its initializer; a job for another step limit names it (``steps``), and a slot
-that has not built that limit's solvers first runs ``warm_up`` for it as a job of its own, under
-the start-up timeout, before the job itself starts on its deadline. The slot remembers what it
-has built (a replacement starts again from ``warm_steps``).
+``warm_steps`` in its initializer; a job names the solver set it needs (``solvers``: step
+limit, bends, keep-out zones), and a slot that has not built it first runs ``warm_up_set`` as a
+job of its own, under the start-up timeout, before the job itself starts on its deadline. The
+slot remembers what it has built (a replacement starts again from ``warm_steps``).
 
 Admission: at most ``queue_limit`` jobs are admitted at once (running plus waiting for a slot);
 beyond that, and when no slot frees up within ``queue_wait_s``, ``WorkerOverloaded`` (503 with
@@ -43,7 +43,7 @@ from pebble import ProcessExpired
 
 from api.jobs import FailedJob, call
 from api.worker_slots import ReplacementObserver, Slot, Slots
-from planner.planning.search import warm_up
+from planner.planning.search import SolverSet, warm_up_set
 
 T = TypeVar("T")
 log = logging.getLogger("api.workers")
@@ -180,11 +180,11 @@ class WorkerPool:
         fn: Callable[..., T],
         *args: Any,
         bulk: bool = False,
-        steps: int | None = None,
+        solvers: SolverSet | None = None,
     ) -> T:
         """Admit one job and run it (see ``execute``)."""
         async with self.admission():
-            return await self.execute(kind, timeout_s, fn, *args, bulk=bulk, steps=steps)
+            return await self.execute(kind, timeout_s, fn, *args, bulk=bulk, solvers=solvers)
 
     async def execute(
         self,
@@ -193,15 +193,15 @@ class WorkerPool:
         fn: Callable[..., T],
         *args: Any,
         bulk: bool = False,
-        steps: int | None = None,
+        solvers: SolverSet | None = None,
     ) -> T:
         """Run ``fn(*args)`` in a warm worker within ``timeout_s`` (call inside ``admission``).
 
-        A ``bulk`` job first takes a place of ``bulk_limit``, held until the job ends. ``steps``
-        is the step limit whose solvers the job uses: a worker that has not built them does so
-        first, outside the job's deadline. Raises the planner's error, WorkerTimeout (the worker
-        is killed and replaced), WorkerCrashed, or WorkerOverloaded when no place or worker is
-        free within ``queue_wait_s``.
+        A ``bulk`` job first takes a place of ``bulk_limit``, held until the job ends. ``solvers``
+        is the solver set the job uses (``planner.planning.search.solver_set``): a worker that
+        has not built it does so first, outside the job's deadline. Raises the planner's error,
+        WorkerTimeout (the worker is killed and replaced), WorkerCrashed, or WorkerOverloaded
+        when no place or worker is free within ``queue_wait_s``.
         """
         deadline = time.monotonic() + self._queue_wait_s
         place = None
@@ -213,8 +213,8 @@ class WorkerPool:
             while True:
                 slot, generation = await self._take(deadline)
                 try:
-                    if steps is not None and steps not in slot.built:
-                        await self._build(slot, generation, steps)
+                    if solvers is not None and solvers not in slot.built:
+                        await self._build(slot, generation, solvers)
                         # the slot went back to the idle queue; the queue wait starts afresh
                         deadline = time.monotonic() + self._queue_wait_s
                         continue
@@ -228,14 +228,14 @@ class WorkerPool:
             if place is not None and not place.handed_over:
                 place.release()
 
-    async def _build(self, slot: Slot, generation: int, steps: int) -> None:
-        """Build the solvers of step limit ``steps`` on ``slot`` (a job of its own, on the
-        start-up timeout: a build never counts against a request's deadline)."""
+    async def _build(self, slot: Slot, generation: int, solvers: SolverSet) -> None:
+        """Build the solver set ``solvers`` on ``slot`` (a job of its own, on the start-up
+        timeout: a build never counts against a request's deadline)."""
         await self._attempt(
-            slot, generation, "warm-up", self._slots.start_timeout_s, warm_up, (steps,), None
+            slot, generation, "warm-up", self._slots.start_timeout_s, warm_up_set, (solvers,), None
         )
         if slot.generation == generation:
-            slot.built.add(steps)
+            slot.built.add(solvers)
 
     async def _attempt(
         self,

@@ -347,6 +347,29 @@ def warm_up(
     return time.perf_counter() - t0
 
 
+SolverSet = tuple[int, bool, bool]
+"""Which solvers a request needs: ``(limits.max_steps, has bends, has keep-out zones)``."""
+
+
+def solver_set(request: PlanRequest) -> SolverSet:
+    """The solver set of a request (``warm_up_set`` builds it).
+
+    >>> from planner.model.problem import Pose
+    >>> solver_set(PlanRequest(start=Pose(0.8, 0.0, 1.66)))
+    (15, False, False)
+    """
+    bend = request.roadway.centre_line is not None
+    return request.limits.max_steps, bend, bool(request.keep_out)
+
+
+def warm_up_set(solvers: SolverSet) -> float:
+    """Build a solver set: its step limit's solvers for its roadway kind, and with zones the
+    zone variants as well (a request with zones searches without them first); the time [s]."""
+    steps, bend, zones = solvers
+    built = warm_up(steps, bend=bend)
+    return built + (warm_up(steps, bend=bend, zones=True) if zones else 0.0)
+
+
 PLANNER_NAMES = ("optimal", *BASELINES)
 """Every planner a request may name: the optimiser and the baselines."""
 

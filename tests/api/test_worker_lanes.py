@@ -29,6 +29,8 @@ from api.workers import WorkerPool, WorkerTimeout
 from planner.planning.nlp import cached_solvers
 from planner.planning.search import solvers_for
 from tests.api.conftest import (
+    AWAY_ZONE,
+    BEND_ROADWAY,
     PLAN_BODY,
     TRACKING_PLAN_REQUEST,
     WORKED_START,
@@ -235,5 +237,23 @@ async def test_a_plan_for_an_unbuilt_step_limit_builds_outside_its_deadline(tmp_
             metrics
         )
         assert 'roadheader_solver_job_duration_seconds_count{kind="plan",outcome="ok"} 2.0' in (
+            metrics
+        )
+
+
+async def test_a_plan_on_a_bend_with_zones_builds_its_solver_set_outside_its_deadline(
+    tmp_path: Path,
+) -> None:
+    """The bend and zone solvers are a solver set of their own (``search.solver_set``): a worker
+    warmed for straight roadways builds them as a warm-up job, not inside the plan's deadline."""
+    body = {**PLAN_BODY, "roadway": BEND_ROADWAY, "keep_out": [AWAY_ZONE]}
+    async with app_with(tmp_path, solver_workers=1, warm_steps=(15,)) as (app, client):
+        pool: WorkerPool = app.state.pool
+        await client.plan(body)
+        _, after = await pool.run("probe", 10.0, solver_cache_job)
+        wanted = set(solvers_for(15, bend=True)) | set(solvers_for(15, bend=True, zones=True))
+        assert wanted <= set(after)
+        metrics = (await raw(client).get("/metrics")).text
+        assert 'roadheader_solver_job_duration_seconds_count{kind="warm-up",outcome="ok"} 1.0' in (
             metrics
         )
