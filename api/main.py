@@ -9,7 +9,15 @@ programmatically.
 
 The edge, outermost first: the middleware of ``api.middleware`` (request context, the API key,
 the body-size limit); then FastAPI's routing, one router per resource (``api.routes_*``), and the
-problem handlers of ``api.problems``. Logs are ``api.logs``'.
+problem handlers of ``api.problems``. Logs are ``api.logs``'. ``/docs`` and ``/redoc`` load
+nothing from another origin (``api.routes_docs``).
+
+The OpenAPI document is FastAPI's, completed here for generated clients (``_complete``): the
+problem schema among the components, the API key as two security schemes (a bearer token or
+``X-API-Key``) on every /v1 operation, required only when the service has a key, the response
+headers (``X-Request-ID`` on every answer, ``Location`` on a 201, ``Retry-After`` on a 503 problem,
+``WWW-Authenticate`` on a 401), no 413 or 422 on an operation that takes no body, and
+``info.version`` the package's version.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from importlib import metadata
 from typing import Any
 
 from fastapi import FastAPI
@@ -26,6 +35,7 @@ from starlette.types import Receive, Scope, Send
 
 from api import (
     problems,
+    routes_docs,
     routes_health,
     routes_plans,
     routes_sessions,
@@ -34,6 +44,7 @@ from api import (
 )
 from api.logs import configure_logging
 from api.middleware import ApiKeyGuard, BodyLimit, RequestContext
+from api.problems import MEDIA_TYPE as PROBLEM_MEDIA_TYPE
 from api.routes_health import Metrics
 from api.schemas import ProblemOut
 from api.sessions import SessionService
@@ -42,6 +53,16 @@ from api.sqlite_store import SQLiteSessionStore
 from api.workers import WorkerPool
 
 log = logging.getLogger("api")
+
+DISTRIBUTION = "roadheader-planner"
+
+
+def package_version() -> str:
+    """The installed distribution's version (``info.version`` of the OpenAPI document)."""
+    try:
+        return metadata.version(DISTRIBUTION)
+    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
+        return "0+unknown"
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -99,13 +120,15 @@ def create_app(settings: Settings) -> FastAPI:
 
     app = FastAPI(
         title="roadheader path-correction planner",
-        version="1.0.0",
+        version=package_version(),
         description=(
             "Plans and tracks path corrections of a boom roadheader. JSON, SI units, the unit "
             "in every numeric field's name, angles in degrees, the mine frame (x east, y north, "
             "metres; headings from +x, counter-clockwise). Errors are RFC 9457 problem details."
         ),
         lifespan=lifespan,
+        docs_url=None,  # api.routes_docs serves /docs and /redoc without a CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.pool = pool
@@ -117,17 +140,102 @@ def create_app(settings: Settings) -> FastAPI:
     app.include_router(routes_simulations.build(pool, settings))
     app.include_router(routes_health.build(store, pool, tracking, metrics))
     app.include_router(routes_viewer.build())
+    assert app.openapi_url is not None
+    app.include_router(routes_docs.build(app.title, app.openapi_url, app.swagger_ui_parameters))
     # added last = outermost: the context sees every answer, the 413 guard runs after the key
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     key = settings.api_key.get_secret_value() if settings.api_key is not None else None
     app.add_middleware(ApiKeyGuard, api_key=key)
     app.add_middleware(RequestContext, metrics=metrics)
-    _install_openapi(app)
+    _install_openapi(app, key_required=key is not None)
     return app
 
 
-def _install_openapi(app: FastAPI) -> None:
-    """OpenAPI with the problem schema among the components (the problem responses use it)."""
+SECURITY_SCHEMES: dict[str, dict[str, Any]] = {
+    "bearerAuth": {
+        "type": "http",
+        "scheme": "bearer",
+        "description": "The API key as `Authorization: Bearer KEY` (ROADHEADER_API_KEY).",
+    },
+    "apiKeyHeader": {
+        "type": "apiKey",
+        "in": "header",
+        "name": "X-API-Key",
+        "description": "The API key as `X-API-Key: KEY` (ROADHEADER_API_KEY).",
+    },
+}
+"""The two ways ``api.middleware.ApiKeyGuard`` takes the key; either one is enough."""
+
+RESPONSE_HEADERS: dict[str, dict[str, Any]] = {
+    "X-Request-ID": {
+        "description": "The request's id: the one sent in X-Request-ID if it is 1-128 of "
+        "`A-Za-z0-9._:/+=-`, else one the service made. It is in the logs and in problems.",
+        "required": True,
+        "schema": {"type": "string"},
+    },
+    "Location": {
+        "description": "The created resource's path.",
+        "required": True,
+        "schema": {"type": "string", "format": "uri-reference"},
+    },
+    "Retry-After": {
+        "description": "Seconds to wait before retrying (ROADHEADER_RETRY_AFTER_S).",
+        "required": True,
+        "schema": {"type": "integer", "minimum": 0},
+    },
+    "WWW-Authenticate": {
+        "description": "The scheme to send the key with: `Bearer`.",
+        "required": True,
+        "schema": {"type": "string"},
+    },
+}
+"""The response headers of ``components.headers``, referenced from the responses they are on."""
+
+
+def _header_ref(name: str) -> dict[str, str]:
+    return {"$ref": f"#/components/headers/{name}"}
+
+
+def _complete(schema: dict[str, Any], key_required: bool) -> None:
+    """Add what FastAPI's document lacks for generated clients (see the module docstring)."""
+    components = schema.setdefault("components", {})
+    models = components.setdefault("schemas", {})
+    if "ProblemOut" not in models:
+        js = ProblemOut.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in js.pop("$defs", {}).items():
+            models.setdefault(name, sub)
+        models["ProblemOut"] = js
+    components["securitySchemes"] = SECURITY_SCHEMES
+    components["headers"] = RESPONSE_HEADERS
+    # without a key configured the API is open: the empty requirement says "or none"
+    security: list[dict[str, list[str]]] = [{name: []} for name in SECURITY_SCHEMES]
+    if not key_required:
+        security.append({})
+    for path, item in schema.get("paths", {}).items():
+        for method, operation in item.items():
+            answers: dict[str, dict[str, Any]] = operation["responses"]
+            if "requestBody" not in operation:
+                # no body, so neither too large nor invalid (the 422 of a path parameter is
+                # FastAPI's default; every parameter of these operations is a plain string)
+                answers.pop("413", None)
+                answers.pop("422", None)
+            if path == "/v1" or path.startswith("/v1/"):
+                operation["security"] = security
+            for status, answer in answers.items():
+                headers = answer.setdefault("headers", {})
+                headers["X-Request-ID"] = _header_ref("X-Request-ID")
+                if status == "201":
+                    headers["Location"] = _header_ref("Location")
+                if status == "401":
+                    headers["WWW-Authenticate"] = _header_ref("WWW-Authenticate")
+                if status == "503" and PROBLEM_MEDIA_TYPE in answer.get("content", {}):
+                    headers["Retry-After"] = _header_ref("Retry-After")
+                if method == "head":
+                    answer.pop("content", None)  # the GET's headers, never a body
+
+
+def _install_openapi(app: FastAPI, key_required: bool) -> None:
+    """The app's OpenAPI document, built once: FastAPI's, completed by ``_complete``."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
@@ -137,12 +245,7 @@ def _install_openapi(app: FastAPI) -> None:
                 description=app.description,
                 routes=app.routes,
             )
-            components = schema.setdefault("components", {}).setdefault("schemas", {})
-            if "ProblemOut" not in components:
-                js = ProblemOut.model_json_schema(ref_template="#/components/schemas/{model}")
-                for name, sub in js.pop("$defs", {}).items():
-                    components.setdefault(name, sub)
-                components["ProblemOut"] = js
+            _complete(schema, key_required)
             app.openapi_schema = schema
         return app.openapi_schema
 

@@ -12,7 +12,10 @@ import logging
 import re
 import time
 import uuid
+from collections.abc import Iterable, Iterator
+from typing import Any
 
+from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api.problems import REQUEST_ID, problem, problem_response
@@ -45,6 +48,50 @@ async def _send_problem(
 def _bare_problem(scope: Scope, kind: str, detail: str) -> ProblemOut:
     out = problem(None, kind, detail)
     return out.model_copy(update={"instance": scope.get("path"), "request_id": REQUEST_ID.get()})
+
+
+def _leaves(routes: Iterable[Any]) -> Iterator[Any]:
+    """The routes, those of included routers in their place (FastAPI keeps an included router
+    as one entry; its routes keep their full paths)."""
+    for route in routes:
+        included = getattr(getattr(route, "original_router", None), "routes", None)
+        if included is None:
+            yield route
+        else:
+            yield from _leaves(included)
+
+
+def _matching(routes: Iterable[Any], scope: Scope) -> str | None:
+    """The path template of the route that takes ``scope`` (or only its path), if any."""
+    partial = None
+    for route in _leaves(routes):
+        match, _ = route.matches(scope)
+        if match is Match.FULL:
+            return str(route.path)
+        if match is Match.PARTIAL and partial is None:
+            partial = str(route.path)
+    return partial
+
+
+def route_template(scope: Scope, status: int) -> str:
+    """The route template a request is counted and logged under, else ``"unmatched"``.
+
+    The routing records the route it ran (``scope["route"]``). An answer given before the
+    routing (a 413 of ``BodyLimit``) is matched here against the app's routes, and a redirect
+    of the routing (``/viewer/`` to ``/viewer``) is counted under the route it redirects to.
+    """
+    path = getattr(scope.get("route"), "path", None)
+    if path:
+        return str(path)
+    routes = getattr(getattr(scope.get("app"), "router", None), "routes", None)
+    if routes is None:
+        return "unmatched"
+    found = _matching(routes, scope)
+    requested = str(scope.get("path", ""))
+    if found is None and 300 <= status < 400 and requested not in ("", "/"):
+        other = requested.rstrip("/") if requested.endswith("/") else requested + "/"
+        found = _matching(routes, {**scope, "path": other})
+    return found or "unmatched"
 
 
 class RequestContext:
@@ -100,7 +147,7 @@ class RequestContext:
             if disconnected and not started:
                 status = CLIENT_CLOSED_REQUEST
             seconds = time.perf_counter() - t0
-            route = getattr(scope.get("route"), "path", None) or "unmatched"
+            route = route_template(scope, status)
             self.metrics.observe_request(scope["method"], route, status, seconds)
             access_log.info(
                 "%s %s %d",

@@ -3,7 +3,12 @@
 ``/livez`` answers from the event loop alone (it touches neither the store nor the workers), so it
 stays fast while every worker is busy. ``/readyz`` is 200 when the store answers a query and every
 lane (solver, tracking) has at least one warm worker alive, else 503 with the same body; it
-reports each lane's ready and configured workers.
+reports each lane's ready and configured workers. ``HEAD /livez`` and ``HEAD /readyz`` answer the
+status and headers of the ``GET`` without the body (for load balancers' probes).
+
+The metrics carry no ``*_created`` series (``disable_created_metrics``: a timestamp per series
+that nobody graphs) and no label value with a space (``session start`` is ``session_start``);
+the worker replacements are counted from zero for every lane and reason.
 """
 
 from __future__ import annotations
@@ -17,8 +22,10 @@ from prometheus_client import (
     Counter,
     Gauge,
     Histogram,
+    disable_created_metrics,
     generate_latest,
 )
+from pydantic import BaseModel
 from starlette.responses import Response
 
 from api.schemas import LivezOut, PoolOut, ReadyzOut
@@ -27,11 +34,24 @@ from api.workers import WorkerPool
 
 _LATENCY_BUCKETS_S = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30)
 
+REPLACEMENT_REASONS = ("timeout", "crashed", "died", "start")
+"""Why a worker is replaced (``api.worker_slots``): counted from zero for every lane."""
+
+
+def label(value: str) -> str:
+    """A label value without spaces.
+
+    >>> label("session start")
+    'session_start'
+    """
+    return "_".join(value.split())
+
 
 class Metrics:
     """The service's Prometheus metrics, in a registry of their own (one per app)."""
 
     def __init__(self) -> None:
+        disable_created_metrics()  # type: ignore[no-untyped-call]  # process-wide; idempotent
         self.registry = CollectorRegistry(auto_describe=True)
         self.requests = Counter(
             "roadheader_http_requests",
@@ -93,10 +113,10 @@ class Metrics:
         self.latency.labels(method, route).observe(seconds)
 
     def observe_job(self, kind: str, seconds: float, outcome: str) -> None:
-        self.jobs.labels(kind, outcome).observe(seconds)
+        self.jobs.labels(label(kind), label(outcome)).observe(seconds)
 
     def observe_replacement(self, pool: str, reason: str) -> None:
-        self.replacements.labels(pool, reason).inc()
+        self.replacements.labels(label(pool), label(reason)).inc()
 
     def track_pools(self, solver: WorkerPool, *others: WorkerPool) -> None:
         self.in_flight.set_function(lambda: solver.admitted)
@@ -105,6 +125,8 @@ class Metrics:
             self._track(pool)
 
     def _track(self, pool: WorkerPool) -> None:
+        for reason in REPLACEMENT_REASONS:
+            self.replacements.labels(label(pool.name), reason)  # 0 until the first one
         self.pool_ready.labels(pool.name).set_function(lambda: pool.ready)
         self.pool_total.labels(pool.name).set_function(lambda: pool.total)
         self.pool_in_flight.labels(pool.name).set_function(lambda: pool.admitted)
@@ -119,36 +141,73 @@ def _pool_out(pool: WorkerPool) -> PoolOut:
     )
 
 
+def _head(answer: BaseModel, status: int) -> Response:
+    """The answer to a HEAD: the GET's status, media type and length, no body."""
+    length = len(answer.model_dump_json().encode())
+    headers = {"Content-Length": str(length)}
+    return Response(status_code=status, headers=headers, media_type="application/json")
+
+
 def build(
     store: SessionStore, pool: WorkerPool, tracking: WorkerPool, metrics: Metrics
 ) -> APIRouter:
     """The health routes."""
     router = APIRouter(tags=["health"])
 
-    @router.get("/livez", response_model=LivezOut, summary="The process is alive")
+    @router.get(
+        "/livez",
+        response_model=LivezOut,
+        operation_id="livez",
+        summary="The process is alive",
+    )
     async def livez() -> LivezOut:
         return LivezOut(status="alive")
 
-    @router.get(
-        "/readyz",
-        response_model=ReadyzOut,
-        responses={503: {"model": ReadyzOut, "description": "Not ready (same body)."}},
-        summary="The store answers and every lane has a warm worker",
+    @router.head(
+        "/livez",
+        response_class=Response,
+        operation_id="headLivez",
+        summary="The process is alive (GET /livez without the body)",
     )
-    async def readyz(response: Response) -> ReadyzOut:
+    async def livez_head() -> Response:
+        return _head(LivezOut(status="alive"), 200)
+
+    async def readiness() -> tuple[ReadyzOut, int]:
         store_ok = await asyncio.to_thread(store.ping)
         ready = store_ok and pool.ready > 0 and tracking.ready > 0
-        response.status_code = 200 if ready else 503
-        return ReadyzOut(
+        answer = ReadyzOut(
             status="ready" if ready else "not_ready",
             store=store_ok,
             workers_ready=pool.ready,
             workers_total=pool.total,
             pools={p.name: _pool_out(p) for p in (pool, tracking)},
         )
+        return answer, 200 if ready else 503
+
+    @router.get(
+        "/readyz",
+        response_model=ReadyzOut,
+        responses={503: {"model": ReadyzOut, "description": "Not ready (same body)."}},
+        operation_id="readyz",
+        summary="The store answers and every lane has a warm worker",
+    )
+    async def readyz(response: Response) -> ReadyzOut:
+        answer, response.status_code = await readiness()
+        return answer
+
+    @router.head(
+        "/readyz",
+        response_class=Response,
+        responses={503: {"description": "Not ready."}},
+        operation_id="headReadyz",
+        summary="Ready or not (GET /readyz without the body)",
+    )
+    async def readyz_head() -> Response:
+        return _head(*await readiness())
 
     @router.get(
         "/metrics",
+        operation_id="metrics",
         summary="Prometheus metrics",
         response_class=Response,
         responses={200: {"content": {CONTENT_TYPE_LATEST: {"schema": {"type": "string"}}}}},

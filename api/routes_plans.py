@@ -29,6 +29,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
 
     @router.post(
         "/plans",
+        operation_id="createPlan",
         response_model=PlanOut,
         responses=responses(),
         summary="Plan a correction back onto the centre line",
@@ -52,6 +53,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
 
     @router.post(
         "/plans/compare",
+        operation_id="comparePlans",
         response_model=CompareOut,
         responses=responses(),
         summary="Plan variants of one request side by side",

@@ -42,6 +42,7 @@ def build(service: SessionService) -> APIRouter:
         status_code=201,
         response_model=SessionCreatedOut,
         responses=responses(),
+        operation_id="createSession",
         summary="Plan and open a tracking session",
     )
     async def create_session(body: SessionCreateModel, response: Response) -> SessionCreatedOut:
@@ -56,6 +57,7 @@ def build(service: SessionService) -> APIRouter:
         "/{session_id}",
         response_model=SessionOut,
         responses=responses(404),
+        operation_id="getSession",
         summary="A session's status, plan and history",
     )
     async def get_session(session_id: str) -> SessionOut:
@@ -68,6 +70,7 @@ def build(service: SessionService) -> APIRouter:
         "/{session_id}",
         response_model=SessionOut,
         responses=responses(404),
+        operation_id="cancelSession",
         summary="Cancel a session",
     )
     async def cancel_session(session_id: str) -> SessionOut:
@@ -80,6 +83,7 @@ def build(service: SessionService) -> APIRouter:
         "/{session_id}/measurements",
         response_model=MeasurementOut,
         responses=responses(404, 409),
+        operation_id="sendMeasurement",
         summary="Send one UWB pose, get the next command",
     )
     async def send_measurement(
@@ -98,6 +102,7 @@ def build(service: SessionService) -> APIRouter:
         "/{session_id}/relocalise",
         response_model=MeasurementOut,
         responses=responses(404, 409),
+        operation_id="relocaliseSession",
         summary="Re-initialise the filter at a known pose and plan again from it",
     )
     async def relocalise_session(

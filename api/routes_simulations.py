@@ -19,6 +19,7 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
 
     @router.post(
         "/simulations",
+        operation_id="createSimulation",
         response_model=SimulationOut,
         responses=responses(),
         summary="Run the closed loop against a simulated machine",
