@@ -77,12 +77,16 @@ def route_template(scope: Scope, status: int) -> str:
     """The route template a request is counted and logged under, else ``"unmatched"``.
 
     The routing records the route it ran (``scope["route"]``). An answer given before the
-    routing (a 413 of ``BodyLimit``) is matched here against the app's routes, and a redirect
-    of the routing (``/viewer/`` to ``/viewer``) is counted under the route it redirects to.
+    routing (a 413 of ``BodyLimit``, a 401 of ``ApiKeyGuard``) is matched here against the
+    app's routes, and a redirect of the routing (``/viewer/`` to ``/viewer``) is counted under
+    the route it redirects to. A client that hung up before the routing (mid-body, a 499) got
+    no answer from any route and stays ``unmatched``.
     """
     path = getattr(scope.get("route"), "path", None)
     if path:
         return str(path)
+    if status == CLIENT_CLOSED_REQUEST:
+        return "unmatched"
     routes = getattr(getattr(scope.get("app"), "router", None), "routes", None)
     if routes is None:
         return "unmatched"
