@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 
@@ -51,7 +53,9 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     along the line, with the residual heading removed in the first step (it is within the
     terminal tolerance, far inside the turn limit). On a bend every step also turns with the
     centre line: by the tangent's change over the chainage it drives (the curvature times its
-    length on an arc; part of that where it crosses a tangent point)."""
+    length on an arc; part of that where it crosses a tangent point), and no step is longer than
+    ``bend_follow_on_step_m`` allows, so the turn never changes by more than the limit between
+    two steps (a step that ends on a tangent point and one that starts on the arc)."""
     k, lim = request.follow_on_steps, request.limits
     omega = np.zeros(k)
     s_end = 0.0
@@ -63,17 +67,41 @@ def follow_on_controls(request: PlanRequest, end_pose: FloatArray) -> tuple[Floa
     v = np.clip(cap, lim.min_step_m, lim.max_step_m)
     if k and request.roadway.centre_line is not None:
         road, turn = request.roadway, lim.max_turn_rad_per_step
+        longest = bend_follow_on_step_m(request)
+        v = np.minimum(v, longest)
         residual = omega.copy()
         for _ in range(3):  # the turn depends on the step length, the step on the wheel cap
             ends = s_end + np.cumsum(v)
             tangent = road.tangent_heading_at(np.concatenate([[s_end], ends]))
             omega = np.clip(residual + np.diff(tangent), -turn, turn)
             cap = longest_step_m(omega, request.vehicle, request.slip, w_max)
-            v = np.clip(cap, lim.min_step_m, lim.max_step_m)
+            v = np.minimum(np.clip(cap, lim.min_step_m, lim.max_step_m), longest)
         ends = s_end + np.cumsum(v)
         tangent = road.tangent_heading_at(np.concatenate([[s_end], ends]))
         omega = np.clip(residual + np.diff(tangent), -turn, turn)
     return v, omega
+
+
+def bend_follow_on_step_m(request: PlanRequest) -> float:
+    """The longest follow-on step on a roadway with bends [m]: the centre line's turn over it
+    (curvature times length) plus the residual heading (at most the terminal tolerance) stays
+    within the turn-change limit, at the smallest radius; never below the minimum step. ``inf``
+    on a straight roadway.
+
+    >>> from planner.model.centre_line import ArcElement, CentreLine, LineElement
+    >>> from planner.model.problem import Pose
+    >>> from planner.model.roadway import Roadway
+    >>> line = CentreLine(0.0, 0.0, 0.0, (LineElement(10.0), ArcElement(20.0, 30.0, "right")))
+    >>> req = PlanRequest(start=Pose(0.0, 0.5, 0.0), roadway=Roadway.from_centre_line(line))
+    >>> round(bend_follow_on_step_m(req), 4)  # (1.5 - 0.2) deg x 30 m
+    0.6807
+    """
+    line = request.roadway.centre_line
+    if line is None or not math.isfinite(line.min_radius_m):
+        return math.inf
+    lim, req = request.limits, request.requirements
+    spare = lim.max_turn_change_rad_per_step - req.terminal_heading_tol_rad
+    return max(lim.min_step_m, spare * line.min_radius_m)
 
 
 def plan_controls(

@@ -29,6 +29,7 @@ from planner.model.vehicle import (
     rollout,
 )
 from planner.planning.assemble import (
+    bend_follow_on_step_m,
     follow_on_controls,
     head_clearance_m,
     make_plan,
@@ -148,7 +149,10 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
     )
     w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
     straight_step = longest_step_m(np.zeros(1), veh, slip, w_max)[0]
-    follow_on_step = float(np.clip(straight_step, lim.min_step_m, lim.max_step_m))
+    follow_on_step = min(
+        float(np.clip(straight_step, lim.min_step_m, lim.max_step_m)),
+        bend_follow_on_step_m(request),
+    )
     zones = zone_model(request, s0, sign, follow_on_step, NLP_SUBSTEPS)
     bend = road.centre_line is not None
     return NLPFrame(params, bounds, mirror, s0, follow_on_step, bend, zones)
