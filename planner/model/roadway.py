@@ -111,6 +111,13 @@ class Roadway:
         )
 
     @property
+    def has_bends(self) -> bool:
+        """Whether the centre line has an arc: a centre line of straights only is a straight
+        line (its elements continue one another), planned as the straight roadway."""
+        line = self.centre_line
+        return line is not None and math.isfinite(line.min_radius_m)
+
+    @property
     def half_width_m(self) -> float:
         return self.width_m / 2.0
 

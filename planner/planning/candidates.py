@@ -154,7 +154,7 @@ def nlp_frame(request: PlanRequest) -> NLPFrame:
         bend_follow_on_step_m(request),
     )
     zones = zone_model(request, s0, sign, follow_on_step, NLP_SUBSTEPS)
-    bend = road.centre_line is not None
+    bend = road.has_bends
     return NLPFrame(params, bounds, mirror, s0, follow_on_step, bend, zones)
 
 

@@ -308,7 +308,8 @@ class CorrectionNLP:
         g["dynamics"] = 0.0, 0.0  # next pose = arc step of the pose before
         g["wheels"] = -b.wheel_max, b.wheel_max  # -wheel_max <= wheel speeds <= wheel_max
         g["turn_change"] = -b.turn_change_max, b.turn_change_max
-        change = b.turn_change_max if b.follow_on else inf
+        # on a bend the row models the line's turn over the first follow-on step: tightened
+        change = b.turn_change_max - (TOL_MARGIN if self.bend else 0.0) if b.follow_on else inf
         g["follow_on_turn"] = -change, change  # -change <= om_n + TH_n <= change
         # v_k - v_0 = 0 and om_k - om_0 = 0 when the controls are constant, free otherwise
         g["constant"] = (0.0, 0.0) if b.constant_controls else (-inf, inf)

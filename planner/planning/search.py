@@ -358,7 +358,7 @@ def solver_set(request: PlanRequest) -> SolverSet:
     >>> solver_set(PlanRequest(start=Pose(0.8, 0.0, 1.66)))
     (15, False, False)
     """
-    bend = request.roadway.centre_line is not None
+    bend = request.roadway.has_bends
     return request.limits.max_steps, bend, bool(request.keep_out)
 
 
