@@ -19,7 +19,6 @@ import re
 import shutil
 import struct
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -49,7 +48,7 @@ from tests.api.conftest import (
     raw,
     service,
 )
-from tests.servers import listening_socket
+from tests.api.live_server import uvicorn_server
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL_HINT = (
@@ -220,48 +219,9 @@ def chromium() -> str:
 @pytest.fixture(scope="module")
 def server(chromium: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A real ``uvicorn api.main:app`` on a loopback port the kernel chose, ready; yields its base
-    URL."""
-    directory = tmp_path_factory.mktemp("viewer-server")
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ROADHEADER_")}
-    env.update(
-        ROADHEADER_DATABASE_PATH=str(directory / "roadheader.sqlite3"),
-        ROADHEADER_SOLVER_WORKERS="1",
-        ROADHEADER_LOG_LEVEL="WARNING",
-    )
-    log_path = directory / "server.log"
-    with log_path.open("wb") as log, listening_socket() as sock:
-        base = f"http://127.0.0.1:{sock.getsockname()[1]}"
-        fd = sock.fileno()
-        command = [sys.executable, "-m", "uvicorn", "api.main:app", "--fd", str(fd)]
-        proc = subprocess.Popen(
-            [*command, "--log-level", "warning"],
-            cwd=ROOT,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            pass_fds=(fd,),
-        )
-    try:
-        deadline = time.monotonic() + 120.0
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"uvicorn exited ({proc.returncode}):\n{log_path.read_text()[-3000:]}")
-            try:
-                if httpx.get(f"{base}/readyz", timeout=2.0).json().get("status") == "ready":
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail(f"uvicorn did not become ready:\n{log_path.read_text()[-3000:]}")
-            time.sleep(0.2)
+    URL (tests/api/live_server.py)."""
+    with uvicorn_server(tmp_path_factory.mktemp("viewer-server")) as base:
         yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 @pytest.fixture(scope="module")
