@@ -111,9 +111,16 @@ def create_app(settings: Settings) -> FastAPI:
                 "database": str(settings.database_path),
             },
         )
+        opcua = None
         try:
+            if settings.opcua_with_http:  # the OPC UA face on this event loop (api/opcua)
+                from api.opcua.run import start_opcua
+
+                opcua = await start_opcua(sessions, settings)
             yield
         finally:
+            if opcua is not None:
+                await opcua.stop()
             await asyncio.gather(pool.close(), tracking.close())
             store.close()
             log.info("service stopped")
@@ -134,6 +141,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.pool = pool
     app.state.tracking = tracking
     app.state.store = store
+    app.state.sessions = sessions
     problems.install(app, settings.retry_after_s)
     app.include_router(routes_plans.build(pool, settings))
     app.include_router(routes_sessions.build(sessions))

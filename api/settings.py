@@ -10,7 +10,7 @@ environment when the app is built (``api.main``), and tests pass a ``Settings`` 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -67,6 +67,25 @@ class Settings(BaseSettings):
     """How long a new worker may take to start and warm up before it is replaced [s]."""
     log_level: LogLevel = "INFO"
 
+    # --- OPC UA face (api/opcua; docs/deployment.md) ---
+    opcua_endpoint: str = "opc.tcp://127.0.0.1:4840/roadheader"
+    """Endpoint URL the OPC UA server listens on (``roadheader opcua``, or beside HTTP)."""
+    opcua_with_http: bool = False
+    """Run the OPC UA server in the HTTP service's process, on its event loop."""
+    opcua_machines: tuple[Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")], ...] = ("rh1",)
+    """Machines served, each an object ``Objects/Roadheaders/<name>`` (a JSON list)."""
+    opcua_session: dict[str, Any] = {}
+    """``POST /v1/sessions`` body (JSON) that ``StartCorrection`` completes with its start pose;
+    ``plan_request.start`` is left out."""
+    opcua_certificate_path: Path | None = None
+    """Server certificate (DER or PEM) for Basic256Sha256."""
+    opcua_private_key_path: Path | None = None
+    """The certificate's private key (PEM)."""
+    opcua_allow_insecure: bool = False
+    """Also serve security policy None (without a certificate, the only policy)."""
+    opcua_bindings_path: Path | None = None
+    """JSON file naming each machine's session (default: beside the database file)."""
+
     @field_validator("api_key", mode="before")
     @classmethod
     def _stripped_key(cls, value: object) -> object:
@@ -76,6 +95,20 @@ class Settings(BaseSettings):
             value = value.strip()
             if not value:
                 raise ValueError("set but empty (or blank); unset it to run without a key")
+        return value
+
+    @field_validator("opcua_machines")
+    @classmethod
+    def _unique_machines(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if len(set(value)) != len(value):
+            raise ValueError("machine names must be unique")
+        return value
+
+    @field_validator("opcua_endpoint")
+    @classmethod
+    def _opc_tcp(cls, value: str) -> str:
+        if not value.startswith("opc.tcp://"):
+            raise ValueError("must be an opc.tcp:// URL, e.g. opc.tcp://0.0.0.0:4840/roadheader")
         return value
 
 

@@ -35,7 +35,7 @@ import os
 import shlex
 import sys
 
-from api.cli import compare, plan, serve, simulate
+from api.cli import compare, opcua, plan, serve, simulate
 from api.cli.common import (
     EXIT_CODES,
     EXIT_INFEASIBLE,
@@ -68,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_parsers(sub)
     serve.add_parser(sub)
     compare.add_parser(sub)
+    opcua.add_parser(sub)
     return parser
 
 

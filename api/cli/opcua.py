@@ -1,0 +1,55 @@
+"""``roadheader opcua``: the tracking sessions over OPC UA, without HTTP (settings from
+``ROADHEADER_*``; docs/deployment.md, "OPC UA for machine control systems")."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+
+from pydantic import ValidationError
+
+from api.cli.common import CliError
+
+
+def cmd_opcua(args: argparse.Namespace) -> int:
+    from api.settings import SettingsError, load_settings
+
+    try:
+        settings = load_settings()
+        if args.endpoint is not None:
+            settings = settings.model_validate(
+                {**settings.model_dump(), "opcua_endpoint": args.endpoint}
+            )
+        from api.logs import configure_logging
+        from api.opcua.run import serve_opcua  # asyncua loads only for this command
+
+        configure_logging(settings.log_level)
+        asyncio.run(serve_opcua(settings))
+    except SettingsError as exc:
+        raise CliError(str(exc)) from exc
+    except ValidationError as exc:  # --endpoint refused by the settings' check
+        raise CliError(f"--endpoint: {exc.errors()[0]['msg']}") from exc
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``roadheader opcua`` and its options."""
+    p = sub.add_parser(
+        "opcua",
+        help="serve the tracking sessions over OPC UA (settings from ROADHEADER_*)",
+        description=(
+            "Run the OPC UA server for machine control systems: one object per machine "
+            "(ROADHEADER_OPCUA_MACHINES) under Objects/Roadheaders, over the same session "
+            "ledger and workers as the HTTP service. Basic256Sha256 needs "
+            "ROADHEADER_OPCUA_CERTIFICATE_PATH and ROADHEADER_OPCUA_PRIVATE_KEY_PATH; "
+            "ROADHEADER_OPCUA_ALLOW_INSECURE=true also serves policy None. "
+            "docs/deployment.md has the address space."
+        ),
+    )
+    p.add_argument(
+        "--endpoint",
+        default=None,
+        help="endpoint URL to listen on (default: ROADHEADER_OPCUA_ENDPOINT, "
+        "opc.tcp://127.0.0.1:4840/roadheader)",
+    )
+    p.set_defaults(func=cmd_opcua)

@@ -1,0 +1,191 @@
+"""The OPC UA server: asyncua's ``Server`` with one ``Machine`` per configured name.
+
+``OpcUaFace(sessions, settings)`` builds it over the HTTP service's ``SessionService``; ``start()``
+adds the address space (``api.opcua.nodes``), restores each machine from the ledger and listens;
+``stop()`` closes it. It runs on the caller's event loop: beside uvicorn in the HTTP service's
+lifespan (``opcua_with_http``), or alone under ``roadheader opcua``.
+
+A client's write of ``MeasuredPose.Sequence`` runs the tracking step in asyncua's post-write
+callback, so the write's answer comes after the step is in the ledger and ``Command`` shows its
+answer; a refused step turns that write's status bad (``api.opcua.faults``) and says why in
+``LastFault``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from asyncua import ua
+from asyncua.common.callback import CallbackService, CallbackType, ServerItemCallback
+from asyncua.server.server import Server
+from asyncua.ua.attribute_ids import AttributeIds
+from asyncua.ua.status_codes import StatusCodes
+
+from api.opcua.bindings import Bindings, bindings_path
+from api.opcua.faults import Refusal
+from api.opcua.machine import Machine, session_template
+from api.opcua.nodes import NAMESPACE, add_machine, add_roadheaders, status
+from api.sessions import SessionService
+from api.settings import Settings, SettingsError
+
+log = logging.getLogger("api.opcua")
+
+APPLICATION_URI = NAMESPACE + ":server"
+"""The server's application URI (a certificate for it names this URI)."""
+
+SECURE = [
+    ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt,
+    ua.SecurityPolicyType.Basic256Sha256_Sign,
+]
+POSE = ("X_m", "Y_m", "Heading_deg")
+NUMBERS = {
+    ua.VariantType.Double,
+    ua.VariantType.Float,
+    ua.VariantType.Int16,
+    ua.VariantType.Int32,
+    ua.VariantType.Int64,
+    ua.VariantType.UInt16,
+    ua.VariantType.UInt32,
+    ua.VariantType.UInt64,
+}
+INTEGERS = NUMBERS - {ua.VariantType.Double, ua.VariantType.Float}
+
+
+def security_policies(settings: Settings) -> list[ua.SecurityPolicyType]:
+    """Basic256Sha256 with a certificate; None only with ``opcua_allow_insecure``."""
+    has_key = settings.opcua_private_key_path is not None
+    if (settings.opcua_certificate_path is not None) != has_key:
+        raise SettingsError(
+            "invalid settings: ROADHEADER_OPCUA_CERTIFICATE_PATH and "
+            "ROADHEADER_OPCUA_PRIVATE_KEY_PATH are set together or not at all"
+        )
+    policies = list(SECURE) if has_key else []
+    if settings.opcua_allow_insecure:
+        policies.append(ua.SecurityPolicyType.NoSecurity)
+    if not policies:
+        raise SettingsError(
+            "invalid settings: ROADHEADER_OPCUA_CERTIFICATE_PATH and _PRIVATE_KEY_PATH are "
+            "needed for Basic256Sha256 (or ROADHEADER_OPCUA_ALLOW_INSECURE=true for no security)"
+        )
+    return policies
+
+
+def _number(arg: ua.Variant, name: str, integer: bool = False) -> Any:
+    allowed = INTEGERS if integer else NUMBERS
+    if arg.VariantType not in allowed:
+        kind = "an unsigned integer" if integer else "a Double"
+        raise Refusal(
+            StatusCodes.BadTypeMismatch,
+            f"invalid-input: {name}: must be {kind}, got {arg.VariantType.name}",
+        )
+    return int(arg.Value) if integer else float(arg.Value)
+
+
+class OpcUaFace:
+    """The tracking sessions of ``sessions`` over OPC UA (see the module docstring)."""
+
+    def __init__(self, sessions: SessionService, settings: Settings) -> None:
+        self.sessions = sessions
+        self.settings = settings
+        self.policies = security_policies(settings)
+        self.template = session_template(settings.opcua_session)
+        self.bindings = Bindings(bindings_path(settings))
+        self.machines: dict[str, Machine] = {}
+        self._by_sequence: dict[ua.NodeId, Machine] = {}
+        self.server: Server | None = None
+
+    @property
+    def endpoint(self) -> str:
+        return self.settings.opcua_endpoint
+
+    async def start(self) -> None:
+        """Build the address space, restore the machines from the ledger, and listen."""
+        server = Server()
+        await server.init()
+        server.set_endpoint(self.endpoint)
+        server.set_server_name("roadheader-planner")
+        await server.set_application_uri(APPLICATION_URI)
+        server.set_security_policy(self.policies)
+        s = self.settings
+        if s.opcua_certificate_path is not None and s.opcua_private_key_path is not None:
+            await server.load_certificate(str(s.opcua_certificate_path))
+            await server.load_private_key(str(s.opcua_private_key_path))
+        idx, folder = await add_roadheaders(server)
+        for name in s.opcua_machines:
+
+            async def start_correction(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
+                x, y, h = (_number(a, n) for a, n in zip(args, POSE, strict=True))
+                return [ua.Variant(await self.machines[m].start_correction(x, y, h))]
+
+            async def relocalise(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
+                seq = _number(args[0], "Sequence", integer=True)
+                x, y, h = (_number(a, n) for a, n in zip(args[1:], POSE, strict=True))
+                await self.machines[m].relocalise(seq, (x, y, h))
+                return []
+
+            async def cancel(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
+                await self.machines[m].cancel()
+                return []
+
+            nodes = await add_machine(
+                server,
+                idx,
+                folder,
+                name,
+                self._refusing(name, start_correction, 3),
+                self._refusing(name, relocalise, 4),
+                self._refusing(name, cancel, 0),
+            )
+            machine = Machine(server, nodes, self.sessions, self.bindings, self.template)
+            self.machines[name] = machine
+            self._by_sequence[nodes.pose["Sequence"].nodeid] = machine
+            await machine.restore()
+        server.subscribe_server_callback(CallbackType.PostWrite, self._after_write)
+        await server.start()
+        self.server = server
+        log.info(
+            "OPC UA server listening",
+            extra={"endpoint": self.endpoint, "machines": list(s.opcua_machines)},
+        )
+
+    async def stop(self) -> None:
+        if self.server is not None:
+            await self.server.stop()
+            self.server = None
+            log.info("OPC UA server stopped")
+
+    async def _after_write(self, event: ServerItemCallback, _: CallbackService) -> None:
+        """Run the tracking step of every ``MeasuredPose.Sequence`` a client wrote."""
+        if not event.is_external:
+            return
+        params: ua.WriteParameters = event.request_params
+        results: list[ua.StatusCode] = event.response_params
+        for i, item in enumerate(params.NodesToWrite):
+            machine = self._by_sequence.get(item.NodeId)
+            if machine is None or item.AttributeId != AttributeIds.Value:
+                continue
+            if not results[i].is_good():
+                continue
+            try:
+                await machine.measure(int(item.Value.Value.Value))
+            except Refusal as exc:
+                results[i] = exc.status_code()  # the write's answer says it was refused
+
+    def _refusing(self, machine: str, method: Any, inputs: int) -> Any:
+        """``method`` with a refusal answered as its status code and said in ``LastFault``."""
+
+        async def call(parent: ua.NodeId, *args: ua.Variant) -> Any:
+            if len(args) != inputs:
+                missing = len(args) < inputs
+                code = (
+                    StatusCodes.BadArgumentsMissing if missing else StatusCodes.BadTooManyArguments
+                )
+                return status(code)
+            try:
+                return await method(parent, *args)
+            except Refusal as exc:
+                await self.machines[machine].refused(exc)
+                return exc.status_code()
+
+        return call
