@@ -116,7 +116,7 @@ def create_app(settings: Settings) -> FastAPI:
             if settings.opcua_with_http:  # the OPC UA face on this event loop (api/opcua)
                 from api.opcua.run import start_opcua
 
-                opcua = await start_opcua(sessions, settings)
+                app.state.opcua = opcua = await start_opcua(sessions, settings)
             yield
         finally:
             if opcua is not None:
