@@ -100,7 +100,7 @@ def create_app(settings: Settings) -> FastAPI:
     sessions = SessionService(store, pool, settings.solve_timeout_s, tracking)
 
     @asynccontextmanager
-    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(served: FastAPI) -> AsyncIterator[None]:
         tracking.start()
         pool.start()
         log.info(
@@ -111,16 +111,15 @@ def create_app(settings: Settings) -> FastAPI:
                 "database": str(settings.database_path),
             },
         )
-        opcua = None
         try:
             if settings.opcua_with_http:  # the OPC UA face on this event loop (api/opcua)
                 from api.opcua.run import start_opcua
 
-                app.state.opcua = opcua = await start_opcua(sessions, settings)
+                served.state.opcua = await start_opcua(sessions, settings)
             yield
         finally:
-            if opcua is not None:
-                await opcua.stop()
+            if served.state.opcua is not None:
+                await served.state.opcua.stop()
             await asyncio.gather(pool.close(), tracking.close())
             store.close()
             log.info("service stopped")
@@ -142,6 +141,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.tracking = tracking
     app.state.store = store
     app.state.sessions = sessions
+    app.state.opcua = None  # the OPC UA face beside HTTP (opcua_with_http), once started
     problems.install(app, settings.retry_after_s)
     app.include_router(routes_plans.build(pool, settings))
     app.include_router(routes_sessions.build(sessions))

@@ -65,7 +65,7 @@ def unece_unit_id(code: str) -> int:
     >>> unece_unit_id("MTR")
     5067858
     >>> unece_unit_id("C62")
-    4405810
+    4404786
     """
     unit_id = 0
     for char in code:

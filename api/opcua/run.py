@@ -11,7 +11,7 @@ import signal
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from api.opcua.server import OpcUaFace
+from api.opcua.server import OpcUaFace, check_settings
 from api.sessions import SessionService
 from api.settings import Settings
 
@@ -38,6 +38,7 @@ async def serve_opcua(settings: Settings, stop: asyncio.Event | None = None) -> 
     (or ``stop`` is set)."""
     from api.main import create_app  # the app module imports this one's package lazily
 
+    check_settings(settings)  # before the store opens and the workers start
     app = create_app(settings.model_copy(update={"opcua_with_http": False}))
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()

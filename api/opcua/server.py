@@ -26,18 +26,15 @@ from api.opcua.bindings import Bindings, bindings_path
 from api.opcua.faults import Refusal
 from api.opcua.machine import Machine, session_template
 from api.opcua.nodes import NAMESPACE, add_machine, add_roadheaders, status
+from api.opcua.security import refuse_sessions_without_security, security_policies
 from api.sessions import SessionService
-from api.settings import Settings, SettingsError
+from api.settings import Settings
 
 log = logging.getLogger("api.opcua")
 
 APPLICATION_URI = NAMESPACE + ":server"
 """The server's application URI (a certificate for it names this URI)."""
 
-SECURE = [
-    ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt,
-    ua.SecurityPolicyType.Basic256Sha256_Sign,
-]
 POSE = ("X_m", "Y_m", "Heading_deg")
 NUMBERS = {
     ua.VariantType.Double,
@@ -52,23 +49,10 @@ NUMBERS = {
 INTEGERS = NUMBERS - {ua.VariantType.Double, ua.VariantType.Float}
 
 
-def security_policies(settings: Settings) -> list[ua.SecurityPolicyType]:
-    """Basic256Sha256 with a certificate; None only with ``opcua_allow_insecure``."""
-    has_key = settings.opcua_private_key_path is not None
-    if (settings.opcua_certificate_path is not None) != has_key:
-        raise SettingsError(
-            "invalid settings: ROADHEADER_OPCUA_CERTIFICATE_PATH and "
-            "ROADHEADER_OPCUA_PRIVATE_KEY_PATH are set together or not at all"
-        )
-    policies = list(SECURE) if has_key else []
-    if settings.opcua_allow_insecure:
-        policies.append(ua.SecurityPolicyType.NoSecurity)
-    if not policies:
-        raise SettingsError(
-            "invalid settings: ROADHEADER_OPCUA_CERTIFICATE_PATH and _PRIVATE_KEY_PATH are "
-            "needed for Basic256Sha256 (or ROADHEADER_OPCUA_ALLOW_INSECURE=true for no security)"
-        )
-    return policies
+def check_settings(settings: Settings) -> None:
+    """Raise SettingsError for OPC UA settings the server could not start with."""
+    security_policies(settings)
+    session_template(settings.opcua_session)
 
 
 def _number(arg: ua.Variant, name: str, integer: bool = False) -> Any:
@@ -107,6 +91,8 @@ class OpcUaFace:
         server.set_server_name("roadheader-planner")
         await server.set_application_uri(APPLICATION_URI)
         server.set_security_policy(self.policies)
+        if ua.SecurityPolicyType.NoSecurity not in self.policies:
+            refuse_sessions_without_security(server)
         s = self.settings
         if s.opcua_certificate_path is not None and s.opcua_private_key_path is not None:
             await server.load_certificate(str(s.opcua_certificate_path))

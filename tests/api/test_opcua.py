@@ -31,9 +31,10 @@ from fastapi import FastAPI
 from api.cli import main as cli_main
 from api.client import AsyncRoadheaderClient
 from api.main import create_app
-from api.opcua.run import opcua_face
+from api.opcua.run import start_opcua
+from api.opcua.security import security_policies
 from api.opcua.server import APPLICATION_URI
-from api.settings import Settings
+from api.settings import Settings, SettingsError
 from planner.model.vehicle import Vehicle
 from planner.sim.plant import NoiseModel, Plant
 from tests.api.conftest import SESSION_BODY, STEP_S, WORKED_START, running, settings_for, wait_ready
@@ -93,7 +94,7 @@ async def face(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Face]:
     )
     settings = settings_for(
         directory,
-        warm_steps=(),
+        warm_steps=(20,),
         opcua_with_http=True,
         opcua_endpoint=f"opc.tcp://127.0.0.1:{_free_port()}/roadheader",
         opcua_machines=("rh1", "rh2"),
@@ -241,9 +242,11 @@ async def test_a_correction_over_opcua_is_the_http_session_and_survives_a_restar
             assert await rh1.read("LastFault") == "sequence-conflict: expected sequence 16, got 15"
     assert (await face.http.get_session(session_id)).next_sequence == 16
 
-    # a restart of the OPC UA server: a new one, from the ledger and the bindings file
+    # a restart of the OPC UA server: a new one, from the ledger and the bindings file (it
+    # serves the module's later tests; the app's lifespan stops it)
     await face.app.state.opcua.stop()
-    async with opcua_face(face.app.state.sessions, face.settings), connect(face) as client:
+    face.app.state.opcua = await start_opcua(face.app.state.sessions, face.settings)
+    async with connect(face) as client:
         rh1 = await _machine(client, "rh1")
         assert await rh1.read("SessionId") == session_id
         assert await rh1.read("MeasuredPose.Sequence") == 15
@@ -281,3 +284,128 @@ def _command(answer: Any) -> dict[str, float]:
         "V_m_per_step": answer.command.v_m_per_step,
         "Turn_deg_per_step": answer.command.turn_deg_per_step,
     }
+
+
+UNECE = "http://www.opcfoundation.org/UA/units/un/cefact"
+UNITS = {
+    "MeasuredPose.X_m": (77 << 16 | 84 << 8 | 82, "m"),  # MTR
+    "MeasuredPose.Y_m": (77 << 16 | 84 << 8 | 82, "m"),
+    "MeasuredPose.Heading_deg": (68 << 8 | 68, "deg"),  # DD
+    "MeasuredPose.Sequence": (67 << 16 | 54 << 8 | 50, "1"),  # C62
+    "Command.LeftWheel_rpm": (82 << 16 | 80 << 8 | 77, "r/min"),  # RPM
+    "Command.RightWheel_rpm": (82 << 16 | 80 << 8 | 77, "r/min"),
+    "Command.V_m_per_step": (77 << 16 | 84 << 8 | 82, "m/step"),
+    "Command.Turn_deg_per_step": (68 << 8 | 68, "deg/step"),
+    "Command.Sequence": (67 << 16 | 54 << 8 | 50, "1"),
+}
+"""Every numeric variable of a machine with its unit: the UNECE code's bytes, big end first."""
+
+
+async def _variables(node: Any) -> list[Any]:
+    """Every variable below ``node`` (not the properties)."""
+    found = []
+    for child in await node.get_children(refs=ua.ObjectIds.HasComponent):
+        if await child.read_node_class() == ua.NodeClass.Variable:
+            found.append(child)
+        found += await _variables(child)
+    return found
+
+
+async def test_the_address_space_carries_units_and_keeps_the_command_read_only(
+    face: Face,
+) -> None:
+    async with connect(face) as client:
+        idx = await client.get_namespace_index(NS)
+        folder = await client.nodes.objects.get_child(f"{idx}:Roadheaders")
+        names = {(await c.read_browse_name()).Name for c in await folder.get_children()}
+        assert names == {"rh1", "rh2"}
+        rh2 = Machine(client, idx, "rh2")
+        numeric = {}
+        for variable in await _variables(client.get_node(ua.NodeId("rh2", idx))):
+            if await variable.read_data_type_as_variant_type() != ua.VariantType.String:
+                numeric[variable.nodeid.Identifier.removeprefix("rh2.")] = variable
+        assert set(numeric) == set(UNITS)
+        for path, (unit_id, display) in UNITS.items():
+            info = await (await numeric[path].get_child("0:EngineeringUnits")).read_value()
+            assert (info.NamespaceUri, info.UnitId, info.DisplayName.Text) == (
+                UNECE,
+                unit_id,
+                display,
+            ), path
+        denied = await client.write_values(
+            [rh2.node("Command.LeftWheel_rpm")],
+            [ua.Variant(5.0, ua.VariantType.Double)],
+            raise_on_partial_error=False,
+        )
+        assert not denied[0].is_good()
+        assert await rh2.read("Command.LeftWheel_rpm") == 0.0
+
+
+async def test_a_client_without_security_is_refused(
+    face: Face, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    client = Client(face.settings.opcua_endpoint, timeout=30, watchdog_intervall=120)
+    endpoints = await client.connect_and_get_server_endpoints()
+    assert {e.SecurityPolicyUri.rsplit("#", 1)[-1] for e in endpoints} == {"Basic256Sha256"}
+    assert {e.SecurityMode for e in endpoints} == {
+        ua.MessageSecurityMode.Sign,
+        ua.MessageSecurityMode.SignAndEncrypt,
+    }
+    # a client that skips the endpoint check and asks for a session over policy None
+    monkeypatch.setattr(Client, "find_endpoint", staticmethod(lambda eps, *_: eps[0]))
+    with pytest.raises(UaStatusCodeError) as refused:
+        async with client:
+            await client.nodes.objects.get_children()
+    assert refused.value.code == ua.StatusCodes.BadSecurityPolicyRejected
+
+
+async def test_refusals_name_the_fault_and_relocalise_replans(face: Face) -> None:
+    async with connect(face) as client:
+        rh2 = await _machine(client, "rh2")
+        # no session yet: the write is refused, and LastFault says why
+        status = await rh2.write_pose(1, WORKED_START)
+        assert status[-1].value == ua.StatusCodes.BadInvalidState
+        assert (await rh2.read("LastFault")).startswith("session-not-found:")
+        with pytest.raises(UaStatusCodeError) as refused:
+            await rh2.call("StartCorrection", 0.8, 0.0, 4000.0)
+        assert refused.value.code == ua.StatusCodes.BadOutOfRange
+        assert (await rh2.read("LastFault")).startswith("invalid-input: Heading_deg:")
+        session_id = await rh2.call("StartCorrection", 0.8, 0.0, 95.0)
+        with pytest.raises(UaStatusCodeError) as open_session:
+            await rh2.call("StartCorrection", 0.8, 0.0, 95.0)
+        assert open_session.value.code == ua.StatusCodes.BadInvalidState
+        assert session_id in await rh2.read("LastFault")
+        await rh2.call("Relocalise", ua.Variant(1, ua.VariantType.UInt32), 0.9, 0.1, 94.0)
+        assert await rh2.read("Command.Sequence") == 1
+        assert await rh2.read("LastFault") == ""
+        await rh2.call("Cancel")
+    session = await face.http.get_session(session_id)
+    assert [(h.sequence, h.kind) for h in session.history] == [(1, "relocalise")]
+    assert session.history[0].response.replanned
+    assert session.status == "cancelled"
+
+
+def test_security_needs_a_certificate_or_an_explicit_insecure_setting(tmp_path: Path) -> None:
+    with pytest.raises(SettingsError, match="ROADHEADER_OPCUA_ALLOW_INSECURE"):
+        security_policies(settings_for(tmp_path))
+    with pytest.raises(SettingsError, match="set together"):
+        security_policies(settings_for(tmp_path, opcua_certificate_path=tmp_path / "c.der"))
+    assert security_policies(settings_for(tmp_path, opcua_allow_insecure=True)) == [
+        ua.SecurityPolicyType.NoSecurity
+    ]
+
+
+def test_the_opcua_command_refuses_bad_settings_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("ROADHEADER_DATABASE_PATH", str(tmp_path / "db.sqlite3"))
+    assert cli_main(["opcua"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "ROADHEADER_OPCUA_CERTIFICATE_PATH" in err, err
+    monkeypatch.setenv("ROADHEADER_OPCUA_SESSION", '{"plan_request": {"start": {}}}')
+    monkeypatch.setenv("ROADHEADER_OPCUA_ALLOW_INSECURE", "true")
+    assert cli_main(["opcua"]) == 2
+    assert "plan_request.start" in capsys.readouterr().err
+    assert cli_main(["opcua", "--endpoint", "http://x"]) == 2
+    assert "opc.tcp://" in capsys.readouterr().err
+    assert not (tmp_path / "db.sqlite3").exists()  # refused before the store opened
