@@ -1,9 +1,12 @@
 # Two entry points, both self-contained on a fresh machine with Python 3.11:
-#   make run   - create .venv, install, serve the HTTP API on 127.0.0.1:8000 (SQLite file)
+#   make run   - create .venv, install, serve the HTTP API on 127.0.0.1:8000 (SQLite file);
+#                make run PORT=8080 HOST=0.0.0.0 serves elsewhere
 #   make test  - create .venv, install with test extras, lint, type-check, run the tests
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
+HOST   ?= 127.0.0.1
+PORT   ?= 8000
 
 .PHONY: run test lint typecheck pytest bench clean
 
@@ -14,7 +17,7 @@ $(BIN)/activate: pyproject.toml
 	touch $(BIN)/activate
 
 run: $(BIN)/activate
-	$(BIN)/roadheader serve --host 127.0.0.1 --port 8000
+	$(BIN)/roadheader serve --host $(HOST) --port $(PORT)
 
 lint: $(BIN)/activate
 	$(BIN)/ruff check planner api tests bench

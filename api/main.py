@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from importlib import metadata
 from typing import Any
 
 from fastapi import FastAPI
@@ -34,6 +34,7 @@ from fastapi.openapi.utils import get_openapi
 from starlette.types import Receive, Scope, Send
 
 from api import (
+    package_version,
     problems,
     routes_docs,
     routes_health,
@@ -53,16 +54,6 @@ from api.sqlite_store import SQLiteSessionStore
 from api.workers import WorkerPool
 
 log = logging.getLogger("api")
-
-DISTRIBUTION = "roadheader-planner"
-
-
-def package_version() -> str:
-    """The installed distribution's version (``info.version`` of the OpenAPI document)."""
-    try:
-        return metadata.version(DISTRIBUTION)
-    except metadata.PackageNotFoundError:  # run from a source tree that was never installed
-        return "0+unknown"
 
 
 def create_app(settings: Settings) -> FastAPI:
@@ -281,10 +272,39 @@ class LazyApp:
 app = LazyApp()
 
 
-def serve(host: str = "127.0.0.1", port: int = 8000) -> None:
-    """Run the service under uvicorn until interrupted (``roadheader serve``)."""
+class StartupFailed(RuntimeError):
+    """The service did not start (its log says why: a worker that could not start, ...)."""
+
+
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    *,
+    settings: Settings | None = None,
+    sock: socket.socket | None = None,
+) -> None:
+    """Run the service under uvicorn until interrupted (``roadheader serve``).
+
+    ``sock``, a socket already bound to ``host:port``, is served instead of binding one after
+    the start (the CLI binds first, so that a port in use is an error before anything starts);
+    ``settings`` default to the environment's. Raises StoreUnavailable when the database cannot
+    be opened and StartupFailed when the start fails later.
+    """
     import uvicorn
 
-    settings = load_settings()
+    settings = settings or load_settings()
     configure_logging(settings.log_level)
-    uvicorn.run(create_app(settings), host=host, port=port, log_config=None, access_log=False)
+    config = uvicorn.Config(
+        create_app(settings), host=host, port=port, log_config=None, access_log=False
+    )
+    server = uvicorn.Server(config)
+    if sock is not None:  # uvicorn says where it listens only when it binds the socket itself
+        log.info("listening on http://%s:%d", host, sock.getsockname()[1])
+    try:
+        server.run(sockets=None if sock is None else [sock])
+    except KeyboardInterrupt:  # Ctrl-C: uvicorn has shut down, and re-raises the signal
+        pass
+    except SystemExit as exc:  # uvicorn exits 3 when the lifespan or the bind fails
+        raise StartupFailed("the service did not start; its log above says why") from exc
+    if not server.started:
+        raise StartupFailed("the service did not start; its log above says why")

@@ -21,7 +21,11 @@ when it runs out the command says so and exits 5 (``api.deadline``). The answer 
 the budget: it is the same answer in time, or exit 5.
 
 Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure, 5 out
-of time. Progress bars go to stderr, and only when it is a terminal, so stdout stays clean.
+of time (``common.EXIT_MEANINGS``; each command's ``--help`` ends with its own). Every option's
+help gives its unit and default, ``roadheader --version`` prints the package version, and a
+value that starts with '-' without '=' (``--start -1.0,0,90``) gets a hint to write
+``--start=-1.0,0,90``. Progress bars go to stderr, and only when it is a terminal, so stdout
+stays clean.
 
 This package holds the entry point (``main``, the argument parser); each command group has its
 own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, and ``common``
@@ -34,7 +38,9 @@ import argparse
 import os
 import shlex
 import sys
+from typing import cast
 
+from api import package_version
 from api.cli import compare, plan, serve, simulate
 from api.cli.common import (
     EXIT_CODES,
@@ -43,6 +49,7 @@ from api.cli.common import (
     EXIT_OUT_OF_TIME,
     EXIT_SOLVER,
     CliError,
+    CliParser,
 )
 
 __all__ = [
@@ -58,12 +65,17 @@ __all__ = [
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``roadheader`` parser: one sub-command per command, each with its ``func``."""
-    parser = argparse.ArgumentParser(
+    parser = CliParser(
         prog="roadheader",
         description="Path-correction planning for boom roadheaders.",
         epilog=EXIT_CODES,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    # each command's parser is a CliParser too; the modules' add_parser take the base type
+    sub = cast(
+        "argparse._SubParsersAction[argparse.ArgumentParser]",
+        parser.add_subparsers(dest="command", required=True),
+    )
     plan.add_parser(sub)
     simulate.add_parsers(sub)
     serve.add_parser(sub)

@@ -1,13 +1,16 @@
-"""What every ``roadheader`` command shares: the exit codes and ``CliError``, the time budget
+"""What every ``roadheader`` command shares: the exit codes and ``CliError``, the parser (help
+with every option's default, a hint for a value that starts with '-'), the time budget
 (``--time-budget-s``), progress bars on stderr, and planner errors as exit codes."""
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import re
 import sys
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import TypeVar
+from typing import Any, NoReturn, TypeVar
 
 from tqdm import tqdm
 
@@ -21,12 +24,97 @@ from planner.model.errors import (
 )
 from planner.planning.search import warm_up
 
-EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = 2, 3, 4, 5
-EXIT_CODES = (
-    "exit codes: 0 success, 2 invalid input, 3 infeasible (no plan meets the requirements), "
-    "4 solver or filter failure, 5 out of time (--time-budget-s ran out)"
+EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = (
+    0,
+    1,
+    2,
+    3,
+    4,
+    5,
 )
+EXIT_MEANINGS = {
+    EXIT_OK: "success",
+    EXIT_FAILED: "the service failed after its start began (its log says why)",
+    EXIT_INVALID: "invalid input (a bad option, file, request field or setting)",
+    EXIT_INFEASIBLE: "infeasible (no plan meets the requirements)",
+    EXIT_SOLVER: "solver or filter failure",
+    EXIT_OUT_OF_TIME: "out of time (--time-budget-s ran out)",
+}
+"""What each exit code of ``roadheader`` means: the one source of every ``--help`` epilog."""
+
+
+def exit_codes(*codes: int) -> str:
+    """The epilog of a command that exits with ``codes``: ``exit codes: 0 success, ...``."""
+    return "exit codes: " + ", ".join(f"{code} {EXIT_MEANINGS[code]}" for code in codes)
+
+
+EXIT_CODES = exit_codes(EXIT_OK, EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME)
+"""The exit codes of a command that plans or simulates (every code but the service's 1)."""
 T = TypeVar("T")
+
+
+# --- the parser --------------------------------------------------------------------------------
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless the help already says it: ``(default:
+    X)``, or ``(default: off)`` for a flag. An option whose default is None says in words what
+    happens without it (``default: none, wait for the answer``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            _SAYS_DEFAULT.search(text)
+            or action.required
+            or not action.option_strings
+            or action.default in (None, argparse.SUPPRESS)
+        ):
+            return text
+        if action.nargs == 0:  # a flag: store_true and the like
+            return f"{text} (default: {'on' if action.default else 'off'})"
+        return f"{text} (default: %(default)s)"
+
+
+_SAYS_DEFAULT = re.compile(r"\(default\b|default:")
+_EXPECTED_ONE = re.compile(r"argument (?P<names>\S+): expected one argument")
+_NEGATIVE_START = re.compile(r"-\.?\d")
+
+
+def dash_value_hint(message: str, arg_strings: list[str]) -> str:
+    """How to pass a value that starts with '-' (argparse took it for an option), for the
+    "expected one argument" ``message`` about ``arg_strings``; "" for any other message.
+
+    >>> dash_value_hint("argument --start: expected one argument", ["--start", "-1.0,0,90"])
+    "; a value starting with '-' needs '=': write --start=-1.0,0,90"
+    """
+    match = _EXPECTED_ONE.fullmatch(message)
+    if match is None:
+        return ""
+    names = [n for n in match["names"].split("/") if n.startswith("--")]
+    for given, value in itertools.pairwise(arg_strings):
+        name = next((n for n in names if len(given) > 2 and n.startswith(given)), None)
+        if name is not None and _NEGATIVE_START.match(value):
+            return f"; a value starting with '-' needs '=': write {name}={value}"
+    return ""
+
+
+class CliParser(argparse.ArgumentParser):
+    """The parser of ``roadheader`` and of each command: help by ``HelpFormatter``, and an
+    option whose value starts with '-' (``--start -1.0,0,90``) gets a hint in its error."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+        self._arg_strings: list[str] = []
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        self._arg_strings = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(args, namespace)
+
+    def error(self, message: str) -> NoReturn:
+        super().error(message + dash_value_hint(message, self._arg_strings))
 
 
 class CliError(Exception):
@@ -46,8 +134,8 @@ def add_time_budget(parser: argparse.ArgumentParser, what: str) -> None:
         "--time-budget-s",
         type=float,
         metavar="SECONDS",
-        help=f"wall-time budget of {what}, counted after the solvers are built; when it runs "
-        "out the command exits 5 (default: none, wait for the answer)",
+        help=f"wall-time budget of {what} [s], counted after the solvers are built; when it "
+        "runs out the command exits 5 (default: none, wait for the answer)",
     )
 
 

@@ -9,11 +9,14 @@ import sys
 from pathlib import Path
 
 from api.cli.common import (
-    EXIT_CODES,
+    EXIT_INVALID,
+    EXIT_OK,
+    EXIT_OUT_OF_TIME,
     CliError,
     add_time_budget,
     build_solvers,
     deadline_of,
+    exit_codes,
     progress,
     within,
 )
@@ -88,20 +91,18 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
             "table.json, the figures (PNG and SVG) and report.html to --out. A variant without "
             "a plan gets a row with its error. docs/comparing-trajectories.md has the format."
         ),
-        epilog=EXIT_CODES,
+        epilog=exit_codes(EXIT_OK, EXIT_INVALID, EXIT_OUT_OF_TIME),  # a failed variant is a row
     )
     cp.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
-    cp.add_argument(
-        "--out", default="compare-out", metavar="DIR", help="output directory (./compare-out)"
-    )
+    cp.add_argument("--out", default="compare-out", metavar="DIR", help="output directory")
     cp.add_argument(
         "--seeds",
         type=int,
         metavar="N",
-        help=f"closed-loop runs per variant (default: the file's seeds, else "
+        help=f"closed-loop runs per variant [count] (default: the file's seeds, else "
         f"{DEFAULT_COMPARE_SEEDS})",
     )
-    cp.add_argument("--no-sim", action="store_true", help="plan only, no closed-loop runs")
+    cp.add_argument("--no-sim", action="store_true", help="plan only, without the closed-loop runs")
     cp.add_argument(
         "--quality",
         choices=QUALITY_CHOICES,

@@ -223,22 +223,40 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         description="Plan a correction. Negative numbers: write --start=-1.0,0,90.",
         epilog=EXIT_CODES,
     )
-    p.add_argument("--start", help="start pose X_M,Y_M,HEADING_DEG (mine frame)")
-    p.add_argument("--config", help="JSON (or .toml) file with a POST /v1/plans body")
+    p.add_argument(
+        "--start",
+        metavar="X_M,Y_M,HEADING_DEG",
+        help="start pose of the reference point in the mine frame [m,m,deg]; a negative first "
+        "number needs '=': --start=-1.0,0,90 (default: the --config body's start)",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="JSON (or .toml) file with a POST /v1/plans body (default: none, the body's "
+        "defaults of docs/api.md)",
+    )
     p.add_argument(
         "--roadway",
         metavar="FILE",
         help="JSON or .toml file with the roadway (e.g. a centre_line of line and arc elements), "
-        "in place of the --config body's",
+        "in place of the --config body's (default: the body's roadway, else the straight one)",
     )
     p.add_argument(
         "--keep-out",
         metavar="FILE",
         help="JSON or .toml file with keep-out zones (a list of {name, polygon}, a keep_out "
-        "list, or a GeoJSON FeatureCollection), in place of the --config body's",
+        "list, or a GeoJSON FeatureCollection), in place of the --config body's (default: the "
+        "body's zones, else none)",
     )
-    p.add_argument("--json", action="store_true", help="print the POST /v1/plans answer")
-    p.add_argument("--planner", default="optimal", choices=PLANNER_NAMES)
+    p.add_argument(
+        "--json", action="store_true", help="print the POST /v1/plans answer, not the table"
+    )
+    p.add_argument(
+        "--planner",
+        default="optimal",
+        choices=PLANNER_NAMES,
+        help="optimal: the NLP's plan; arc, pure_pursuit: the baselines",
+    )
     p.add_argument("--quality", choices=QUALITY_CHOICES, help=QUALITY_HELP)
     add_time_budget(p, "the plan")
     p.set_defaults(func=cmd_plan)

@@ -25,6 +25,7 @@ from api.cli.common import (
     within,
 )
 from api.deadline import Deadline
+from api.schemas.tracker import controller_model
 from api.sim_wire import simulation_json
 from planner.sim import tuning
 from planner.sim.scenarios import SCENARIOS, scenario
@@ -170,16 +171,17 @@ def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: in
     """The top five candidates, the default for comparison, and the best gains."""
     ranked = sorted(trials, key=lambda t: t.score)  # stable: the default wins a tie
     head = (
-        f"{'rank':>4} {'trial':>5} {'k1':>6} {'k2':>6} {'k_lat':>6} {'eps1':>7} {'eps2':>7} "
-        f"{'lateral [m]':>11} {'along [m]':>10} {'converged':>9} {'score [m]':>10}"
+        f"{'rank':>4} {'trial':>5} {'k1':>6} {'k2':>6} {'k_lat':>6} {'eps1 [m]':>8} "
+        f"{'eps2 [deg]':>10} {'lateral [m]':>11} {'along [m]':>10} {'converged':>9} "
+        f"{'score [m]':>10}"
     )
 
     def row(rank: str, t: Trial) -> str:
-        g = t.gains
+        g = controller_model(t.gains)  # the table is in the units of the wire, as the JSON is
         return (
-            f"{rank:>4} {t.index:>5} {g.k1:>6.3f} {g.k2:>6.3f} {g.k_lateral:>6.3f} "
-            f"{g.eps1:>7.4f} {g.eps2:>7.4f} {t.lateral_m:>11.4f} {t.along_m:>10.4f} "
-            f"{t.converged_share:>9.2f} {t.score:>10.4f}"
+            f"{rank:>4} {t.index:>5} {g.k1_per_step:>6.3f} {g.k2_per_step:>6.3f} "
+            f"{g.k_lateral_per_m:>6.3f} {g.eps1_m_per_step:>8.4f} {g.eps2_deg_per_step:>10.4f} "
+            f"{t.lateral_m:>11.4f} {t.along_m:>10.4f} {t.converged_share:>9.2f} {t.score:>10.4f}"
         )
 
     default = trials[0]
@@ -195,14 +197,24 @@ def format_trials(name: str, seeds: Sequence[int], trials: list[Trial], seed: in
     ]
     rows += [row(str(r + 1), t) for r, t in enumerate(ranked[:5])]
     rows += [row("dflt", default), ""]
-    g = best.gains
     rows += [
         f"best score     {best.score:.6f} m (trial {best.index})",
         f"default score  {default.score:.6f} m (trial 0)",
-        f"best gains     k1={g.k1:.4f} k2={g.k2:.4f} k_lateral={g.k_lateral:.4f} "
-        f"eps1={g.eps1:.5f} eps2={g.eps2:.5f} (delta1={g.delta1:g}, delta2={g.delta2:g})",
+        f"best gains     {best_gains_json(best)}",
+        f"               ({GAINS_HELP})",
     ]
     return "\n".join(rows)
+
+
+GAINS_HELP = (
+    'the "controller" object of POST /v1/sessions and POST /v1/simulations, in its units: '
+    "paste it as it is"
+)
+
+
+def best_gains_json(best: Trial) -> str:
+    """The gains of ``best`` as the wire's ``controller`` object (``tune``'s last lines)."""
+    return json.dumps(controller_model(best.gains).model_dump())
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
@@ -214,6 +226,25 @@ def cmd_tune(args: argparse.Namespace) -> int:
     trials = tune(config, seeds, args.trials, args.seed, deadline=deadline)
     print(format_trials(args.scenario, seeds, trials, args.seed))
     return 0
+
+
+_WIRE_GAINS = {  # GAIN_BOUNDS' names on the wire (ControllerModel), and whether in degrees
+    "k1": ("k1_per_step", False),
+    "k2": ("k2_per_step", False),
+    "k_lateral": ("k_lateral_per_m", False),
+    "eps1": ("eps1_m_per_step", False),
+    "eps2": ("eps2_deg_per_step", True),
+}
+
+
+def _search_box() -> str:
+    """``tuning.GAIN_BOUNDS`` in the wire's names and units, for tune's help."""
+    parts = []
+    for name, (lo, hi) in tuning.GAIN_BOUNDS.items():
+        wire, degrees = _WIRE_GAINS[name]
+        lo, hi = (math.degrees(lo), math.degrees(hi)) if degrees else (lo, hi)
+        parts.append(f"{wire} in [{lo:.3g}, {hi:.3g}]")
+    return ", ".join(parts)
 
 
 # --- the parsers -------------------------------------------------------------------------------
@@ -233,17 +264,30 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         epilog=EXIT_CODES,
     )
     sim.add_argument("--scenario", required=True, metavar="NAME", help=f"one of: {names}")
-    sim.add_argument("--seeds", type=int, default=20, metavar="N", help="runs (default 20)")
     sim.add_argument(
-        "--first-seed", type=int, default=0, metavar="S", help="seeds S..S+N-1 (default 0)"
+        "--seeds", type=int, default=20, metavar="N", help="closed-loop runs, one per seed [count]"
     )
     sim.add_argument(
-        "--steps", type=int, metavar="K", help="run length [steps] (default: the scenario's)"
+        "--first-seed",
+        type=int,
+        default=0,
+        metavar="S",
+        help="first seed: the runs use seeds S..S+N-1 [integer]",
     )
     sim.add_argument(
-        "--plot", metavar="FILE", help="draw the first seed's run (.png, .svg, ... by extension)"
+        "--steps",
+        type=int,
+        metavar="K",
+        help=f"run length [steps], 1..{MAX_SIM_STEPS} (default: the scenario's, 30 or 45)",
     )
-    sim.add_argument("--json", action="store_true", help="print the runs and summary as JSON")
+    sim.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="draw the first seed's run (.png, .svg, ... by extension) (default: none, no plot)",
+    )
+    sim.add_argument(
+        "--json", action="store_true", help="print the runs and the summary as JSON, not the table"
+    )
     add_time_budget(sim, "all the runs")
     sim.set_defaults(func=cmd_simulate)
 
@@ -251,11 +295,11 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "tune",
         help="search the controller gains by simulation",
         description=(
-            "Random search over ControllerGains (k1, k2 in [0.3, 0.98], k_lateral in [0.25, 3], "
-            "eps1 in [0, 0.05], eps2 in [0, 0.01]): the default gains are the first candidate, "
-            "the rest are drawn uniformly with --seed, so a run is reproducible. Every candidate "
-            f"runs the scenario on seeds 0..N-1 from one shared initial plan. {tuning.SCORE_HELP}. "
-            "Prints the top 5 candidates and the default's score."
+            f"Random search over the controller gains ({_search_box()}): the default gains are "
+            "the first candidate, the rest are drawn uniformly with --seed, so a run is "
+            "reproducible. Every candidate runs the scenario on seeds 0..N-1 from one shared "
+            f"initial plan. {tuning.SCORE_HELP}. Prints the top 5 candidates, the default's "
+            f"score and the best gains as {GAINS_HELP}."
         ),
         epilog=EXIT_CODES,
     )
@@ -263,12 +307,20 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--scenario",
         default="traj1-noisy-svdukf",
         metavar="NAME",
-        help=f"one of: {names} (default traj1-noisy-svdukf)",
+        help=f"one of: {names}",
     )
-    tn.add_argument("--seeds", type=int, default=20, metavar="N", help="runs per candidate (20)")
     tn.add_argument(
-        "--trials", type=int, default=30, metavar="T", help="candidates, default included (30)"
+        "--seeds", type=int, default=20, metavar="N", help="closed-loop runs per candidate [count]"
     )
-    tn.add_argument("--seed", type=int, default=0, metavar="S", help="random-search seed (0)")
+    tn.add_argument(
+        "--trials",
+        type=int,
+        default=30,
+        metavar="T",
+        help="candidates, the default gains included [count]",
+    )
+    tn.add_argument(
+        "--seed", type=int, default=0, metavar="S", help="seed of the random search [integer]"
+    )
     add_time_budget(tn, "the whole search")
     tn.set_defaults(func=cmd_tune)

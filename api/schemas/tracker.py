@@ -80,6 +80,20 @@ class ControllerModel(Wire):
         )
 
 
+def controller_model(gains: ControllerGains) -> ControllerModel:
+    """The wire form of ``gains``, the inverse of ``ControllerModel.to_planner`` (angles in
+    degrees; ``roadheader tune`` prints its best gains so)."""
+    return ControllerModel(
+        k1_per_step=gains.k1,
+        k2_per_step=gains.k2,
+        eps1_m_per_step=gains.eps1,
+        eps2_deg_per_step=math.degrees(gains.eps2),
+        delta1_m=gains.delta1,
+        delta2_deg=math.degrees(gains.delta2),
+        k_lateral_per_m=gains.k_lateral,
+    )
+
+
 class FilterModel(Wire):
     """The state estimator and the UWB noise it assumes.
 

@@ -265,7 +265,7 @@ def test_a_budget_must_be_a_positive_number_of_seconds(
 
 
 @pytest.mark.parametrize("command", ["plan", "simulate", "tune", "compare"])
-def test_the_help_lists_the_budget_and_every_exit_code(
+def test_the_help_lists_the_budget_and_its_exit_code(
     command: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with pytest.raises(SystemExit) as info:
@@ -273,5 +273,5 @@ def test_the_help_lists_the_budget_and_every_exit_code(
     assert info.value.code == 0
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     assert "--time-budget-s SECONDS" in text
-    for code in ("0 success", "2 invalid input", "3 infeasible", "4 solver", "5 out of time"):
+    for code in ("0 success", "2 invalid input", "5 out of time"):  # the rest: test_cli_help
         assert code in text
