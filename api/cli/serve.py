@@ -49,8 +49,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     sock = listen_socket(args.host, args.port)
     try:
         serve(args.host, args.port, settings=settings, sock=sock)
-    except StoreUnavailable as exc:
-        raise CliError(f"ROADHEADER_DATABASE_PATH: {exc}") from exc
+    except StoreUnavailable as exc:  # the message never holds a database URL's password
+        setting = "URL" if getattr(settings, "database_url", None) is not None else "PATH"
+        raise CliError(f"ROADHEADER_DATABASE_{setting}: {exc}") from exc
     except StartupFailed as exc:
         raise CliError(str(exc), EXIT_FAILED) from exc
     finally:
