@@ -32,6 +32,7 @@ from planner.sim.tuning import Trial
 ROOT = Path(__file__).resolve().parents[2]
 SAYS_DEFAULT = re.compile(r"\(default\b|default:")
 UNIT = re.compile(r"\[[^\]]+\]")  # [m], [s], [count], [m,m,deg], ...
+UNIT_IN_NAME = re.compile(r"-(s|m|deg|rpm|bytes)$")  # --time-budget-s: the house's unit suffixes
 
 EXPECTED_EXIT_CODES = {
     # plan and the closed loops: invalid input, infeasible, solver or filter failure, out of time
@@ -82,7 +83,9 @@ def test_every_option_gives_its_default_and_every_number_its_unit(name: str) -> 
             assert SAYS_DEFAULT.search(text), f"{name} {option}: no default in {text!r}"
             assert "default: None" not in text, f"{name} {option}: say what None means"
         if action.type in (int, float) or "_M" in str(action.metavar):
-            assert UNIT.search(text), f"{name} {option}: no [unit] in {text!r}"
+            assert UNIT.search(text) or UNIT_IN_NAME.search(option), (
+                f"{name} {option}: a number needs its unit in its name or as [unit] in {text!r}"
+            )
 
 
 def test_defaults_are_the_values_the_parser_uses() -> None:
