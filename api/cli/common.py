@@ -24,14 +24,8 @@ from planner.model.errors import (
 )
 from planner.planning.search import warm_up
 
-EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = (
-    0,
-    1,
-    2,
-    3,
-    4,
-    5,
-)
+EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+EXIT_INFEASIBLE, EXIT_SOLVER, EXIT_OUT_OF_TIME = 3, 4, 5
 EXIT_MEANINGS = {
     EXIT_OK: "success",
     EXIT_FAILED: "the service failed after its start began (its log says why)",
@@ -56,6 +50,11 @@ T = TypeVar("T")
 # --- the parser --------------------------------------------------------------------------------
 
 
+_SAYS_DEFAULT = re.compile(r"\(default\b|default:")
+_EXPECTED_ONE = re.compile(r"argument (?P<names>\S+): expected one argument")
+_NEGATIVE_START = re.compile(r"-\.?\d")
+
+
 class HelpFormatter(argparse.HelpFormatter):
     """Every option's help ends with its default, unless the help already says it: ``(default:
     X)``, or ``(default: off)`` for a flag. An option whose default is None says in words what
@@ -73,11 +72,6 @@ class HelpFormatter(argparse.HelpFormatter):
         if action.nargs == 0:  # a flag: store_true and the like
             return f"{text} (default: {'on' if action.default else 'off'})"
         return f"{text} (default: %(default)s)"
-
-
-_SAYS_DEFAULT = re.compile(r"\(default\b|default:")
-_EXPECTED_ONE = re.compile(r"argument (?P<names>\S+): expected one argument")
-_NEGATIVE_START = re.compile(r"-\.?\d")
 
 
 def dash_value_hint(message: str, arg_strings: list[str]) -> str:
