@@ -170,8 +170,22 @@ def _one_line_and_exit_2(proc: subprocess.Popen[str]) -> str:
     return lines[0]
 
 
-def test_serve_with_an_invalid_setting_names_it(tmp_path: Path) -> None:
-    line = _one_line_and_exit_2(_serve(tmp_path, _free_port(), queue_limit="lots"))
+def _serve_in_process(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], port: int, **settings: str
+) -> str:
+    """``roadheader serve`` in this process (what stops it stops it before the service starts)."""
+    for name, value in settings.items():
+        monkeypatch.setenv(f"ROADHEADER_{name.upper()}", value)
+    assert main(["serve", "--port", str(port)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and err.startswith("roadheader: "), err
+    return err
+
+
+def test_serve_with_an_invalid_setting_names_it(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    line = _serve_in_process(monkeypatch, capsys, _free_port(), queue_limit="lots")
     assert "ROADHEADER_QUEUE_LIMIT" in line
 
 
@@ -182,14 +196,17 @@ def test_serve_with_a_database_that_cannot_be_opened_names_the_setting(tmp_path:
     assert "ROADHEADER_DATABASE_PATH" in line and str(database) in line
 
 
-def test_serve_on_a_port_in_use_says_so(tmp_path: Path) -> None:
+def test_serve_on_a_port_in_use_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    database = tmp_path / "roadheader.sqlite3"
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        line = _one_line_and_exit_2(_serve(tmp_path, port))
+        line = _serve_in_process(monkeypatch, capsys, port, database_path=str(database))
     assert f"127.0.0.1:{port}" in line and "in use" in line and "--port" in line
-    assert not (tmp_path / "roadheader.sqlite3").exists()  # it stopped before the store
+    assert not database.exists()  # it stopped before the store was opened
 
 
 def test_serve_serves_on_its_port_and_ctrl_c_ends_it_with_0(tmp_path: Path) -> None:
