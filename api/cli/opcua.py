@@ -8,7 +8,7 @@ import asyncio
 
 from pydantic import ValidationError
 
-from api.cli.common import CliError
+from api.cli.common import EXIT_INVALID, EXIT_OK, CliError, exit_codes
 
 
 def cmd_opcua(args: argparse.Namespace) -> int:
@@ -29,7 +29,7 @@ def cmd_opcua(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from exc
     except ValidationError as exc:  # --endpoint refused by the settings' check
         raise CliError(f"--endpoint: {exc.errors()[0]['msg']}") from exc
-    return 0
+    return EXIT_OK
 
 
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -43,13 +43,16 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
             "ledger and workers as the HTTP service. Basic256Sha256 needs "
             "ROADHEADER_OPCUA_CERTIFICATE_PATH and ROADHEADER_OPCUA_PRIVATE_KEY_PATH; "
             "ROADHEADER_OPCUA_ALLOW_INSECURE=true also serves policy None. "
-            "docs/deployment.md has the address space."
+            "docs/deployment.md has the address space. An invalid setting is one line on "
+            "stderr and exit code 2, before anything starts."
         ),
+        epilog=exit_codes(EXIT_OK, EXIT_INVALID),
     )
     p.add_argument(
         "--endpoint",
         default=None,
-        help="endpoint URL to listen on (default: ROADHEADER_OPCUA_ENDPOINT, "
+        metavar="URL",
+        help="opc.tcp:// URL to listen on (default: ROADHEADER_OPCUA_ENDPOINT, itself "
         "opc.tcp://127.0.0.1:4840/roadheader)",
     )
     p.set_defaults(func=cmd_opcua)
