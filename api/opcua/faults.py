@@ -57,6 +57,16 @@ class Refusal(Exception):
         return status(self.status)
 
 
+PLAIN: tuple[tuple[str, int, type[Exception]], ...] = (
+    ("session-closed", S.BadInvalidState, SessionClosed),
+    ("session-not-found", S.BadInvalidState, SessionNotFound),
+    ("overloaded", S.BadResourceUnavailable, WorkerOverloaded),
+    ("solver-timeout", S.BadResourceUnavailable, WorkerTimeout),
+    ("worker-crashed", S.BadResourceUnavailable, WorkerCrashed),
+)
+"""Errors whose message is the ``LastFault`` detail: (problem kind, status code, error)."""
+
+
 def _field(name: str) -> str:
     return WIRE_NAMES.get(name, name)
 
@@ -78,16 +88,9 @@ def refusal(exc: Exception) -> Refusal:
     if isinstance(exc, SequenceConflict):
         detail = f"expected sequence {exc.expected}, got {exc.got}"
         return Refusal(S.BadSequenceNumberInvalid, f"sequence-conflict: {detail}")
-    if isinstance(exc, SessionClosed):
-        return Refusal(S.BadInvalidState, f"session-closed: {exc}")
-    if isinstance(exc, SessionNotFound):
-        return Refusal(S.BadInvalidState, f"session-not-found: {exc}")
-    if isinstance(exc, WorkerOverloaded):
-        return Refusal(S.BadResourceUnavailable, f"overloaded: {exc}")
-    if isinstance(exc, WorkerTimeout):
-        return Refusal(S.BadResourceUnavailable, f"solver-timeout: {exc}")
-    if isinstance(exc, WorkerCrashed):
-        return Refusal(S.BadResourceUnavailable, f"worker-crashed: {exc}")
+    for kind, status, error in PLAIN:
+        if isinstance(exc, error):
+            return Refusal(status, f"{kind}: {exc}")
     if isinstance(exc, StoreError):
         log.error("store error: %s", exc, extra={"error": type(exc).__name__})
         return Refusal(S.BadResourceUnavailable, "store-unavailable: the session store failed")
