@@ -22,9 +22,13 @@ def cmd_opcua(args: argparse.Namespace) -> int:
             )
         from api.logs import configure_logging
         from api.opcua.run import serve_opcua  # asyncua loads only for this command
+        from api.opcua.server import ListenFailed
 
         configure_logging(settings.log_level)
-        asyncio.run(serve_opcua(settings))
+        try:
+            asyncio.run(serve_opcua(settings))
+        except ListenFailed as exc:
+            raise CliError(f"--endpoint (ROADHEADER_OPCUA_ENDPOINT): {exc}") from exc
     except SettingsError as exc:
         raise CliError(str(exc)) from exc
     except ValidationError as exc:  # --endpoint refused by the settings' check

@@ -40,17 +40,24 @@ async def serve_opcua(settings: Settings, stop: asyncio.Event | None = None) -> 
 
     check_settings(settings)  # before the store opens and the workers start
     app = create_app(settings.model_copy(update={"opcua_with_http": False}))
+    # listening first: a taken port is refused before any worker process starts
+    try:
+        face = await start_opcua(app.state.sessions, settings)
+    except BaseException:
+        app.state.store.close()  # the lifespan that would close it does not run
+        raise
     stop = stop or asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     try:
-        async with (
-            app.router.lifespan_context(app),
-            opcua_face(app.state.sessions, settings) as face,
-        ):
+        async with app.router.lifespan_context(app):
             print(f"roadheader opcua: listening on {face.endpoint}", flush=True)
-            await stop.wait()
+            try:
+                await stop.wait()
+            finally:
+                await face.stop()  # no new request reaches the workers while they stop
     finally:
+        await face.stop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)

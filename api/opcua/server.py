@@ -14,7 +14,9 @@ answer; a refused step turns that write's status bad (``api.opcua.faults``) and 
 from __future__ import annotations
 
 import logging
+import socket
 from typing import Any
+from urllib.parse import urlparse
 
 from asyncua import ua
 from asyncua.common.callback import CallbackService, CallbackType, ServerItemCallback
@@ -25,7 +27,7 @@ from asyncua.ua.status_codes import StatusCodes
 from api.opcua.bindings import Bindings, bindings_path
 from api.opcua.faults import Refusal
 from api.opcua.machine import Machine, session_template
-from api.opcua.nodes import NAMESPACE, add_machine, add_roadheaders, status
+from api.opcua.nodes import NAMESPACE, Method, add_machine, add_roadheaders, status
 from api.opcua.security import refuse_sessions_without_security, security_policies
 from api.sessions import SessionService
 from api.settings import Settings
@@ -66,6 +68,22 @@ def _number(arg: ua.Variant, name: str, integer: bool = False) -> Any:
     return int(arg.Value) if integer else float(arg.Value)
 
 
+class ListenFailed(Exception):
+    """The server could not listen on its endpoint (the message says why)."""
+
+
+def _check_port(endpoint: str) -> None:
+    """Raise ListenFailed if the endpoint's address cannot be bound now (as asyncio binds it)."""
+    url = urlparse(endpoint)
+    host, port = url.hostname or "0.0.0.0", url.port or 4840
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise ListenFailed(f"cannot listen on {endpoint}: {exc.strerror or exc}") from exc
+
+
 class OpcUaFace:
     """The tracking sessions of ``sessions`` over OPC UA (see the module docstring)."""
 
@@ -85,6 +103,7 @@ class OpcUaFace:
 
     async def start(self) -> None:
         """Build the address space, restore the machines from the ledger, and listen."""
+        _check_port(self.endpoint)  # seconds before asyncua's own bind, after its address space
         server = Server()
         await server.init()
         server.set_endpoint(self.endpoint)
@@ -99,36 +118,16 @@ class OpcUaFace:
             await server.load_private_key(str(s.opcua_private_key_path))
         idx, folder = await add_roadheaders(server)
         for name in s.opcua_machines:
-
-            async def start_correction(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
-                x, y, h = (_number(a, n) for a, n in zip(args, POSE, strict=True))
-                return [ua.Variant(await self.machines[m].start_correction(x, y, h))]
-
-            async def relocalise(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
-                seq = _number(args[0], "Sequence", integer=True)
-                x, y, h = (_number(a, n) for a, n in zip(args[1:], POSE, strict=True))
-                await self.machines[m].relocalise(seq, (x, y, h))
-                return []
-
-            async def cancel(_: ua.NodeId, *args: ua.Variant, m: str = name) -> Any:
-                await self.machines[m].cancel()
-                return []
-
-            nodes = await add_machine(
-                server,
-                idx,
-                folder,
-                name,
-                self._refusing(name, start_correction, 3),
-                self._refusing(name, relocalise, 4),
-                self._refusing(name, cancel, 0),
-            )
+            nodes = await add_machine(server, idx, folder, name, *self._methods(name))
             machine = Machine(server, nodes, self.sessions, self.bindings, self.template)
             self.machines[name] = machine
             self._by_sequence[nodes.pose["Sequence"].nodeid] = machine
             await machine.restore()
         server.subscribe_server_callback(CallbackType.PostWrite, self._after_write)
-        await server.start()
+        try:
+            await server.start()
+        except OSError as exc:  # the port is taken, or the address is not this host's
+            raise ListenFailed(f"cannot listen on {self.endpoint}: {exc.strerror or exc}") from exc
         self.server = server
         log.info(
             "OPC UA server listening",
@@ -157,6 +156,29 @@ class OpcUaFace:
                 await machine.measure(int(item.Value.Value.Value))
             except Refusal as exc:
                 results[i] = exc.status_code()  # the write's answer says it was refused
+
+    def _methods(self, name: str) -> tuple[Method, Method, Method]:
+        """``StartCorrection``, ``Relocalise`` and ``Cancel`` of machine ``name``."""
+
+        async def start_correction(_: ua.NodeId, *args: ua.Variant) -> Any:
+            x, y, h = (_number(a, n) for a, n in zip(args, POSE, strict=True))
+            return [ua.Variant(await self.machines[name].start_correction(x, y, h))]
+
+        async def relocalise(_: ua.NodeId, *args: ua.Variant) -> Any:
+            sequence = _number(args[0], "Sequence", integer=True)
+            x, y, h = (_number(a, n) for a, n in zip(args[1:], POSE, strict=True))
+            await self.machines[name].relocalise(sequence, (x, y, h))
+            return []
+
+        async def cancel(_: ua.NodeId, *args: ua.Variant) -> Any:
+            await self.machines[name].cancel()
+            return []
+
+        return (
+            self._refusing(name, start_correction, 3),
+            self._refusing(name, relocalise, 4),
+            self._refusing(name, cancel, 0),
+        )
 
     def _refusing(self, machine: str, method: Any, inputs: int) -> Any:
         """``method`` with a refusal answered as its status code and said in ``LastFault``."""

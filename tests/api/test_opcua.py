@@ -409,3 +409,11 @@ def test_the_opcua_command_refuses_bad_settings_in_one_line(
     assert cli_main(["opcua", "--endpoint", "http://x"]) == 2
     assert "opc.tcp://" in capsys.readouterr().err
     assert not (tmp_path / "db.sqlite3").exists()  # refused before the store opened
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        monkeypatch.setenv("ROADHEADER_OPCUA_SESSION", "{}")
+        assert cli_main(["opcua", "--endpoint", f"opc.tcp://127.0.0.1:{port}/roadheader"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"cannot listen on opc.tcp://127.0.0.1:{port}" in err, err
