@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, SecretStr, ValidationError, field_validator
+from pydantic import Field, SecretStr, ValidationError, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from planner.model.problem import MAX_STEPS_CAP
@@ -70,8 +70,6 @@ class Settings(BaseSettings):
     # --- OPC UA face (api/opcua; docs/deployment.md) ---
     opcua_endpoint: str = "opc.tcp://127.0.0.1:4840/roadheader"
     """Endpoint URL the OPC UA server listens on (``roadheader opcua``, or beside HTTP)."""
-    opcua_with_http: bool = False
-    """Run the OPC UA server in the HTTP service's process, on its event loop."""
     opcua_machines: tuple[Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")], ...] = ("rh1",)
     """Machines served, each an object ``Objects/Roadheaders/<name>`` (a JSON list)."""
     opcua_session: dict[str, Any] = {}
@@ -83,6 +81,9 @@ class Settings(BaseSettings):
     """The certificate's private key (PEM)."""
     opcua_allow_insecure: bool = False
     """Also serve security policy None (without a certificate, the only policy)."""
+    opcua_with_http: bool = False
+    """Run the OPC UA server in the HTTP service's process, on its event loop (it needs a
+    certificate, or ``opcua_allow_insecure``)."""
     opcua_bindings_path: Path | None = None
     """JSON file naming each machine's session (default: beside the database file)."""
 
@@ -102,6 +103,24 @@ class Settings(BaseSettings):
     def _unique_machines(cls, value: tuple[str, ...]) -> tuple[str, ...]:
         if len(set(value)) != len(value):
             raise ValueError("machine names must be unique")
+        return value
+
+    @field_validator("opcua_private_key_path")
+    @classmethod
+    def _key_with_certificate(cls, value: Path | None, info: ValidationInfo) -> Path | None:
+        if (value is None) != (info.data.get("opcua_certificate_path") is None):
+            raise ValueError("set together with ROADHEADER_OPCUA_CERTIFICATE_PATH, or neither")
+        return value
+
+    @field_validator("opcua_with_http")
+    @classmethod
+    def _secure_or_allowed(cls, value: bool, info: ValidationInfo) -> bool:
+        secure = info.data.get("opcua_private_key_path") is not None
+        if value and not secure and not info.data.get("opcua_allow_insecure"):
+            raise ValueError(
+                "needs ROADHEADER_OPCUA_CERTIFICATE_PATH and _PRIVATE_KEY_PATH (Basic256Sha256), "
+                "or ROADHEADER_OPCUA_ALLOW_INSECURE=true"
+            )
         return value
 
     @field_validator("opcua_endpoint")

@@ -45,12 +45,7 @@ _SECURE_ONLY: weakref.WeakSet[InternalServer] = weakref.WeakSet()
 
 def security_policies(settings: Settings) -> list[ua.SecurityPolicyType]:
     """Basic256Sha256 with a certificate; None only with ``opcua_allow_insecure``."""
-    has_key = settings.opcua_private_key_path is not None
-    if (settings.opcua_certificate_path is not None) != has_key:
-        raise SettingsError(
-            "invalid settings: ROADHEADER_OPCUA_CERTIFICATE_PATH and "
-            "ROADHEADER_OPCUA_PRIVATE_KEY_PATH are set together or not at all"
-        )
+    has_key = settings.opcua_private_key_path is not None  # the settings pair it with a cert
     policies = list(SECURE) if has_key else []
     if settings.opcua_allow_insecure:
         policies.append(ua.SecurityPolicyType.NoSecurity)

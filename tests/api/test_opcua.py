@@ -27,6 +27,7 @@ from cryptography.hazmat.primitives.serialization import Encoding
 from cryptography.x509 import DNSName, UniformResourceIdentifier
 from cryptography.x509.oid import ExtendedKeyUsageOID
 from fastapi import FastAPI
+from pydantic import ValidationError
 
 from api.cli import main as cli_main
 from api.client import AsyncRoadheaderClient
@@ -388,8 +389,10 @@ async def test_refusals_name_the_fault_and_relocalise_replans(face: Face) -> Non
 def test_security_needs_a_certificate_or_an_explicit_insecure_setting(tmp_path: Path) -> None:
     with pytest.raises(SettingsError, match="ROADHEADER_OPCUA_ALLOW_INSECURE"):
         security_policies(settings_for(tmp_path))
-    with pytest.raises(SettingsError, match="set together"):
-        security_policies(settings_for(tmp_path, opcua_certificate_path=tmp_path / "c.der"))
+    with pytest.raises(ValidationError, match="ROADHEADER_OPCUA_CERTIFICATE_PATH, or neither"):
+        settings_for(tmp_path, opcua_private_key_path=tmp_path / "k.pem")
+    with pytest.raises(ValidationError, match="ROADHEADER_OPCUA_ALLOW_INSECURE=true"):
+        settings_for(tmp_path, opcua_with_http=True)  # beside HTTP: refused when the app is built
     assert security_policies(settings_for(tmp_path, opcua_allow_insecure=True)) == [
         ua.SecurityPolicyType.NoSecurity
     ]
