@@ -38,13 +38,23 @@ from api.opcua.server import APPLICATION_URI
 from api.settings import Settings, SettingsError
 from planner.model.vehicle import Vehicle
 from planner.sim.plant import NoiseModel, Plant
-from tests.api.conftest import SESSION_BODY, STEP_S, WORKED_START, running, settings_for, wait_ready
+from tests.api.conftest import (
+    SESSION_BODY,
+    STEP_S,
+    WORKED_START,
+    pose_json,
+    running,
+    settings_for,
+    wait_ready,
+)
 
 pytestmark = pytest.mark.anyio
 
 NS = "urn:roadheader-planner"
 CLIENT_URI = "urn:roadheader-planner:test-client"
 POSE = ("X_m", "Y_m", "Heading_deg")
+WIRE = ("x_m", "y_m", "heading_deg")
+"""The pose's variables and the wire pose's fields, in the same order."""
 COMMAND = ("LeftWheel_rpm", "RightWheel_rpm", "V_m_per_step", "Turn_deg_per_step")
 TEMPLATE = {k: v for k, v in SESSION_BODY.items() if k != "plan_request"} | {
     "plan_request": {k: v for k, v in SESSION_BODY["plan_request"].items() if k != "start"}
@@ -151,9 +161,6 @@ class Machine:
         return await self.node(path).read_value()
 
 
-WIRE = ("x_m", "y_m", "heading_deg")
-
-
 async def _machine(client: Client, name: str) -> Machine:
     return Machine(client, await client.get_namespace_index(NS), name)
 
@@ -196,10 +203,6 @@ def _plant() -> Plant:
     return Plant(start, Vehicle(), NoiseModel(), seed=3)
 
 
-def _pose(z: Any) -> dict[str, float]:
-    return {"x_m": float(z[0]), "y_m": float(z[1]), "heading_deg": math.degrees(float(z[2]))}
-
-
 async def _drive(
     machine: Machine, commands: Commands, plant: Plant, sequences: range
 ) -> list[tuple[dict[str, float], dict[str, float]]]:
@@ -207,7 +210,7 @@ async def _drive(
     drive the plant by its wheel speeds; the (pose, command) pairs."""
     steps = []
     for k in sequences:
-        pose = _pose(plant.measure())
+        pose = pose_json(plant.measure())
         assert all(s.is_good() for s in await machine.write_pose(k, pose))
         command = await commands.until(k)
         steps.append((pose, command))
@@ -255,7 +258,10 @@ async def test_a_correction_over_opcua_is_the_http_session_and_survives_a_restar
         assert {n: await rh1.read(f"Command.{n}") for n in COMMAND} == command
         async with subscribed(client, rh1) as commands:
             steps += await _drive(rh1, commands, plant, range(16, 31))
-        assert await rh1.read("Status") in {"executing", "succeeded"}
+        assert await rh1.read("Status") == "executing"
+        # the commands drove the simulated machine from 1.2 m off back onto the line x = 2 m
+        assert abs(plant.pose[0] - 2.0) < 0.3
+        assert abs(plant.pose[2] - math.pi / 2) < math.radians(3.0)
         await rh1.call("Cancel")
         assert await rh1.read("Status") == "cancelled"
         assert [await rh1.read(f"Command.{n}") for n in COMMAND] == [0.0] * len(COMMAND)
