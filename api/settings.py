@@ -79,6 +79,9 @@ class Settings(BaseSettings):
     """Server certificate (DER or PEM) for Basic256Sha256."""
     opcua_private_key_path: Path | None = None
     """The certificate's private key (PEM)."""
+    opcua_trusted_clients_path: Path | None = None
+    """Directory of the client certificates (or their CAs; DER or PEM) allowed to connect;
+    unset: any client certificate is accepted."""
     opcua_allow_insecure: bool = False
     """Also serve security policy None (without a certificate, the only policy)."""
     opcua_with_http: bool = False

@@ -2,7 +2,8 @@
 
 With ``opcua_certificate_path`` and ``opcua_private_key_path`` the server offers Basic256Sha256
 (SignAndEncrypt and Sign); ``opcua_allow_insecure`` adds policy None; neither is a settings
-error, so an unencrypted server is never the silent default.
+error, so an unencrypted server is never the silent default. ``opcua_trusted_clients_path``
+limits the clients to those whose certificate (or its CA) is in that directory (``trust_only``).
 
 Offering no None endpoint is not enough with asyncua 2.1: every secure channel opens with
 policy None (a client asks for the endpoints on it, as OPC UA allows), and asyncua's server
@@ -15,11 +16,14 @@ request over policy None is answered ``BadSecurityPolicyRejected``.
 from __future__ import annotations
 
 import weakref
+from pathlib import Path
 from typing import Any
 
 from asyncua import ua
 from asyncua.common.utils import ServiceError
 from asyncua.crypto.security_policies import SecurityPolicyNone
+from asyncua.crypto.truststore import TrustStore
+from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 from asyncua.server.internal_server import InternalServer
 from asyncua.server.server import Server
 from asyncua.server.uaprocessor import UaProcessor
@@ -55,6 +59,22 @@ def security_policies(settings: Settings) -> list[ua.SecurityPolicyType]:
             "needed for Basic256Sha256 (or ROADHEADER_OPCUA_ALLOW_INSECURE=true for no security)"
         )
     return policies
+
+
+async def trust_only(server: Server, directory: Path) -> None:
+    """Accept sessions only from clients whose certificate (or its CA) is in ``directory``,
+    within its validity, for this client's application URI and for client use."""
+    if not directory.is_dir():
+        raise SettingsError(
+            f"invalid settings: ROADHEADER_OPCUA_TRUSTED_CLIENTS_PATH ({directory}): "
+            "not a directory"
+        )
+    store = TrustStore([directory], [])
+    await store.load()
+    options = (
+        CertificateValidatorOptions.TRUSTED_VALIDATION | CertificateValidatorOptions.PEER_CLIENT
+    )
+    server.set_certificate_validator(CertificateValidator(options, store))
 
 
 def refuse_sessions_without_security(server: Server) -> None:

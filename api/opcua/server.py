@@ -28,7 +28,11 @@ from api.opcua.bindings import Bindings, bindings_path
 from api.opcua.faults import Refusal
 from api.opcua.machine import Machine, session_template
 from api.opcua.nodes import NAMESPACE, Method, add_machine, add_roadheaders, status
-from api.opcua.security import refuse_sessions_without_security, security_policies
+from api.opcua.security import (
+    refuse_sessions_without_security,
+    security_policies,
+    trust_only,
+)
 from api.sessions import SessionService
 from api.settings import Settings
 
@@ -112,6 +116,8 @@ class OpcUaFace:
         server.set_security_policy(self.policies)
         if ua.SecurityPolicyType.NoSecurity not in self.policies:
             refuse_sessions_without_security(server)
+        if self.settings.opcua_trusted_clients_path is not None:
+            await trust_only(server, self.settings.opcua_trusted_clients_path)
         s = self.settings
         if s.opcua_certificate_path is not None and s.opcua_private_key_path is not None:
             await server.load_certificate(str(s.opcua_certificate_path))

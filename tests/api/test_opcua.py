@@ -103,8 +103,12 @@ async def face(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Face]:
     client_cert, client_key = _certificate(
         directory, "client", CLIENT_URI, ExtendedKeyUsageOID.CLIENT_AUTH
     )
+    trusted = directory / "trusted"
+    trusted.mkdir()
+    (trusted / "client.der").write_bytes(client_cert.read_bytes())
     settings = settings_for(
         directory,
+        opcua_trusted_clients_path=trusted,
         warm_steps=(20,),
         opcua_with_http=True,
         opcua_endpoint=f"opc.tcp://127.0.0.1:{_free_port()}/roadheader",
@@ -120,17 +124,19 @@ async def face(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[Face]:
 
 
 @asynccontextmanager
-async def connect(face: Face) -> AsyncIterator[Client]:
-    """A Basic256Sha256 (sign and encrypt) session of asyncua's client."""
+async def connect(face: Face, identity: tuple[Path, Path] | None = None) -> AsyncIterator[Client]:
+    """A Basic256Sha256 (sign and encrypt) session of asyncua's client, with the trusted client
+    certificate or ``identity`` (certificate, key)."""
     # a call or write is answered once its planning or tracking step is done, and asyncua's
     # server answers a connection's requests in turn: the health probe must wait as long
     client = Client(face.settings.opcua_endpoint, timeout=120, watchdog_intervall=120)
     client.application_uri = CLIENT_URI
+    cert, key = identity or (face.client_cert, face.client_key)
     assert face.settings.opcua_certificate_path is not None
     await client.set_security(
         SecurityPolicyBasic256Sha256,
-        certificate=str(face.client_cert),
-        private_key=str(face.client_key),
+        certificate=str(cert),
+        private_key=str(key),
         server_certificate=str(face.settings.opcua_certificate_path),
     )
     async with client:
@@ -364,6 +370,16 @@ async def test_a_client_without_security_is_refused(
         async with client:
             await client.nodes.objects.get_children()
     assert refused.value.code == ua.StatusCodes.BadSecurityPolicyRejected
+
+
+async def test_a_client_whose_certificate_is_not_trusted_is_refused(
+    face: Face, tmp_path: Path
+) -> None:
+    stranger = _certificate(tmp_path, "stranger", CLIENT_URI, ExtendedKeyUsageOID.CLIENT_AUTH)
+    with pytest.raises(UaStatusCodeError) as refused:
+        async with connect(face, stranger):
+            pass
+    assert refused.value.code == ua.StatusCodes.BadCertificateUntrusted
 
 
 async def test_refusals_name_the_fault_and_relocalise_replans(face: Face) -> None:
