@@ -13,7 +13,8 @@ table)::
 
 The modules: ``nodes`` (the address space and its engineering units), ``machine`` (one machine
 over the HTTP service's ``SessionService``), ``faults`` (errors as status codes and
-``LastFault`` texts), ``bindings`` (which session each machine runs, for a restart), ``server``
-(asyncua's server, security, the write hook) and ``run`` (``roadheader opcua`` and the
-lifespan beside HTTP). Nothing here imports asyncua until it is used.
+``LastFault`` texts), ``bindings`` (which session each machine runs, for a restart),
+``security`` (the policies, the trusted clients, no session over policy None unless allowed),
+``server`` (asyncua's server and the write hook) and ``run`` (``roadheader opcua`` and the
+lifespan beside HTTP). ``api.main`` and ``api.cli`` import this package only when it is used.
 """
