@@ -89,7 +89,6 @@ class Machine:
         self.bindings = bindings
         self.template = template
         self.session_id: str | None = None
-        self.status = ""
         self.command_sequence = 0
         self._lock = asyncio.Lock()
 
@@ -119,7 +118,6 @@ class Machine:
         await self._text(self.nodes.status, status)
         await self._write(self.nodes.command["Sequence"], sequence, ua.VariantType.UInt32)
         self.command_sequence = sequence
-        self.status = status
 
     async def _answer(self, answer: MeasurementOut) -> None:
         ws = answer.command.wheel_speeds
@@ -155,16 +153,24 @@ class Machine:
             )
         return self.session_id
 
+    async def _refuse_if_open(self) -> None:
+        """Refuse a new correction while the machine's session is open (in the ledger: it may
+        have been closed over HTTP)."""
+        if self.session_id is None:
+            return
+        record = await asyncio.to_thread(self.sessions.store.get, self.session_id)
+        if record is not None and record.status not in CLOSED_STATUSES:
+            raise Refusal(
+                StatusCodes.BadInvalidState,
+                f"session-open: machine {self.name!r} runs session {self.session_id} "
+                f"({record.status}); call Cancel first",
+            )
+
     async def start_correction(self, x_m: float, y_m: float, heading_deg: float) -> str:
         """Plan and open a session from the pose; bind it to the machine; its id."""
         async with self._lock:
             try:
-                if self.session_id is not None and self.status not in CLOSED_STATUSES:
-                    raise Refusal(
-                        StatusCodes.BadInvalidState,
-                        f"session-open: machine {self.name!r} runs session {self.session_id} "
-                        f"({self.status}); call Cancel first",
-                    )
+                await self._refuse_if_open()
                 body = SessionCreateModel.model_validate(
                     session_body(self.template, x_m, y_m, heading_deg)
                 )
