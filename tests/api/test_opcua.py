@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
+import signal
 import socket
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -50,6 +53,7 @@ from tests.api.conftest import (
 
 pytestmark = pytest.mark.anyio
 
+ROOT = Path(__file__).resolve().parents[2]
 NS = "urn:roadheader-planner"
 CLIENT_URI = "urn:roadheader-planner:test-client"
 POSE = ("X_m", "Y_m", "Heading_deg")
@@ -442,3 +446,34 @@ def test_the_opcua_command_refuses_bad_settings_in_one_line(
         assert cli_main(["opcua", "--endpoint", f"opc.tcp://127.0.0.1:{port}/roadheader"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"cannot listen on opc.tcp://127.0.0.1:{port}" in err, err
+
+
+async def test_roadheader_opcua_serves_until_sigterm(tmp_path: Path) -> None:
+    """The command as a real process: listening, a client without security (allowed here),
+    and SIGTERM ends it with 0."""
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}/roadheader"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROADHEADER_")}
+    env.update(
+        ROADHEADER_DATABASE_PATH=str(tmp_path / "roadheader.sqlite3"),
+        ROADHEADER_SOLVER_WORKERS="1",
+        ROADHEADER_WARM_STEPS="[]",  # no solver to build: the process is what is tested
+        ROADHEADER_OPCUA_ALLOW_INSECURE="true",
+        ROADHEADER_LOG_LEVEL="WARNING",
+    )
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "api.cli", "opcua", "--endpoint", endpoint,
+        cwd=ROOT, env=env, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        line = await asyncio.wait_for(proc.stdout.readline(), 120)
+        assert line.decode().strip() == f"roadheader opcua: listening on {endpoint}"
+        async with Client(endpoint, timeout=30, watchdog_intervall=120) as client:
+            rh1 = await _machine(client, "rh1")
+            assert await rh1.read("Status") == "idle"
+        proc.send_signal(signal.SIGTERM)
+        assert await asyncio.wait_for(proc.wait(), 60) == 0
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
