@@ -29,6 +29,7 @@ from planner.model.errors import (
     SolverFailed,
 )
 from planner.model.problem import PlanRequest
+from planner.planning.nlp import build_on_demand
 from planner.planning.search import plan_with, warm_up
 from planner.sim.simulation import SimulationConfig, simulate
 
@@ -90,7 +91,7 @@ def _die_with_server(server_pid: int) -> None:
 
 def init_worker(server_pid: int, warm_steps: tuple[int, ...], nice: int = 0) -> None:
     """Initializer of every worker: leave Ctrl-C to the server, end with it, lower its CPU
-    priority by ``nice``, build the solvers of ``warm_steps``."""
+    priority by ``nice``, build the solvers of ``warm_steps`` (and then none on demand)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # pebble ends an overrunning worker with SIGTERM; its own handler would wait for IPOPT to
     # return to Python, the default action ends the process at once
@@ -100,6 +101,7 @@ def init_worker(server_pid: int, warm_steps: tuple[int, ...], nice: int = 0) -> 
         os.nice(nice)
     for n in warm_steps:
         warm_up(n)
+    build_on_demand(False)  # no build inside a job's deadline: the pool builds (api.workers)
 
 
 def worker_pid() -> int:

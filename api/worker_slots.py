@@ -39,7 +39,7 @@ from typing import Any
 from pebble import ProcessPool
 
 from api.jobs import init_worker, worker_pid
-from planner.planning.search import SolverSet
+from planner.planning.search import solvers_for
 
 log = logging.getLogger("api.workers")
 
@@ -74,8 +74,8 @@ class Slot:
         self.ready = False
         self.pid: int | None = None
         self.failures = 0
-        self.built: set[SolverSet] = set()
-        """Solver sets (step limit, bends, zones) this slot's current worker has built."""
+        self.built: set[tuple[int, str]] = set()
+        """The solvers ``(steps, variant)`` this slot's current worker has built."""
 
 
 class Slots:
@@ -143,7 +143,7 @@ class Slots:
         """Mark the slot not ready and wait (in the background) until its worker is warm."""
         slot.generation += 1
         slot.ready, slot.pid = False, None
-        slot.built = {(n, False, False) for n in self.warm_steps}  # what its initializer builds
+        slot.built = {k for n in self.warm_steps for k in solvers_for(n)}  # its initializer's
         self._background(self._warm(slot, slot.generation, delay_s))
 
     async def _warm(self, slot: Slot, generation: int, delay_s: float) -> None:

@@ -8,10 +8,14 @@ themselves (start-up, warmth, liveness, replacement) are ``api.worker_slots``', 
 them is ``api.jobs``'.
 
 Solver builds never count against a job's deadline. Every worker builds the solvers of
-``warm_steps`` in its initializer; a job names the solver set it needs (``solvers``: step
-limit, bends, keep-out zones), and a slot that has not built it first runs ``warm_up_set`` as a
-job of its own, under the start-up timeout, before the job itself starts on its deadline. The
-slot remembers what it has built (a replacement starts again from ``warm_steps``).
+``warm_steps`` in its initializer and builds nothing on demand (``nlp.build_on_demand``); a job
+names the solver set it needs (``solvers``: step limit, bends, keep-out zones), and a slot that
+has not built its solvers (``search.set_solvers``) first builds them as a job of its own, under
+the start-up timeout, before the job itself starts on its deadline. The diagnosis's probes of
+an infeasible request, and any other solver a job finds missing, come the same way: the job
+stops with ``SolversNotBuilt``, the slot builds them and the job runs again, to the answer a
+worker that had them all along gives. The slot remembers what it has built (a replacement
+starts again from ``warm_steps``).
 
 Admission: at most ``queue_limit`` jobs are admitted at once (running plus waiting for a slot);
 beyond that, and when no slot frees up within ``queue_wait_s``, ``WorkerOverloaded`` (503 with
@@ -43,12 +47,15 @@ from pebble import ProcessExpired
 
 from api.jobs import FailedJob, call
 from api.worker_slots import ReplacementObserver, Slot, Slots
-from planner.planning.search import SolverSet, warm_up_set
+from planner.model.errors import SolversNotBuilt
+from planner.planning.nlp import build
+from planner.planning.search import SolverSet, set_solvers
 
 T = TypeVar("T")
 log = logging.getLogger("api.workers")
 
 _GRACE_S = 5.0  # [s] past a job's deadline, how long pebble may take to end it before we do
+_BUILD_ROUNDS = 3  # builds a job may ask for (SolversNotBuilt) before that is taken for a bug
 
 
 # --- errors ------------------------------------------------------------------------------------
@@ -208,17 +215,30 @@ class WorkerPool:
         if bulk and self._bulk is not None:
             await self._wait(self._bulk.acquire(), deadline, f"no place for a {kind}")
             place = _Place(self._bulk)
+        needed: set[tuple[int, str]] = set()
+        if solvers is not None:
+            needed |= set(set_solvers(solvers, probes=False))
         try:
-            attempts = 0
+            attempts = rounds = 0
             while True:
                 slot, generation = await self._take(deadline)
                 try:
-                    if solvers is not None and solvers not in slot.built:
-                        await self._build(slot, generation, solvers)
+                    if missing := needed - slot.built:
+                        await self._build(slot, generation, tuple(sorted(missing)))
                         # the slot went back to the idle queue; the queue wait starts afresh
                         deadline = time.monotonic() + self._queue_wait_s
                         continue
                     return await self._attempt(slot, generation, kind, timeout_s, fn, args, place)
+                except SolversNotBuilt as exc:
+                    rounds += 1
+                    if rounds > _BUILD_ROUNDS:
+                        raise
+                    if slot.generation == generation:
+                        slot.built -= set(exc.keys)  # the worker knows better than our record
+                    needed |= set(exc.keys)
+                    if solvers is not None:  # the diagnosis's probes: all of them at once
+                        needed |= set(set_solvers(solvers, probes=True))
+                    deadline = time.monotonic() + self._queue_wait_s
                 except _NotStarted as exc:
                     # the worker was found dead before it took the job: another one may take it
                     attempts += 1
@@ -228,14 +248,13 @@ class WorkerPool:
             if place is not None and not place.handed_over:
                 place.release()
 
-    async def _build(self, slot: Slot, generation: int, solvers: SolverSet) -> None:
-        """Build the solver set ``solvers`` on ``slot`` (a job of its own, on the start-up
-        timeout: a build never counts against a request's deadline)."""
-        await self._attempt(
-            slot, generation, "warm-up", self._slots.start_timeout_s, warm_up_set, (solvers,), None
-        )
+    async def _build(self, slot: Slot, generation: int, keys: tuple[tuple[int, str], ...]) -> None:
+        """Build the solvers ``keys`` on ``slot`` (a job of its own, on the start-up timeout: a
+        build never counts against a request's deadline)."""
+        timeout_s = self._slots.start_timeout_s
+        await self._attempt(slot, generation, "warm-up", timeout_s, build, (keys,), None)
         if slot.generation == generation:
-            slot.built.add(solvers)
+            slot.built |= set(keys)
 
     async def _attempt(
         self,
@@ -292,6 +311,9 @@ class WorkerPool:
             self._observe(kind, t0, "crashed")
             raise WorkerCrashed(f"a {self.name} worker died during the job; retry") from exc
         except asyncio.CancelledError:
+            raise
+        except SolversNotBuilt:
+            self._observe(kind, t0, "needs-solvers")  # built next, outside the deadline
             raise
         except BaseException:
             self._observe(kind, t0, "error")  # the job raised (a bug); the worker is fine

@@ -10,6 +10,9 @@ The hierarchy::
     │                      (deterministic: solves are bounded by iterations, not time)
     └── FilterDiverged     the state estimator produced a non-finite state
 
+    SolversNotBuilt        (not a PlannerError) a solver the work needs is not built, in a
+                           process that builds none on demand (``nlp.build_on_demand``)
+
 ``api/`` is the one place that turns these into HTTP problem details.
 """
 
@@ -77,3 +80,21 @@ class SolverFailed(PlannerError):
 
 class FilterDiverged(PlannerError):
     """The state estimator produced a non-finite state or covariance."""
+
+
+class SolversNotBuilt(RuntimeError):
+    """A solver the work needs is not built, and this process builds none on demand.
+
+    Not a :class:`PlannerError` on purpose: nothing that handles a planner's verdict (a
+    tracker's replan, a tuning trial) may take it for one. The service's workers build no solver
+    inside a request's deadline (``planner.planning.nlp.build_on_demand``); the worker pool
+    builds ``keys`` outside it and runs the job again, which then gives the same answer as a
+    process that had them all along.
+    """
+
+    def __init__(self, keys: tuple[tuple[int, str], ...]) -> None:
+        super().__init__(keys)
+        self.keys = keys
+
+    def __str__(self) -> str:
+        return "solvers not built: " + ", ".join(f"{v} at {n} steps" for n, v in self.keys)

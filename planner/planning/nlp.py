@@ -29,11 +29,12 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import casadi as ca
 import numpy as np
 
+from planner.model.errors import SolversNotBuilt
 from planner.model.units import FloatArray
 from planner.planning.bend_frame import PIECE_PARAMS, PIECES, CaCentreLine
 from planner.planning.nlp_layout import (
@@ -380,16 +381,38 @@ class CorrectionNLP:
 
 _cache: dict[tuple[int, Variant], CorrectionNLP] = {}
 _cache_lock = threading.Lock()
+_on_demand = [True]  # whether get_nlp builds a missing solver (build_on_demand)
+
+
+def build_on_demand(allowed: bool) -> None:
+    """Whether ``get_nlp`` builds a solver it has not got (the default) or raises
+    ``SolversNotBuilt``: the service's workers build solvers only outside a request's deadline,
+    when their pool asks (``api.workers``)."""
+    _on_demand[0] = allowed
 
 
 def get_nlp(steps: int, variant: Variant = "main") -> CorrectionNLP:
-    """The compiled NLP for ``steps`` steps, built at first use and cached for the process."""
+    """The compiled NLP for ``steps`` steps, built at first use and cached for the process
+    (``SolversNotBuilt`` instead of a build when ``build_on_demand(False)``)."""
     key = (steps, variant)
     with _cache_lock:
         nlp = _cache.get(key)
         if nlp is None:
+            if not _on_demand[0]:
+                raise SolversNotBuilt((key,))
             nlp = _cache[key] = CorrectionNLP(steps, variant)
         return nlp
+
+
+def build(keys: tuple[tuple[int, str], ...]) -> float:
+    """Build the solvers ``keys`` that are not built yet, whatever ``build_on_demand`` says;
+    the time [s]."""
+    t0 = time.perf_counter()
+    for steps, variant in keys:
+        with _cache_lock:
+            if (steps, variant) not in _cache:
+                _cache[steps, cast(Variant, variant)] = CorrectionNLP(steps, cast(Variant, variant))
+    return time.perf_counter() - t0
 
 
 def cached_solvers() -> list[tuple[int, str]]:

@@ -39,7 +39,7 @@ from planner.planning.diagnosis import (
     min_step_wheel_speed,
     start_in_zone,
 )
-from planner.planning.nlp import Variant, get_nlp
+from planner.planning.nlp import Variant, build
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
@@ -306,14 +306,15 @@ def solvers_for(
     *,
     bend: bool = False,
     zones: bool = False,
+    probes: bool = True,
 ) -> tuple[tuple[int, Variant], ...]:
     """Every solver ``(steps, variant)`` a plan request with this step limit can use.
 
     The main NLP at N and at the tie-breaking count, the elastic NLP at N (the feasibility
-    check and the single-requirement relaxations), and the elastic NLP at every count the
-    step-count diagnosis can probe. Sorted, as ``nlp.cached_solvers`` lists them. ``bend``
-    and ``zones`` name the variants of a roadway with bends and of keep-out zones near the
-    plan (``"main-bend-zones"``...).
+    check and the single-requirement relaxations), and (``probes``) the elastic NLP at every
+    count the step-count diagnosis of an infeasible request can probe. Sorted, as
+    ``nlp.cached_solvers`` lists them. ``bend`` and ``zones`` name the variants of a roadway
+    with bends and of keep-out zones near the plan (``"main-bend-zones"``...).
 
     >>> solvers_for(15)  # doctest: +NORMALIZE_WHITESPACE
     ((10, 'main'), (15, 'elastic'), (15, 'main'), (22, 'elastic'), (30, 'elastic'),
@@ -327,7 +328,9 @@ def solvers_for(
         (max_steps, elastic),
         (fewer_steps(max_steps, options), main),
     }
-    keys |= {(n, elastic) for n in diagnosis_step_counts(max_steps, options.diagnosis_bisections)}
+    if probes:
+        counts = diagnosis_step_counts(max_steps, options.diagnosis_bisections)
+        keys |= {(n, elastic) for n in counts}
     return tuple(sorted(keys))
 
 
@@ -341,10 +344,7 @@ def warm_up(
     """Build every solver a request with this step limit can use (``solvers_for``), so that no
     request, its infeasibility diagnosis included, waits for a build; returns the time [s].
     ``bend`` and ``zones``: the solvers of such requests instead (``solvers_for``)."""
-    t0 = time.perf_counter()
-    for steps, variant in solvers_for(max_steps, options, bend=bend, zones=zones):
-        get_nlp(steps, variant)
-    return time.perf_counter() - t0
+    return build(solvers_for(max_steps, options, bend=bend, zones=zones))
 
 
 SolverSet = tuple[int, bool, bool]
@@ -352,7 +352,7 @@ SolverSet = tuple[int, bool, bool]
 
 
 def solver_set(request: PlanRequest) -> SolverSet:
-    """The solver set of a request (``warm_up_set`` builds it).
+    """The solver set of a request (``set_solvers`` lists its solvers).
 
     >>> from planner.model.problem import Pose
     >>> solver_set(PlanRequest(start=Pose(0.8, 0.0, 1.66)))
@@ -362,12 +362,20 @@ def solver_set(request: PlanRequest) -> SolverSet:
     return request.limits.max_steps, bend, bool(request.keep_out)
 
 
-def warm_up_set(solvers: SolverSet) -> float:
-    """Build a solver set: its step limit's solvers for its roadway kind, and with zones the
-    zone variants as well (a request with zones searches without them first); the time [s]."""
+def set_solvers(solvers: SolverSet, *, probes: bool) -> tuple[tuple[int, Variant], ...]:
+    """The solvers of a solver set: its step limit's for its roadway kind, and with zones the
+    zone variants as well (a request with zones searches without them first); with ``probes``
+    the step-count diagnosis's too (only an infeasible request needs them).
+
+    >>> set_solvers((15, False, True), probes=False)  # doctest: +NORMALIZE_WHITESPACE
+    ((10, 'main'), (10, 'main-zones'), (15, 'elastic'), (15, 'elastic-zones'), (15, 'main'),
+     (15, 'main-zones'))
+    """
     steps, bend, zones = solvers
-    built = warm_up(steps, bend=bend)
-    return built + (warm_up(steps, bend=bend, zones=True) if zones else 0.0)
+    keys = set(solvers_for(steps, bend=bend, probes=probes))
+    if zones:
+        keys |= set(solvers_for(steps, bend=bend, zones=True, probes=probes))
+    return tuple(sorted(keys))
 
 
 PLANNER_NAMES = ("optimal", *BASELINES)

@@ -95,6 +95,8 @@ def settings_for(directory: Path, **overrides: Any) -> Settings:
         # its own.
         "solve_timeout_s": 120.0,
         "simulate_timeout_s": 600.0,
+        # and solver builds (a bend with zones is a minute of CPU) on the start-up budget
+        "worker_start_timeout_s": 600.0,
     }
     values.update(overrides)
     return Settings(**values)

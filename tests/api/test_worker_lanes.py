@@ -228,7 +228,10 @@ async def test_a_plan_for_an_unbuilt_step_limit_builds_outside_its_deadline(tmp_
         assert before == []  # nothing warmed: the plan below needs every one of its solvers
         first = await client.plan(body)
         _, after = await pool.run("probe", 10.0, solver_cache_job)
-        assert set(solvers_for(25)) <= set(after)  # built, by the worker that planned
+        # built by the worker that planned: what a feasible plan can use, not the diagnosis's
+        # probes (an infeasible request's, built when one needs them: the test below)
+        assert set(solvers_for(25, probes=False)) <= set(after)
+        assert not set(solvers_for(25)) <= set(after)
         second = await client.plan(body)
         assert second.model_dump(exclude={"solver"}) == first.model_dump(exclude={"solver"})
         metrics = (await raw(client).get("/metrics")).text
@@ -251,9 +254,41 @@ async def test_a_plan_on_a_bend_with_zones_builds_its_solver_set_outside_its_dea
         pool: WorkerPool = app.state.pool
         await client.plan(body)
         _, after = await pool.run("probe", 10.0, solver_cache_job)
-        wanted = set(solvers_for(15, bend=True)) | set(solvers_for(15, bend=True, zones=True))
+        wanted = set(solvers_for(15, bend=True, probes=False))
+        wanted |= set(solvers_for(15, bend=True, zones=True, probes=False))
         assert wanted <= set(after)
         metrics = (await raw(client).get("/metrics")).text
         assert 'roadheader_solver_job_duration_seconds_count{kind="warm-up",outcome="ok"} 1.0' in (
             metrics
         )
+
+
+async def test_an_infeasible_plan_builds_the_diagnosis_probes_outside_its_deadline(
+    tmp_path: Path,
+) -> None:
+    """The step-count diagnosis's solvers are built only when an infeasible request needs them,
+    as a build job of their own (the plan job stops with ``SolversNotBuilt`` and runs again):
+    the answer is the one a worker that built every solver at its start gives."""
+    body = {
+        **PLAN_BODY,
+        "limits": {"max_steps": 25},
+        "requirements": {"head_may_cross_centre_line": False},
+    }
+    answers = []
+    for warm in ((25,), ()):
+        (directory := tmp_path / f"warm-{len(warm)}").mkdir()
+        async with app_with(directory, solver_workers=1, warm_steps=warm) as (app, client):
+            pool: WorkerPool = app.state.pool
+            response = await raw(client).post("/v1/plans", json=body)
+            _, after = await pool.run("probe", 10.0, solver_cache_job)
+            metrics = (await raw(client).get("/metrics")).text
+        assert response.status_code == 422, response.text
+        answers.append({k: v for k, v in response.json().items() if k != "request_id"})
+        assert set(solvers_for(25)) <= set(after)  # the probes too, now
+    assert answers[0] == answers[1]
+    assert answers[0]["blocking"]
+    count = "roadheader_solver_job_duration_seconds_count"
+    assert f'{count}{{kind="warm-up",outcome="ok"}} 2.0' in metrics  # the set, then its probes
+    assert f'{count}{{kind="plan",outcome="needs-solvers"}} 1.0' in metrics
+    # the planner's verdict (a job's planner error is its "error" outcome) once, after the build
+    assert f'{count}{{kind="plan",outcome="error"}} 1.0' in metrics
