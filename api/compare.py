@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from pydantic import ValidationError
 
 from api.compare_table import TableRow, table_row
+from api.jobs import FailedJob, call
 from api.problems import field_errors, planner_problem
 from api.schemas import (
     CompareRequestModel,
@@ -51,8 +52,9 @@ from planner.model.errors import InvalidGeometry, InvalidParameter, PlannerError
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest, Quality
 from planner.planning.search import plan_with
-from planner.sim.comparison import simulate_variant
-from planner.sim.simulation import SimulationResult
+from planner.sim.comparison import run_or_error, variant_runs
+from planner.sim.simulation import SeedRun, SimulationResult
+from planner.sim.sweeps import RunMap, serial_map
 
 # --- errors ------------------------------------------------------------------------------------
 
@@ -162,7 +164,7 @@ def row(variant: Variant, outcome: PlanOut | PlannerError) -> CompareRowOut:
     )
 
 
-# --- a whole comparison, in process (the CLI) --------------------------------------------------
+# --- a whole comparison (the CLI): in process, or through a sweep's RunMap ----------------------
 
 
 @dataclass(frozen=True)
@@ -180,39 +182,64 @@ class Outcome:
         return table_row(self.row, self.runs, self.simulation_error)
 
 
+def _plan_or_failure(variant: Variant) -> Plan | FailedJob:
+    """The variant's plan, or its planner error in a form that pickles (a sweep maps this)."""
+    return call(plan_variant, variant)
+
+
 def plan_variants(
-    to_plan: Sequence[Variant], on_plan: Callable[[Variant], None] | None = None
+    to_plan: Sequence[Variant],
+    on_plan: Callable[[Plan | FailedJob], None] | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[Outcome]:
-    """Plan every variant in this process; an infeasible one gets its error row."""
+    """Plan every variant through ``map_runs`` (in this process, in order, by default); an
+    infeasible one gets its error row. ``on_plan`` after each variant (progress)."""
+    plans = map_runs(_plan_or_failure, to_plan, on_plan)
     out = []
-    for variant in to_plan:
-        try:
-            plan = plan_variant(variant)
-        except PlannerError as exc:  # as the service's worker answers it: the row's error
-            out.append(Outcome(variant, row(variant, exc), None))
+    for variant, plan in zip(to_plan, plans, strict=True):
+        if isinstance(plan, FailedJob):  # as the service's worker answers it: the row's error
+            out.append(Outcome(variant, row(variant, plan.rebuild()), None))
         else:
             out.append(Outcome(variant, row(variant, plan_out(plan, variant.plan_id)), plan))
-        if on_plan is not None:
-            on_plan(variant)
     return out
 
 
 def simulate_outcomes(
     outcomes: Sequence[Outcome],
     seeds: Sequence[int],
-    on_run: Callable[[SimulationResult], None] | None = None,
+    on_run: Callable[[SimulationResult | str], None] | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[Outcome]:
-    """Every planned variant tracked once per seed; a failed simulation is noted on its row."""
-    out = []
+    """Every planned variant tracked once per seed, all variants' runs as one batch through
+    ``map_runs`` (in this process, in order, by default); a failed simulation is noted on its
+    row (the first failing seed's error)."""
+    runs: list[SeedRun] = []
+    spans: list[tuple[int, int] | str | None] = []  # a variant's runs, its error, or no runs
     for o in outcomes:
         if o.plan is None or not seeds:
-            out.append(o)
+            spans.append(None)
             continue
         try:
-            v = o.variant
-            runs = simulate_variant(v.request, v.planner, o.plan, seeds, on_run)
-        except PlannerError as exc:  # FilterDiverged, or a failed initial plan
-            out.append(replace(o, simulation_error=f"{type(exc).__name__}: {exc}"))
+            mine = variant_runs(o.variant.request, o.variant.planner, o.plan, seeds)
+        except PlannerError as exc:  # the tracked plan failed
+            spans.append(f"{type(exc).__name__}: {exc}")
+            continue
+        spans.append((len(runs), len(runs) + len(mine)))
+        runs += mine
+    results = map_runs(run_or_error, runs, on_run)
+    out = []
+    for o, span in zip(outcomes, spans, strict=True):
+        if span is None:
+            out.append(o)
+        elif isinstance(span, str):
+            out.append(replace(o, simulation_error=span))
         else:
-            out.append(replace(o, runs=tuple(runs)))
+            mine_results = results[span[0] : span[1]]
+            errors = [r for r in mine_results if isinstance(r, str)]
+            if errors:
+                out.append(replace(o, simulation_error=errors[0]))
+            else:
+                out.append(
+                    replace(o, runs=tuple(r for r in mine_results if not isinstance(r, str)))
+                )
     return out

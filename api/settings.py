@@ -9,6 +9,8 @@ environment when the app is built (``api.main``), and tests pass a ``Settings`` 
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -66,6 +68,10 @@ class Settings(BaseSettings):
     worker_start_timeout_s: Annotated[float, Field(gt=0.0, le=600.0)] = 120.0
     """How long a new worker may take to start and warm up before it is replaced [s]."""
     log_level: LogLevel = "INFO"
+    dask_scheduler: str | None = None
+    """Address of a Dask scheduler (``tcp://HOST:8786``): ``POST /v1/plans/compare`` then plans
+    its variants on that cluster instead of the solver lane (unset, the default: the solver
+    lane; docs/deployment.md). ``roadheader compare`` and ``tune`` take it as ``--scheduler``."""
 
     @field_validator("api_key", mode="before")
     @classmethod
@@ -77,6 +83,20 @@ class Settings(BaseSettings):
             if not value:
                 raise ValueError("set but empty (or blank); unset it to run without a key")
         return value
+
+    @field_validator("dask_scheduler", mode="before")
+    @classmethod
+    def _blank_is_unset(cls, value: object) -> object:
+        if isinstance(value, str):
+            return value.strip() or None
+        return value
+
+
+def dask_scheduler_from_env(environ: Mapping[str, str] | None = None) -> str | None:
+    """``ROADHEADER_DASK_SCHEDULER`` alone (blank: unset), the CLI's ``--scheduler`` default: a
+    sweep does not read, nor fail on, the service's other settings."""
+    env = os.environ if environ is None else environ
+    return env.get("ROADHEADER_DASK_SCHEDULER", "").strip() or None
 
 
 class SettingsError(ValueError):

@@ -18,7 +18,9 @@ from api.cli.common import (
     within,
 )
 from api.cli.plan import QUALITY_CHOICES
+from api.cli.sweep import add_sweep_options, sweep_of
 from planner.model.problem import Quality
+from planner.sim.sweeps import RunMap
 
 DEFAULT_COMPARE_SEEDS = 20
 """Closed-loop runs per variant when neither ``--seeds`` nor the scenario file says."""
@@ -51,18 +53,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
         deadline, [v.request.limits.max_steps for v in variants if v.planner == "optimal"]
     )
 
-    def work() -> list[compare.Outcome]:
+    def work(map_runs: RunMap) -> list[compare.Outcome]:
         def done(_: object) -> None:
             deadline.checkpoint()
             bar.update()
 
         with progress(len(variants), "plan", False, unit="variant") as bar:
-            planned = compare.plan_variants(variants, on_plan=done)
+            planned = compare.plan_variants(variants, done, map_runs)
         runs = sum(o.plan is not None for o in planned) * len(seeds)
         with progress(runs, "simulate", False) as bar:
-            return compare.simulate_outcomes(planned, seeds, on_run=done)
+            return compare.simulate_outcomes(planned, seeds, done, map_runs)
 
-    outcomes = within(deadline, "the comparison", work)
+    with sweep_of(args) as map_runs:
+        outcomes = within(deadline, "the comparison", lambda: work(map_runs))
     print(f"{scenario.title}\n")
     print(format_table([o.table for o in outcomes]))
     from api.report import write_report
@@ -108,4 +111,5 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="quality of the variants that do not set one (default best; see plan --quality)",
     )
     add_time_budget(cp, "planning and simulating every variant (writing the report excluded)")
+    add_sweep_options(cp)
     cp.set_defaults(func=cmd_compare)

@@ -24,6 +24,7 @@ from api.cli.common import (
     seed_range,
     within,
 )
+from api.cli.sweep import add_sweep_options, sweep_of
 from api.deadline import Deadline
 from api.sim_wire import simulation_json
 from planner.sim import tuning
@@ -36,6 +37,7 @@ from planner.sim.simulation import (
     run_seeds,
     summarise,
 )
+from planner.sim.sweeps import RunMap, serial_map
 from planner.sim.tuning import Trial
 
 MAX_SIM_STEPS = 500
@@ -148,9 +150,10 @@ def tune(
     seed: int,
     quiet: bool = False,
     deadline: Deadline | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[Trial]:
     """The gain search of planner.sim.tuning with a progress bar and CLI error mapping, within the
-    deadline (none: wait)."""
+    deadline (none: wait), its runs through ``map_runs`` (default: in this process)."""
     deadline = deadline or Deadline(None)
     build_solvers(deadline, [config.request.limits.max_steps])
 
@@ -161,7 +164,7 @@ def tune(
                 deadline.checkpoint()
                 bar.update()
 
-            return tuning.tune(config, seeds, trials, seed, on_run=done)
+            return tuning.tune(config, seeds, trials, seed, done, map_runs)
 
     return within(deadline, "the gain search", work)
 
@@ -211,7 +214,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     seeds = seed_range(0, args.seeds)
     deadline = deadline_of(args)
     config = scenario_config(args.scenario)
-    trials = tune(config, seeds, args.trials, args.seed, deadline=deadline)
+    with sweep_of(args) as map_runs:
+        trials = tune(config, seeds, args.trials, args.seed, deadline=deadline, map_runs=map_runs)
     print(format_trials(args.scenario, seeds, trials, args.seed))
     return 0
 
@@ -271,4 +275,5 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     )
     tn.add_argument("--seed", type=int, default=0, metavar="S", help="random-search seed (0)")
     add_time_budget(tn, "the whole search")
+    add_sweep_options(tn)
     tn.set_defaults(func=cmd_tune)

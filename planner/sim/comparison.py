@@ -5,12 +5,16 @@ comparison table reports of a plan's wheel speeds and of a variant's runs.
 seed, in the paper's noisy closed loop (track slip, UWB noise, the SVD-UKF)::
 
     request + plan               --simulation_config---->  SimulationConfig
+    request + planner + plan     --variant_runs--------->  [SeedRun], one per seed
+    SeedRun                      --run_or_error--------->  SimulationResult | "Kind: message"
     request + planner + plan     --simulate_variant----->  [SimulationResult], one per seed
     a plan's wheel speeds [rpm]  --wheel_speed_metrics-->  WheelSpeedMetrics
     [SimulationResult]           --closed_loop_summary-->  ClosedLoopSummary
 
-The errors are the planner's own: ``simulate_variant`` raises PlanInfeasible or SolverFailed when
-the tracker's initial plan fails, FilterDiverged when the filter does.
+The errors are the planner's own: ``variant_runs`` and ``simulate_variant`` raise PlanInfeasible or
+SolverFailed when the tracker's initial plan fails, ``simulate_variant`` FilterDiverged when the
+filter does (``run_or_error`` returns it). The runs of a batch go through a ``RunMap``
+(``planner.sim.sweeps``), in this process by default.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from dataclasses import dataclass, replace
 from itertools import pairwise
 
 from planner.control.replanning import follow_on_steps_for
+from planner.model.errors import PlannerError
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest
 from planner.planning.search import plan_with
@@ -28,12 +33,15 @@ from planner.sim.plant import NoiseModel
 from planner.sim.scenarios import PAPER_FILTER
 from planner.sim.simulation import (
     NOISY_BAND,
+    SeedRun,
     SimulationConfig,
     SimulationResult,
-    run_seeds,
+    initial_plan_for,
+    run_seed,
     summarise,
     tracker_config,
 )
+from planner.sim.sweeps import RunMap, serial_map
 
 MIN_SIM_STEPS = 30
 """Shortest closed-loop run of a variant [steps] (the paper's trajectory 1 runs 30)."""
@@ -71,14 +79,10 @@ def simulation_config(request: PlanRequest, plan: Plan) -> SimulationConfig:
     )
 
 
-def simulate_variant(
-    request: PlanRequest,
-    planner: str,
-    plan: Plan,
-    seeds: Sequence[int],
-    on_result: Callable[[SimulationResult], None] | None = None,
-) -> list[SimulationResult]:
-    """The variant (``request`` planned by ``planner`` as ``plan``) tracked once per seed.
+def variant_runs(
+    request: PlanRequest, planner: str, plan: Plan, seeds: Sequence[int]
+) -> list[SeedRun]:
+    """The runs of the variant (``request`` planned by ``planner`` as ``plan``), one per seed.
 
     An optimal variant runs as ``run_seeds`` runs a scenario: the tracker plans it again with
     its margins on the step and turn limits. A baseline's own plan is tracked (the tracker would
@@ -88,14 +92,43 @@ def simulate_variant(
     Raises
     ------
     PlannerError
-        PlanInfeasible or SolverFailed of the tracked plan, FilterDiverged of a run.
+        PlanInfeasible or SolverFailed of the tracked plan (planned here, once for every seed).
     """
     config = simulation_config(request, plan)
     if planner == "optimal":
-        return run_seeds(config, seeds, on_result)
-    follow_on = follow_on_steps_for(config.steps)  # as the tracker's own plans
-    margined = tracker_config(config).planning_request(request.start.as_tuple(), follow_on)
-    return run_seeds(config, seeds, on_result, plan_with(margined, planner))
+        first = initial_plan_for(config)
+    else:
+        follow_on = follow_on_steps_for(config.steps)  # as the tracker's own plans
+        margined = tracker_config(config).planning_request(request.start.as_tuple(), follow_on)
+        first = plan_with(margined, planner)
+    return [SeedRun(replace(config, seed=s), first) for s in seeds]
+
+
+def run_or_error(run: SeedRun) -> SimulationResult | str:
+    """One run of a variant, or the planner error that ended it as ``"Kind: message"`` (an
+    error as a value: one variant's diverged filter leaves the batch's other runs standing)."""
+    try:
+        return run_seed(run)
+    except PlannerError as exc:  # FilterDiverged, or a replan that failed
+        return f"{type(exc).__name__}: {exc}"
+
+
+def simulate_variant(
+    request: PlanRequest,
+    planner: str,
+    plan: Plan,
+    seeds: Sequence[int],
+    on_result: Callable[[SimulationResult], None] | None = None,
+    map_runs: RunMap = serial_map,
+) -> list[SimulationResult]:
+    """The variant's ``variant_runs`` run through ``map_runs`` (here, in order, by default).
+
+    Raises
+    ------
+    PlannerError
+        PlanInfeasible or SolverFailed of the tracked plan, FilterDiverged of a run.
+    """
+    return map_runs(run_seed, variant_runs(request, planner, plan, seeds), on_result)
 
 
 # --- the plan's wheel speeds -------------------------------------------------------------------

@@ -26,6 +26,7 @@ from planner.model.units import FloatArray, wrap_angle
 from planner.model.vehicle import RAD_S_TO_RPM, Slip, forward_kinematics
 from planner.planning.geometry import score
 from planner.sim.plant import NoiseModel, Plant
+from planner.sim.sweeps import RunMap, serial_map
 
 RESIDUAL_WINDOW = 5
 """Residuals are means over the last this-many steps of a run."""
@@ -296,22 +297,32 @@ WORST_IS_MAX = {name: True for name in RUN_METRICS} | {"mean_step_m": False}
 """Whether the worst run of a metric is its largest (else its smallest) value."""
 
 
+@dataclass(frozen=True)
+class SeedRun:
+    """One run of a sweep: its configuration (seed included) and the plan it starts from."""
+
+    config: SimulationConfig
+    initial_plan: Plan
+
+
+def run_seed(run: SeedRun) -> SimulationResult:
+    """``simulate`` of one ``SeedRun`` (the function a sweep's ``RunMap`` maps)."""
+    return simulate(run.config, run.initial_plan)
+
+
 def run_seeds(
     config: SimulationConfig,
     seeds: Sequence[int],
     on_result: Callable[[SimulationResult], None] | None = None,
     initial_plan: Plan | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[SimulationResult]:
     """Run ``config`` once per seed, all from one initial plan (``initial_plan_for(config)``
-    unless given); ``on_result`` after each run."""
+    unless given), through ``map_runs`` (in order, here, by default); ``on_result`` after each
+    run."""
     first = initial_plan or initial_plan_for(config)
-    results = []
-    for seed in seeds:
-        result = simulate(replace(config, seed=seed), first)
-        results.append(result)
-        if on_result is not None:
-            on_result(result)
-    return results
+    runs = [SeedRun(replace(config, seed=seed), first) for seed in seeds]
+    return map_runs(run_seed, runs, on_result)
 
 
 @dataclass(frozen=True)

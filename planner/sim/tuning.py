@@ -16,7 +16,14 @@ import numpy as np
 
 from planner.control.law import ControllerGains
 from planner.model.errors import InvalidParameter, PlannerError
-from planner.sim.simulation import SimulationConfig, SimulationMetrics, initial_plan_for, simulate
+from planner.sim.simulation import (
+    SeedRun,
+    SimulationConfig,
+    SimulationMetrics,
+    initial_plan_for,
+    run_seed,
+)
+from planner.sim.sweeps import RunMap, serial_map
 
 GAIN_BOUNDS: dict[str, tuple[float, float]] = {
     "k1": (0.3, 0.98),  # [1/step]
@@ -74,32 +81,40 @@ def score_runs(metrics: Sequence[SimulationMetrics]) -> tuple[float, float, floa
     return lat, along, share, lat + along + NOT_CONVERGED_PENALTY_M * (1.0 - share)
 
 
+def run_metrics(run: SeedRun) -> SimulationMetrics | None:
+    """The metrics of one run of the search; None when a planner error ended it (the function
+    ``tune`` maps)."""
+    try:
+        return run_seed(run).metrics
+    except PlannerError:
+        return None
+
+
 def tune(
     config: SimulationConfig,
     seeds: Sequence[int],
     trials: int,
     seed: int,
     on_run: Callable[[], None] | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[Trial]:
     """Score every candidate of ``gain_candidates``; the list is in candidate order.
 
     The initial plan does not depend on the gains, so it is planned once and shared by every
-    run of every trial; replans still happen inside the runs. ``on_run`` is called after each
-    simulated run (progress).
+    run of every trial; replans still happen inside the runs. The candidates x seeds runs go
+    through ``map_runs`` as one batch (in this process, in order, by default); ``on_run`` is
+    called after each run (progress).
     """
     first = initial_plan_for(config)
+    candidates = gain_candidates(trials, seed)
+    runs = [SeedRun(replace(config, gains=g, seed=s), first) for g in candidates for s in seeds]
+    done = None if on_run is None else lambda _: on_run()
+    results = map_runs(run_metrics, runs, done)
     out = []
-    for i, gains in enumerate(gain_candidates(trials, seed)):
-        metrics: list[SimulationMetrics] = []
-        failed = False
-        for s in seeds:
-            try:
-                metrics.append(simulate(replace(config, gains=gains, seed=s), first).metrics)
-            except PlannerError:
-                failed = True
-            if on_run is not None:
-                on_run()
-        if failed or not metrics:
+    for i, gains in enumerate(candidates):
+        mine = results[i * len(seeds) : (i + 1) * len(seeds)]
+        metrics = [m for m in mine if m is not None]
+        if len(metrics) < len(mine) or not metrics:
             out.append(Trial(i, gains, math.inf, math.inf, 0.0, math.inf))
             continue
         out.append(Trial(i, gains, *score_runs(metrics)))
