@@ -50,6 +50,7 @@ from api.schemas import ProblemOut
 from api.sessions import SessionService
 from api.settings import Settings, load_settings
 from api.sqlite_store import SQLiteSessionStore
+from api.sweeps import ServiceCluster
 from api.workers import WorkerPool
 
 log = logging.getLogger("api")
@@ -98,6 +99,9 @@ def create_app(settings: Settings) -> FastAPI:
     )
     metrics.track_pools(pool, tracking)
     sessions = SessionService(store, pool, settings.solve_timeout_s, tracking)
+    cluster = None
+    if settings.dask_scheduler is not None:  # connecting waits as long as a job may queue
+        cluster = ServiceCluster(settings.dask_scheduler, settings.queue_wait_s)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -115,6 +119,8 @@ def create_app(settings: Settings) -> FastAPI:
             yield
         finally:
             await asyncio.gather(pool.close(), tracking.close())
+            if cluster is not None:
+                await cluster.close()
             store.close()
             log.info("service stopped")
 
@@ -135,7 +141,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.tracking = tracking
     app.state.store = store
     problems.install(app, settings.retry_after_s)
-    app.include_router(routes_plans.build(pool, settings))
+    app.include_router(routes_plans.build(pool, settings, cluster))
     app.include_router(routes_sessions.build(sessions))
     app.include_router(routes_simulations.build(pool, settings))
     app.include_router(routes_health.build(store, pool, tracking, metrics))

@@ -18,13 +18,14 @@ from api.schemas import (
     plan_id_for,
 )
 from api.settings import Settings
+from api.sweeps import ServiceCluster
 from api.workers import WorkerError, WorkerPool
 from planner.model.errors import PlannerError
 from planner.planning.search import solver_set
 
 
-def build(pool: WorkerPool, settings: Settings) -> APIRouter:
-    """The plan routes over ``pool``."""
+def build(pool: WorkerPool, settings: Settings, cluster: ServiceCluster | None = None) -> APIRouter:
+    """The plan routes over ``pool``; a compare's variants on ``cluster`` when there is one."""
     router = APIRouter(prefix="/v1", tags=["plans"])
     timeout_s = settings.solve_timeout_s
 
@@ -89,8 +90,13 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
                     solvers=solver_set(v.request),
                 )
 
-        async with pool.admission(len(variants)):
-            results = await asyncio.gather(*(run(v) for v in variants), return_exceptions=True)
+        results: list[str | BaseException]
+        if cluster is not None:  # ROADHEADER_DASK_SCHEDULER: the cluster queues them itself
+            calls = [(v.request, v.planner, v.plan_id) for v in variants]
+            results = [*await cluster.map(jobs.plan_job, calls, timeout_s * len(variants))]
+        else:
+            async with pool.admission(len(variants)):
+                results = await asyncio.gather(*(run(v) for v in variants), return_exceptions=True)
         rows = []
         for variant, result in zip(variants, results, strict=True):
             if isinstance(result, WorkerError):

@@ -178,6 +178,8 @@ def sweep_map(
         processes=True,
         host="127.0.0.1",
         dashboard_address=None,
+        # no dashboard, but the scheduler's HTTP routes still listen: on a free port, not 8787
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         silence_logs=logging.ERROR,
     )
     try:
