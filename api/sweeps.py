@@ -66,6 +66,16 @@ class ClusterUnavailable(WorkerCrashed):
     """The service's Dask scheduler cannot be reached (503, retry later)."""
 
 
+def _require_distributed() -> None:
+    """SweepError (one line, saying what to install) when Dask's distributed is missing."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError as exc:
+        raise SweepError(
+            "Dask is not installed: pip install 'roadheader-planner[dask]' (dask[distributed])"
+        ) from exc
+
+
 def _comm_errors() -> tuple[type[BaseException], ...]:
     """What Dask raises when its scheduler or workers go away or never answer (OSError: no
     connection)."""
@@ -158,6 +168,8 @@ def sweep_map(
 ) -> Iterator[RunMap]:
     """The ``RunMap`` of a sweep: on the cluster at ``scheduler``, else on a LocalCluster of
     ``workers`` processes (stopped at the end), else in this process (``serial_map``)."""
+    if scheduler is not None or workers is not None:
+        _require_distributed()
     if scheduler is not None:
         client = connect(scheduler, timeout_s)
         try:
@@ -200,6 +212,7 @@ class ServiceCluster:
     again after it went away; ``POST /v1/plans/compare`` plans its variants here."""
 
     def __init__(self, address: str, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        _require_distributed()  # at start-up, not on the first comparison
         self.address = address
         self._connect_timeout_s = connect_timeout_s
         self._client: Client | None = None

@@ -21,6 +21,8 @@ FORBIDDEN = {
     "socket",
     "tqdm",
     "matplotlib",
+    "dask",  # a sweep's cluster is the edge's (api.sweeps); planner.sim.sweeps is the seam
+    "distributed",
 }
 
 
