@@ -10,10 +10,14 @@ zones replace the base's). The stages, where they live, and who uses them::
     CompareRequestModel        --variants----------->  [Variant]; errors variants.N.*   both
     Variant                    --plan_variant------->  Plan | PlannerError              CLI (*)
     Variant + PlanOut | error  --row---------------->  CompareRowOut (the HTTP row)     both
-    Variant + Plan             --simulate_variant--->  [SimulationResult]  planner.sim  CLI
+    Variant + Plan             --variant_runs------->  [SeedRun]           planner.sim  CLI
+    SeedRun                    --run_or_error------->  SimulationResult | "Kind: msg"   CLI
     CompareRowOut + runs       --table_row---------->  TableRow      compare_table      both
 
-(*) The service runs the same ``plan_with`` in a worker process (``workers.plan_job``).
+(*) The service runs the same ``plan_with`` in a worker process (``jobs.plan_job``), or on its
+Dask cluster (``api.sweeps.ServiceCluster``). The CLI plans every variant, then runs every
+variant's seeds as one batch, each through a ``RunMap`` (``planner.sim.sweeps``): in this
+process by default, on a Dask cluster with ``--scheduler``/``--workers`` (``api.sweeps``).
 
 This module validates the variants and wires them to the planner: the closed loop and the
 table's numbers are the planner's (``planner.sim.comparison``), the table's columns and text are

@@ -76,6 +76,11 @@ def _require_distributed() -> None:
         ) from exc
 
 
+def _line(exc: BaseException) -> str:
+    """The first line of an error's message (the CLI prints one line)."""
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
 def _comm_errors() -> tuple[type[BaseException], ...]:
     """What Dask raises when its scheduler or workers go away or never answer (OSError: no
     connection)."""
@@ -132,7 +137,9 @@ class DaskMap:
                 if on_result is not None and not isinstance(value, _Raised):
                     on_result(value)
         except _comm_errors() as exc:
-            raise ClusterUnreachable(f"the Dask cluster went away during the sweep: {exc}") from exc
+            raise ClusterUnreachable(
+                f"the Dask cluster failed during the sweep ({type(exc).__name__}): {_line(exc)}"
+            ) from exc
         finally:
             self.client.cancel(futures)  # a no-op for the finished ones; frees the rest
         for value in results:  # the first failing item's error, as serial_map would raise it
@@ -152,7 +159,9 @@ def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Client:
     try:
         return Client(address, timeout=timeout_s, set_as_default=False)
     except ValueError as exc:  # dask's own: "unknown address scheme ...", "missing port ..."
-        raise ClusterUnreachable(f"invalid Dask scheduler address {address!r}: {exc}") from exc
+        raise ClusterUnreachable(
+            f"invalid Dask scheduler address {address!r}: {_line(exc)}"
+        ) from exc
     except _comm_errors() as exc:
         raise ClusterUnreachable(
             f"cannot reach the Dask scheduler at {address} within {timeout_s:g} s "
@@ -181,7 +190,7 @@ def sweep_map(
         yield serial_map
         return
     if not 1 <= workers <= MAX_LOCAL_WORKERS:
-        raise SweepError(f"--workers: must be in [1, {MAX_LOCAL_WORKERS}], got {workers}")
+        raise SweepError(f"workers: must be in [1, {MAX_LOCAL_WORKERS}], got {workers}")
     from distributed import Client, LocalCluster
 
     cluster = LocalCluster(

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -45,7 +46,9 @@ def sweep_of(args: argparse.Namespace) -> Iterator[RunMap]:
     is CliError (exit 2, one line)."""
     if args.scheduler is not None and args.workers is not None:
         raise CliError("--scheduler and --workers: give one (a cluster, or a local one)")
-    if not args.scheduler_timeout_s > 0:
+    if args.workers is not None and not 1 <= args.workers <= MAX_LOCAL_WORKERS:
+        raise CliError(f"--workers: must be in [1, {MAX_LOCAL_WORKERS}], got {args.workers}")
+    if not (math.isfinite(args.scheduler_timeout_s) and args.scheduler_timeout_s > 0):
         raise CliError(f"--scheduler-timeout-s: must be > 0, got {args.scheduler_timeout_s:g}")
     scheduler = args.scheduler
     if scheduler is None and args.workers is None:
