@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,6 @@ from api import compare
 from api.cli import EXIT_INVALID, main
 from api.cli.simulate import format_trials, scenario_config
 from api.compare_scenario import parse_scenario
-from api.schemas import CompareRequestModel
 from api.sweeps import DaskMap, sweep_map
 from planner.sim import tuning
 from tests.api.conftest import raw, service
@@ -78,9 +78,12 @@ def _start(args: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen[
         )
 
 
-def _end(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
+def _end(procs: list[subprocess.Popen[bytes]]) -> None:
+    """SIGTERM to every process group at once, then wait (SIGKILL for one that hangs)."""
+    running = [p for p in procs if p.poll() is None]
+    for proc in running:
         os.killpg(proc.pid, signal.SIGTERM)
+    for proc in running:
         try:
             proc.wait(timeout=15)
         except subprocess.TimeoutExpired:
@@ -124,8 +127,7 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             client.wait_for_workers(2, timeout=START_TIMEOUT_S)
         yield address
     finally:
-        for proc in reversed(procs):
-            _end(proc)
+        _end(procs)
 
 
 # --- the oracles: the same runs in this process ------------------------------------------------
@@ -138,10 +140,10 @@ def serial_trials() -> list[tuning.Trial]:
 
 
 @pytest.fixture(scope="module")
-def serial_comparison() -> list[dict[str, Any]]:
-    """The table rows of ``SCENARIO`` compared in this process."""
+def serial_outcomes() -> list[compare.Outcome]:
+    """``SCENARIO`` compared in this process."""
     planned = compare.plan_variants(parse_scenario(SCENARIO).variants)
-    return [o.table.as_json() for o in compare.simulate_outcomes(planned, COMPARE_SEEDS)]
+    return compare.simulate_outcomes(planned, COMPARE_SEEDS)
 
 
 # --- on the cluster ----------------------------------------------------------------------------
@@ -164,7 +166,7 @@ def test_the_gain_search_on_the_cluster_is_the_in_process_one(
 
 def test_the_compare_command_on_the_cluster_writes_the_in_process_table(
     scheduler: str,
-    serial_comparison: list[dict[str, Any]],
+    serial_outcomes: list[compare.Outcome],
     tmp_path: Path,
 ) -> None:
     path = tmp_path / "s.toml"
@@ -175,29 +177,23 @@ def test_the_compare_command_on_the_cluster_writes_the_in_process_table(
     assert main(args) == 0
     rows = json.loads((out / "table.json").read_text())["rows"]
     # every number of every row (the plans' and the means and worst values of their runs)
-    assert rows == [json.loads(json.dumps(row)) for row in serial_comparison]
+    assert rows == [json.loads(json.dumps(o.table.as_json())) for o in serial_outcomes]
     assert [r["name"] for r in rows] == ["optimal", "arc", "constant controls"]
     assert [r["seeds"] for r in rows] == [len(COMPARE_SEEDS)] * 2 + [0]
     assert rows[2]["error"]["title"] == "No plan meets the requirements"  # from a worker
 
 
 @pytest.mark.anyio
-async def test_the_service_plans_a_compare_on_its_cluster(scheduler: str, tmp_path: Path) -> None:
-    base = {"start": {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}, "limits": {"max_steps": 20}}
-    body = {
-        "base": base,
-        "variants": [
-            {"name": "optimal"},
-            {"name": "pure pursuit", "planner": "pure_pursuit"},
-            {"name": "constant", "requirements": {"constant_controls": True}},
-        ],
-    }
+async def test_the_service_plans_a_compare_on_its_cluster(
+    scheduler: str, serial_outcomes: list[compare.Outcome], tmp_path: Path
+) -> None:
+    body = tomllib.loads(SCENARIO)
+    body.pop("title")
     async with service(tmp_path, warm_steps=(), dask_scheduler=scheduler) as client:
         response = await raw(client).post("/v1/plans/compare", json=body)
     assert response.status_code == 200, response.text
-    # the oracle: the rows the same comparison gets planned here
-    variants = compare.variants(CompareRequestModel.model_validate(body))
-    expected = [o.row.model_dump(mode="json") for o in compare.plan_variants(variants)]
+    # the oracle: the rows of the same variants planned in this process
+    expected = [o.row.model_dump(mode="json") for o in serial_outcomes]
     assert _timeless(response.json()["rows"]) == _timeless(expected)
     assert [r["error"] is None for r in response.json()["rows"]] == [True, True, False]
 
