@@ -19,8 +19,8 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="run the closed-loop runs on the Dask cluster of this scheduler, e.g. "
-        "tcp://10.0.0.5:8786 (default: $ROADHEADER_DASK_SCHEDULER, else --workers, else "
+        help="run the sweep's plans and closed-loop runs on the Dask cluster of this scheduler, "
+        "e.g. tcp://10.0.0.5:8786 (default: $ROADHEADER_DASK_SCHEDULER, else --workers, else "
         "this process); the results are the same as in this process",
     )
     parser.add_argument(
