@@ -29,7 +29,9 @@ from api.cli import EXIT_INVALID, main
 from api.cli.simulate import format_trials, scenario_config
 from api.compare_scenario import parse_scenario
 from api.sweeps import DaskMap, sweep_map
+from planner.model.errors import InvalidParameter
 from planner.sim import tuning
+from planner.sim.scenarios import scenario
 from tests.api.conftest import raw, service
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -79,7 +81,7 @@ def _start(args: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen[
 
 
 def _end(procs: list[subprocess.Popen[bytes]]) -> None:
-    """SIGTERM to every process group at once, then wait (SIGKILL for one that hangs)."""
+    """SIGTERM to each process group at once, then wait (SIGKILL for one that hangs)."""
     running = [p for p in procs if p.poll() is None]
     for proc in running:
         os.killpg(proc.pid, signal.SIGTERM)
@@ -126,8 +128,9 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         with Client(address, set_as_default=False) as client:
             client.wait_for_workers(2, timeout=START_TIMEOUT_S)
         yield address
-    finally:
-        _end(procs)
+    finally:  # the workers first (they say goodbye to a scheduler that is still there)
+        _end(procs[1:])
+        _end(procs[:1])
 
 
 # --- the oracles: the same runs in this process ------------------------------------------------
@@ -162,6 +165,17 @@ def test_the_gain_search_on_the_cluster_is_the_in_process_one(
     assert trials == serial_trials  # every gain and score, bit for bit, in candidate order
     assert [t.index for t in trials] == list(range(TUNE_TRIALS))
     assert len(seen) == TUNE_TRIALS * len(TUNE_SEEDS)  # progress: once per run, from the futures
+
+
+def test_a_planner_error_on_a_worker_is_raised_here_the_first_in_item_order(
+    scheduler: str,
+) -> None:
+    seen: list[object] = []
+    with sweep_map(scheduler) as map_runs, pytest.raises(InvalidParameter) as info:
+        map_runs(scenario, ["traj1-clean", "no-such-a", "no-such-b"], seen.append)
+    assert info.value.field == "scenario"  # rebuilt as the planner's own error, field and all
+    assert "'no-such-a'" in info.value.message
+    assert len(seen) == 1  # progress counts the runs that gave a result
 
 
 def test_the_compare_command_on_the_cluster_writes_the_in_process_table(
