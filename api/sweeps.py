@@ -31,7 +31,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from functools import partial
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -123,6 +123,7 @@ class DaskMap:
         on_result: Callable[[R], None] | None = None,
     ) -> list[R]:
         from distributed import as_completed
+        from distributed.client import ClosedClientError
 
         if not items:
             return []
@@ -140,8 +141,9 @@ class DaskMap:
             raise ClusterUnreachable(
                 f"the Dask cluster failed during the sweep ({type(exc).__name__}): {_line(exc)}"
             ) from exc
-        finally:
-            self.client.cancel(futures)  # a no-op for the finished ones; frees the rest
+        finally:  # a no-op for the finished ones; frees the rest (a sweep cut off by a deadline)
+            with suppress(*_comm_errors(), ClosedClientError):  # the client closed under us
+                self.client.cancel(futures)
         for value in results:  # the first failing item's error, as serial_map would raise it
             if isinstance(value, _Raised):
                 raise value.failure.rebuild()
