@@ -27,16 +27,16 @@ def add_sweep_options(parser: argparse.ArgumentParser) -> None:
         "--workers",
         type=int,
         metavar="N",
-        help=f"run them on a local Dask cluster of N worker processes (1..{MAX_LOCAL_WORKERS}) "
-        "started for this command (default: none, in this process); overrides "
-        "$ROADHEADER_DASK_SCHEDULER",
+        help=f"run them on a local Dask cluster of N worker processes [count] "
+        f"(1..{MAX_LOCAL_WORKERS}) started for this command (default: none, in this process); "
+        "overrides $ROADHEADER_DASK_SCHEDULER",
     )
     parser.add_argument(
         "--scheduler-timeout-s",
         type=float,
         default=CONNECT_TIMEOUT_S,
         metavar="SECONDS",
-        help=f"how long to try to reach --scheduler before exit 2 (default {CONNECT_TIMEOUT_S:g})",
+        help=f"how long to try to reach --scheduler before exit 2 (default: {CONNECT_TIMEOUT_S:g})",
     )
 
 
