@@ -20,6 +20,10 @@ wait for the answer): the solvers the command needs are built first, then the cl
 when it runs out the command says so and exits 5 (``api.deadline``). The answer never depends on
 the budget: it is the same answer in time, or exit 5.
 
+``tune`` and ``compare`` take ``--scheduler ADDRESS`` (or ``ROADHEADER_DASK_SCHEDULER``) or
+``--workers N`` to run their runs on a Dask cluster, with the same results (``sweep``,
+``api.sweeps``; docs/deployment.md).
+
 Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure, 5 out
 of time (``common.EXIT_MEANINGS``; each command's ``--help`` ends with its own). Every option's
 help gives its unit and default, ``roadheader --version`` prints the package version, and a
@@ -28,8 +32,9 @@ value that starts with '-' without '=' (``--start -1.0,0,90``) gets a hint to wr
 stays clean.
 
 This package holds the entry point (``main``, the argument parser); each command group has its
-own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, and ``common``
-what they share (exit codes, the time budget, progress bars). ``python -m api.cli`` runs it.
+own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``sweep`` (the
+Dask options of tune and compare), and ``common`` what they share (exit codes, the time budget,
+progress bars). ``python -m api.cli`` runs it.
 """
 
 from __future__ import annotations

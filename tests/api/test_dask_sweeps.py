@@ -35,7 +35,7 @@ from planner.sim.scenarios import scenario
 from tests.api.conftest import raw, service
 
 ROOT = Path(__file__).resolve().parents[2]
-START_TIMEOUT_S = 60.0  # [s] a scheduler and two workers on a loaded machine
+START_TIMEOUT_S = 120.0  # [s] a scheduler and two workers on a loaded machine
 
 TUNE_SCENARIO = "traj1-clean"
 TUNE_SEEDS = [0, 1]
