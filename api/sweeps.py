@@ -46,7 +46,6 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 R = TypeVar("R")
-log = logging.getLogger("api.sweeps")
 
 CONNECT_TIMEOUT_S = 10.0
 """How long a command tries to reach the Dask scheduler before it gives up [s]."""
@@ -255,6 +254,8 @@ class ServiceCluster:
         is returned in its call's place. WorkerTimeout when they are not all done within
         ``timeout_s`` (the unfinished ones are cancelled), ClusterUnavailable when the
         scheduler cannot be reached."""
+        from distributed.client import ClosedClientError
+
         client = await self._connected()
         futures = [client.submit(call, fn, *args, pure=False) for args in calls]
         try:
@@ -269,7 +270,8 @@ class ServiceCluster:
                 f"the Dask scheduler at {self.address} went away; retry later"
             ) from exc
         finally:
-            await client.cancel(futures)
+            with suppress(*_comm_errors(), ClosedClientError):  # dropped above: nothing to free
+                await client.cancel(futures)
         return [v.rebuild() if isinstance(v, FailedJob) else v for v in values]
 
     async def _drop(self) -> None:
