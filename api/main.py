@@ -95,7 +95,7 @@ def create_app(settings: Settings) -> FastAPI:
         cluster = ServiceCluster(settings.dask_scheduler, settings.queue_wait_s)
 
     @asynccontextmanager
-    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+    async def lifespan(served: FastAPI) -> AsyncIterator[None]:
         tracking.start()
         pool.start()
         log.info(
@@ -107,8 +107,14 @@ def create_app(settings: Settings) -> FastAPI:
             },
         )
         try:
+            if settings.opcua_with_http:  # the OPC UA face on this event loop (api/opcua)
+                from api.opcua.run import start_opcua
+
+                served.state.opcua = await start_opcua(sessions, settings)
             yield
         finally:
+            if served.state.opcua is not None:
+                await served.state.opcua.stop()
             await asyncio.gather(pool.close(), tracking.close())
             if cluster is not None:
                 await cluster.close()
@@ -131,6 +137,8 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.pool = pool
     app.state.tracking = tracking
     app.state.store = store
+    app.state.sessions = sessions
+    app.state.opcua = None  # the OPC UA face beside HTTP (opcua_with_http), once started
     problems.install(app, settings.retry_after_s)
     app.include_router(routes_plans.build(pool, settings, cluster))
     app.include_router(routes_sessions.build(sessions))

@@ -1,4 +1,4 @@
-"""The ``roadheader`` command line: plan, simulate, tune, serve, compare.
+"""The ``roadheader`` command line: plan, simulate, tune, serve, compare, opcua.
 
 ``roadheader plan --start X_M,Y_M,HEADING_DEG [--config request.json|.toml] [--roadway FILE]
 [--keep-out FILE] [--json]`` prints a table of steps and metrics, or with ``--json`` the plan
@@ -32,9 +32,15 @@ value that starts with '-' without '=' (``--start -1.0,0,90``) gets a hint to wr
 stays clean.
 
 This package holds the entry point (``main``, the argument parser); each command group has its
+<<<<<<< HEAD
 own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``sweep`` (the
 Dask options of tune and compare), and ``common`` what they share (exit codes, the time budget,
 progress bars). ``python -m api.cli`` runs it.
+=======
+own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``opcua`` (the
+sessions over OPC UA, docs/deployment.md), and ``common``
+what they share (exit codes, the time budget, progress bars). ``python -m api.cli`` runs it.
+>>>>>>> main
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ import sys
 from typing import cast
 
 from api import package_version
-from api.cli import compare, plan, serve, simulate
+from api.cli import compare, opcua, plan, serve, simulate
 from api.cli.common import (
     EXIT_CODES,
     EXIT_INFEASIBLE,
@@ -85,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_parsers(sub)
     serve.add_parser(sub)
     compare.add_parser(sub)
+    opcua.add_parser(sub)
     return parser
 
 
