@@ -24,6 +24,7 @@ from api.cli.common import (
     seed_range,
     within,
 )
+from api.cli.sweep import add_sweep_options, sweep_of
 from api.deadline import Deadline
 from api.schemas.tracker import controller_model
 from api.sim_wire import simulation_json
@@ -37,6 +38,7 @@ from planner.sim.simulation import (
     run_seeds,
     summarise,
 )
+from planner.sim.sweeps import RunMap, serial_map
 from planner.sim.tuning import Trial
 
 MAX_SIM_STEPS = 500
@@ -149,9 +151,10 @@ def tune(
     seed: int,
     quiet: bool = False,
     deadline: Deadline | None = None,
+    map_runs: RunMap = serial_map,
 ) -> list[Trial]:
     """The gain search of planner.sim.tuning with a progress bar and CLI error mapping, within the
-    deadline (none: wait)."""
+    deadline (none: wait), its runs through ``map_runs`` (default: in this process)."""
     deadline = deadline or Deadline(None)
     build_solvers(deadline, [config.request.limits.max_steps])
 
@@ -162,7 +165,7 @@ def tune(
                 deadline.checkpoint()
                 bar.update()
 
-            return tuning.tune(config, seeds, trials, seed, on_run=done)
+            return tuning.tune(config, seeds, trials, seed, done, map_runs)
 
     return within(deadline, "the gain search", work)
 
@@ -223,7 +226,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     seeds = seed_range(0, args.seeds)
     deadline = deadline_of(args)
     config = scenario_config(args.scenario)
-    trials = tune(config, seeds, args.trials, args.seed, deadline=deadline)
+    with sweep_of(args) as map_runs:
+        trials = tune(config, seeds, args.trials, args.seed, deadline=deadline, map_runs=map_runs)
     print(format_trials(args.scenario, seeds, trials, args.seed))
     return 0
 
@@ -323,4 +327,5 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--seed", type=int, default=0, metavar="S", help="seed of the random search [integer]"
     )
     add_time_budget(tn, "the whole search")
+    add_sweep_options(tn)
     tn.set_defaults(func=cmd_tune)
