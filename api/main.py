@@ -49,7 +49,7 @@ from api.routes_health import Metrics
 from api.schemas import ProblemOut
 from api.sessions import SessionService
 from api.settings import Settings, load_settings
-from api.sqlite_store import SQLiteSessionStore
+from api.store_factory import open_store, store_description
 from api.workers import WorkerPool
 
 log = logging.getLogger("api")
@@ -73,7 +73,7 @@ def create_app(settings: Settings) -> FastAPI:
     """
     configure_logging(settings.log_level)
     metrics = Metrics()
-    store = SQLiteSessionStore(settings.database_path)
+    store = open_store(settings)
     pool = WorkerPool(
         settings.solver_workers,
         name="solver",
@@ -108,7 +108,7 @@ def create_app(settings: Settings) -> FastAPI:
             extra={
                 "workers": settings.solver_workers,
                 "tracking_workers": settings.tracking_workers,
-                "database": str(settings.database_path),
+                "database": store_description(settings),
             },
         )
         try:

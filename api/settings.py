@@ -18,6 +18,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from planner.model.problem import MAX_STEPS_CAP
 
 LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
+POSTGRES_SCHEMES = ("postgresql", "postgres")
+"""URL schemes ``database_url`` takes (libpq's two names for PostgreSQL)."""
 
 
 class Settings(BaseSettings):
@@ -26,7 +28,13 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ROADHEADER_", extra="ignore", frozen=True)
 
     database_path: Path = Path("./roadheader.sqlite3")
-    """SQLite file of the session ledger (created with its schema if missing)."""
+    """SQLite file of the session ledger (created with its schema if missing); not used when
+    ``database_url`` is set."""
+    database_url: SecretStr | None = None
+    """PostgreSQL URL of the session ledger, ``postgresql://user:password@host:5432/dbname``
+    (``postgres://`` too). When set, the ledger is there instead of in ``database_path``, and
+    several service processes on that database act as one service (docs/deployment.md).
+    Unset (the default): the SQLite file."""
     api_key: SecretStr | None = None
     """When set, every /v1/* request needs ``Authorization: Bearer KEY`` or ``X-API-Key: KEY``.
     Surrounding whitespace is stripped; set but empty (or only whitespace) is refused."""
@@ -76,6 +84,29 @@ class Settings(BaseSettings):
             value = value.strip()
             if not value:
                 raise ValueError("set but empty (or blank); unset it to run without a key")
+        return value
+
+    @field_validator("database_url", mode="before")
+    @classmethod
+    def _postgres_url(cls, value: object) -> object:
+        # The messages name the scheme at most: the rest of a URL may hold its password.
+        if isinstance(value, SecretStr):
+            value = value.get_secret_value()
+        if not isinstance(value, str):
+            return value
+        value = value.strip()
+        if not value:
+            raise ValueError("set but empty (or blank); unset it to use the SQLite file")
+        scheme, sep, _ = value.partition("://")
+        if not sep or scheme not in POSTGRES_SCHEMES:
+            got = f"{scheme}://" if sep else "no scheme"
+            raise ValueError(f"must be a postgresql:// or postgres:// URL, got {got}")
+        from psycopg.conninfo import conninfo_to_dict
+
+        try:
+            conninfo_to_dict(value)
+        except Exception:  # psycopg.ProgrammingError, whose message may quote the password
+            raise ValueError("not a URL libpq can parse (check its percent-escapes)") from None
         return value
 
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator
+import os
+from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from api.client import AsyncRoadheaderClient
 from api.main import create_app
 from api.settings import Settings
 from tests.common import PLAN_METRIC_KEYS
+from tests.postgres import PostgresServer, find_bindir, postgres_server
 
 WORKED_START = {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}
 """The worked example of docs/model.md: 1.2 m left of the line x = 2, 5 deg away from it."""
@@ -132,3 +134,22 @@ def wheel_rad_per_step(command: Any, step_duration_s: float) -> tuple[float, flo
 def pose_json(z: Any) -> dict[str, float]:
     """A plant pose (x, y, theta [rad]) as a wire pose."""
     return {"x_m": float(z[0]), "y_m": float(z[1]), "heading_deg": math.degrees(float(z[2]))}
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[PostgresServer]:
+    """One real PostgreSQL server for the whole run (``tests/postgres.py``); tests take a ledger
+    of their own on it with ``postgres.fresh_ledger_url()``. Without the binaries: skipped
+    locally, a failure in CI (env ``CI`` or ``ROADHEADER_REQUIRE_POSTGRES`` set, as ``.ci/run``
+    does)."""
+    bindir = find_bindir()
+    if bindir is None:
+        message = (
+            "PostgreSQL is not installed (initdb, pg_ctl): "
+            "apt-get install -y --no-install-recommends postgresql"
+        )
+        if os.environ.get("CI") or os.environ.get("ROADHEADER_REQUIRE_POSTGRES"):
+            pytest.fail(message)
+        pytest.skip(message)
+    with postgres_server(bindir) as server:
+        yield server

@@ -1,4 +1,11 @@
-"""The SQLite session ledger: round trips, sequence rules, atomicity, threads, crash durability."""
+"""The session ledger on both back ends: round trips, sequence rules, atomicity, threads, crash
+durability.
+
+Every test that takes the ``ledger`` (or ``store``) fixture runs twice: on a SQLite file and on
+a schema of its own on a real PostgreSQL server (``tests/postgres.py``, started once per run).
+The tests of one back end's own machinery (SQLite's pragmas and file migrations here,
+PostgreSQL's pool, locks and version table in ``test_pg_store.py``) take that back end directly.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +19,12 @@ import textwrap
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
+from api.settings import Settings
 from api.sqlite_store import MIGRATIONS, SCHEMA_VERSION, SQLiteSessionStore
 from api.store import (
     MeasurementRecord,
@@ -29,6 +38,7 @@ from api.store import (
     StoreError,
     StoreUnavailable,
 )
+from api.store_factory import open_store
 
 REPO = Path(__file__).resolve().parents[2]
 T0 = 1_700_000_000.0  # [s] an arbitrary epoch time
@@ -72,20 +82,60 @@ def _session(store: SessionStore, session_id: str) -> SessionRecord:
     return session
 
 
+BACKENDS = ("sqlite", "postgresql")
+
+
+@dataclass
+class Ledger:
+    """One new, empty ledger of a back end. ``open()`` opens a store on it with
+    ``api.store_factory.open_store``, each call a store of its own (as another process would
+    open it); ``target`` names it: the SQLite file or the PostgreSQL URL."""
+
+    backend: str
+    target: str
+    opened: list[SessionStore] = field(default_factory=list)
+
+    def settings(self) -> Settings:
+        if self.backend == "sqlite":
+            return Settings(database_path=Path(self.target), database_url=None)
+        return Settings(database_url=self.target)
+
+    def open(self) -> SessionStore:
+        store = open_store(self.settings())
+        self.opened.append(store)
+        return store
+
+
+@pytest.fixture(params=BACKENDS)
+def ledger(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Ledger]:
+    if request.param == "sqlite":
+        target = str(tmp_path / "ledger.sqlite3")
+    else:
+        target = request.getfixturevalue("postgres").fresh_ledger_url()
+    ledger = Ledger(request.param, target)
+    yield ledger
+    for store in ledger.opened:
+        store.close()
+
+
 @pytest.fixture
-def store(tmp_path: Path) -> Iterator[SQLiteSessionStore]:
-    with SQLiteSessionStore(tmp_path / "ledger.sqlite3") as s:
-        yield s
+def store(ledger: Ledger) -> SessionStore:
+    return ledger.open()
+
+
+def test_each_backend_is_its_own_store_class(ledger: Ledger, store: SessionStore) -> None:
+    expected = {"sqlite": "SQLiteSessionStore", "postgresql": "PostgresSessionStore"}
+    assert type(store).__name__ == expected[ledger.backend]
 
 
 # --- round trips and rules --------------------------------------------------------------------
 
 
-def test_store_implements_the_protocol(store: SQLiteSessionStore) -> None:
+def test_store_implements_the_protocol(store: SessionStore) -> None:
     assert isinstance(store, SessionStore)
 
 
-def test_create_get_round_trip(store: SQLiteSessionStore) -> None:
+def test_create_get_round_trip(store: SessionStore) -> None:
     _new_session(store)
     assert store.get("s1") == SessionRecord(
         session_id="s1",
@@ -101,7 +151,7 @@ def test_create_get_round_trip(store: SQLiteSessionStore) -> None:
     assert store.count() == 1
 
 
-def test_duplicate_session_id_raises(store: SQLiteSessionStore) -> None:
+def test_duplicate_session_id_raises(store: SessionStore) -> None:
     _new_session(store)
     with pytest.raises(SessionExists) as info:
         _new_session(store, at=T0 + 5)
@@ -109,7 +159,7 @@ def test_duplicate_session_id_raises(store: SQLiteSessionStore) -> None:
     assert _session(store, "s1").created_at == T0
 
 
-def test_record_measurement_advances_the_session(store: SQLiteSessionStore) -> None:
+def test_record_measurement_advances_the_session(store: SessionStore) -> None:
     _new_session(store)
     _record(store, "s1", 1)
     _record(store, "s1", 2, plan_json='{"plan": 2}')
@@ -132,7 +182,7 @@ def test_record_measurement_advances_the_session(store: SQLiteSessionStore) -> N
 
 @pytest.mark.parametrize(("sequence", "expected"), [(1, 3), (2, 3), (4, 3), (9, 3), (0, 3)])
 def test_sequence_conflicts_carry_expected_and_got(
-    store: SQLiteSessionStore, sequence: int, expected: int
+    store: SessionStore, sequence: int, expected: int
 ) -> None:
     _new_session(store)
     _record(store, "s1", 1)
@@ -145,14 +195,14 @@ def test_sequence_conflicts_carry_expected_and_got(
     assert len(store.history("s1")) == 2
 
 
-def test_first_measurement_must_be_sequence_one(store: SQLiteSessionStore) -> None:
+def test_first_measurement_must_be_sequence_one(store: SessionStore) -> None:
     _new_session(store)
     with pytest.raises(SequenceConflict) as info:
         _record(store, "s1", 2)
     assert (info.value.expected, info.value.got) == (1, 2)
 
 
-def test_unknown_session_raises_not_found(store: SQLiteSessionStore) -> None:
+def test_unknown_session_raises_not_found(store: SessionStore) -> None:
     with pytest.raises(SessionNotFound):
         _record(store, "ghost", 1)
     with pytest.raises(SessionNotFound):
@@ -160,7 +210,7 @@ def test_unknown_session_raises_not_found(store: SQLiteSessionStore) -> None:
 
 
 @pytest.mark.parametrize("final", ["succeeded", "aborted"])
-def test_finished_session_takes_no_measurement(store: SQLiteSessionStore, final: str) -> None:
+def test_finished_session_takes_no_measurement(store: SessionStore, final: str) -> None:
     _new_session(store)
     _record(store, "s1", 1, status=final)
     with pytest.raises(SessionClosed) as info:
@@ -170,7 +220,7 @@ def test_finished_session_takes_no_measurement(store: SQLiteSessionStore, final:
     assert store.cancel("s1", at=T0 + 100).status == final
 
 
-def test_cancel_is_idempotent_and_closes(store: SQLiteSessionStore) -> None:
+def test_cancel_is_idempotent_and_closes(store: SessionStore) -> None:
     _new_session(store)
     _record(store, "s1", 1)
     first = store.cancel("s1", at=T0 + 10)
@@ -181,7 +231,7 @@ def test_cancel_is_idempotent_and_closes(store: SQLiteSessionStore) -> None:
         _record(store, "s1", 2)
 
 
-def test_list_sessions_newest_first(store: SQLiteSessionStore) -> None:
+def test_list_sessions_newest_first(store: SessionStore) -> None:
     for i in range(5):
         _new_session(store, f"s{i}", at=T0 + i)
     assert [s.session_id for s in store.list_sessions()] == ["s4", "s3", "s2", "s1", "s0"]
@@ -204,8 +254,8 @@ def test_error_hierarchy() -> None:
         assert error.__doc__
 
 
-def test_closed_store_is_unavailable(tmp_path: Path) -> None:
-    store = SQLiteSessionStore(tmp_path / "ledger.sqlite3")
+def test_closed_store_is_unavailable(ledger: Ledger) -> None:
+    store = ledger.open()
     assert store.ping()
     store.close()
     store.close()
@@ -226,16 +276,19 @@ def test_memory_store_works_across_threads() -> None:
 # --- schema and durability settings -----------------------------------------------------------
 
 
-def test_pragmas_on_a_file_store(store: SQLiteSessionStore) -> None:
+def test_pragmas_on_a_file_store(tmp_path: Path) -> None:
+    store = SQLiteSessionStore(tmp_path / "ledger.sqlite3")
     conn = store._connection()  # the store's own connection: synchronous is per connection
     assert conn.execute("PRAGMA journal_mode").fetchone() == ("wal",)
     assert conn.execute("PRAGMA synchronous").fetchone() == (2,)  # FULL
     assert conn.execute("PRAGMA foreign_keys").fetchone() == (1,)
     assert conn.execute("PRAGMA busy_timeout").fetchone() == (5000,)
     assert conn.execute("PRAGMA user_version").fetchone() == (SCHEMA_VERSION,)
+    store.close()
 
 
-def test_schema_columns(store: SQLiteSessionStore) -> None:
+def test_schema_columns(tmp_path: Path) -> None:
+    store = SQLiteSessionStore(tmp_path / "ledger.sqlite3")
     conn = store._connection()
 
     def columns(table: str) -> list[tuple[str, str]]:
@@ -259,9 +312,10 @@ def test_schema_columns(store: SQLiteSessionStore) -> None:
         ("created_at", "REAL"),
         ("kind", "TEXT"),
     ]
+    store.close()
 
 
-def test_entries_record_their_kind(store: SQLiteSessionStore) -> None:
+def test_entries_record_their_kind(store: SessionStore) -> None:
     _new_session(store)
     _record(store, "s1", 1)
     store.record_measurement(
@@ -311,33 +365,32 @@ def test_newer_schema_is_refused(tmp_path: Path) -> None:
     assert (info.value.found, info.value.supported) == (SCHEMA_VERSION + 1, SCHEMA_VERSION)
 
 
-def test_everything_persists_across_reopening(tmp_path: Path) -> None:
-    path = tmp_path / "ledger.sqlite3"
-    with SQLiteSessionStore(path) as first:
-        _new_session(first)
-        for seq in range(1, 6):
-            _record(first, "s1", seq, plan_json='{"plan": 3}' if seq == 3 else None)
-        session, history = first.get("s1"), first.history("s1")
-    with SQLiteSessionStore(path) as second:
-        assert second.get("s1") == session
-        assert second.history("s1") == history
-        assert second.get_measurement("s1", 3) == history[2]
-        _record(second, "s1", 6)  # the session continues where it was
-        assert _session(second, "s1").next_sequence == 7
+def test_everything_persists_across_reopening(ledger: Ledger) -> None:
+    first = ledger.open()
+    _new_session(first)
+    for seq in range(1, 6):
+        _record(first, "s1", seq, plan_json='{"plan": 3}' if seq == 3 else None)
+    session, history = first.get("s1"), first.history("s1")
+    first.close()
+    second = ledger.open()
+    assert second.get("s1") == session
+    assert second.history("s1") == history
+    assert second.get_measurement("s1", 3) == history[2]
+    _record(second, "s1", 6)  # the session continues where it was
+    assert _session(second, "s1").next_sequence == 7
 
 
 def test_a_failed_transaction_leaves_nothing(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    ledger: Ledger, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    path = tmp_path / "ledger.sqlite3"
-    store = SQLiteSessionStore(path)
+    store = ledger.open()
     _new_session(store)
     _record(store, "s1", 1)
     before = store.get("s1")
-    real_advance = SQLiteSessionStore._advance_session
+    real_advance = type(store)._advance_session  # type: ignore[attr-defined]
 
     def advance_then_fail(
-        conn: sqlite3.Connection, sid: str, state: str, plan: str | None, status: str, at: float
+        conn: object, sid: str, state: str, plan: str | None, status: str, at: float
     ) -> None:
         real_advance(conn, sid, state, plan, status, at)
         raise RuntimeError("crash after both writes, before COMMIT")
@@ -347,13 +400,12 @@ def test_a_failed_transaction_leaves_nothing(
         _record(store, "s1", 2)
     assert store.get_measurement("s1", 2) is None
     assert store.get("s1") == before
-    with SQLiteSessionStore(path) as other:  # nor to another connection
-        assert other.get("s1") == before
-        assert len(other.history("s1")) == 1
+    other = ledger.open()  # nor to another connection
+    assert other.get("s1") == before
+    assert len(other.history("s1")) == 1
     monkeypatch.undo()
-    _record(store, "s1", 2)  # the lock and the write lock were released
+    _record(store, "s1", 2)  # the lock and the write lock (or the row lock) were released
     assert [m.sequence for m in store.history("s1")] == [1, 2]
-    store.close()
 
 
 # --- threads ----------------------------------------------------------------------------------
@@ -377,7 +429,7 @@ def _run_threads(n: int, target: Callable[[int], None]) -> list[BaseException | 
     return errors
 
 
-def test_parallel_sessions_do_not_mix(store: SQLiteSessionStore) -> None:
+def test_parallel_sessions_do_not_mix(store: SessionStore) -> None:
     n_threads, n_steps = 8, 50
     for i in range(n_threads):
         _new_session(store, f"s{i}")
@@ -397,9 +449,8 @@ def test_parallel_sessions_do_not_mix(store: SQLiteSessionStore) -> None:
 
 
 @pytest.mark.parametrize("connections", [1, 2], ids=["one-store", "two-stores-one-file"])
-def test_racing_on_the_same_sequence_one_wins(tmp_path: Path, connections: int) -> None:
-    path = tmp_path / "ledger.sqlite3"
-    stores = [SQLiteSessionStore(path) for _ in range(connections)]
+def test_racing_on_the_same_sequence_one_wins(ledger: Ledger, connections: int) -> None:
+    stores = [ledger.open() for _ in range(connections)]
     _new_session(stores[0])
     _record(stores[0], "s1", 1)
     n_threads = 8
@@ -419,8 +470,6 @@ def test_racing_on_the_same_sequence_one_wins(tmp_path: Path, connections: int) 
     assert stored is not None
     assert f'"thread-{winners[0]}"' in stored.request_json
     assert len(stores[0].history("s1")) == 2
-    for s in stores:
-        s.close()
 
 
 # --- crash durability -------------------------------------------------------------------------
@@ -430,10 +479,15 @@ def test_racing_on_the_same_sequence_one_wins(tmp_path: Path, connections: int) 
 CHILD = textwrap.dedent(
     """
     import os, signal, sys, time
-    from api.sqlite_store import SQLiteSessionStore
+    from pathlib import Path
+    from api.settings import Settings
+    from api.store_factory import open_store
 
-    path, ending, last = sys.argv[1], sys.argv[2], int(sys.argv[3])
-    store = SQLiteSessionStore(path)
+    target, ending, last = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    if target.startswith("postgresql://"):
+        store = open_store(Settings(database_url=target))
+    else:
+        store = open_store(Settings(database_path=Path(target), database_url=None))
     store.create("s1", "{}", '{"plan": 0}', '{"state": 0}', "executing", 0.0)
     print("ready", flush=True)
     for seq in range(1, last + 1):
@@ -451,10 +505,10 @@ CHILD = textwrap.dedent(
 )
 
 
-def _start_child(path: Path, ending: str, last: int) -> subprocess.Popen[str]:
+def _start_child(ledger: Ledger, ending: str, last: int) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(path), ending, str(last)],
+        [sys.executable, "-c", CHILD, ledger.target, ending, str(last)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -463,42 +517,39 @@ def _start_child(path: Path, ending: str, last: int) -> subprocess.Popen[str]:
     )
 
 
-def _check_ledger(path: Path, printed: list[int]) -> None:
+def _check_ledger(ledger: Ledger, printed: list[int]) -> None:
     """Every printed sequence is stored; the ledger is gap-free and the session continues."""
-    with SQLiteSessionStore(path) as store:
-        stored = [m.sequence for m in store.history("s1")]
-        assert set(printed) <= set(stored)
-        assert stored == list(range(1, len(stored) + 1))
-        # at most the one call that committed but had not printed yet
-        assert len(stored) - len(printed) in (0, 1)
-        session = store.get("s1")
-        assert session is not None
-        assert session.next_sequence == len(stored) + 1
-        assert session.state_json == f'{{"state": {len(stored)}}}'
-        _record(store, "s1", session.next_sequence)
+    store = ledger.open()
+    stored = [m.sequence for m in store.history("s1")]
+    assert set(printed) <= set(stored)
+    assert stored == list(range(1, len(stored) + 1))
+    # at most the one call that committed but had not printed yet
+    assert len(stored) - len(printed) in (0, 1)
+    session = store.get("s1")
+    assert session is not None
+    assert session.next_sequence == len(stored) + 1
+    assert session.state_json == f'{{"state": {len(stored)}}}'
+    _record(store, "s1", session.next_sequence)
 
 
 @pytest.mark.parametrize("ending", ["exit", "sigkill-self"])
-def test_child_dying_right_after_a_commit_loses_nothing(tmp_path: Path, ending: str) -> None:
-    path = tmp_path / "ledger.sqlite3"
+def test_child_dying_right_after_a_commit_loses_nothing(ledger: Ledger, ending: str) -> None:
     last = 12
-    with _start_child(path, ending, last) as child:
+    with _start_child(ledger, ending, last) as child:
         out, err = child.communicate(timeout=30)
     assert child.returncode == (0 if ending == "exit" else -signal.SIGKILL), err
     lines = out.split()
     assert lines[0] == "ready"
     printed = [int(x) for x in lines[1:]]
     assert printed == list(range(1, last))  # the last call returned, then the process died
-    with SQLiteSessionStore(path) as store:
-        assert [m.sequence for m in store.history("s1")] == list(range(1, last + 1))
-    _check_ledger(path, [*printed, last])
+    assert [m.sequence for m in ledger.open().history("s1")] == list(range(1, last + 1))
+    _check_ledger(ledger, [*printed, last])
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_sigkill_at_a_random_point_loses_no_returned_measurement(tmp_path: Path, seed: int) -> None:
+def test_sigkill_at_a_random_point_loses_no_returned_measurement(ledger: Ledger, seed: int) -> None:
     rng = random.Random(seed)
-    path = tmp_path / "ledger.sqlite3"
-    with _start_child(path, "killed-by-parent", 100_000) as child:  # closes the pipes
+    with _start_child(ledger, "killed-by-parent", 100_000) as child:  # closes the pipes
         try:
             assert child.stdout is not None
             assert child.stdout.readline().strip() == "ready"
@@ -516,4 +567,4 @@ def test_sigkill_at_a_random_point_loses_no_returned_measurement(tmp_path: Path,
     assert child.returncode == -signal.SIGKILL
     printed += [int(x) for x in out.split()]
     assert printed == list(range(1, len(printed) + 1))
-    _check_ledger(path, printed)
+    _check_ledger(ledger, printed)
