@@ -11,11 +11,7 @@ the row as committed, so a sequence posted to two replicas at once is appended o
 gets SequenceConflict, which ``api.sessions`` answers with the stored answer or 409, as it does
 for two requests in one process.
 
-The schema is versioned in a one-row table ``schema_version``: ``MIGRATIONS[i]`` takes a
-database from version i to i + 1, and opening a store applies the missing ones in one
-transaction, under an advisory lock so that replicas starting together migrate once (a database
-newer than this code is refused, ``SchemaTooNew``). These versions count PostgreSQL's own
-history, which starts at SQLite's current schema; the two are not interchangeable files anyway.
+The schema and its migrations are ``api.pg_schema``'s; opening a store applies the missing ones.
 """
 
 from __future__ import annotations
@@ -30,6 +26,7 @@ import psycopg
 from psycopg.conninfo import conninfo_to_dict, make_conninfo
 from psycopg_pool import ConnectionPool
 
+from api.pg_schema import migrate
 from api.store import (
     CANCELLED,
     CLOSED_STATUSES,
@@ -37,7 +34,6 @@ from api.store import (
     FIRST_SEQUENCE,
     MEASUREMENT,
     MeasurementRecord,
-    SchemaTooNew,
     SequenceConflict,
     SessionClosed,
     SessionExists,
@@ -48,49 +44,6 @@ from api.store import (
 )
 
 Cursor = psycopg.Cursor[tuple[Any, ...]]
-
-# --- the schema -------------------------------------------------------------------------------
-
-# Migration i (0-based) takes the schema from version i to i + 1. Append, never edit.
-MIGRATIONS: tuple[tuple[str, ...], ...] = (
-    (
-        """
-        CREATE TABLE schema_version (
-            one     BOOLEAN PRIMARY KEY DEFAULT TRUE CHECK (one),
-            version INTEGER NOT NULL
-        )
-        """,
-        """
-        CREATE TABLE sessions (
-            session_id    TEXT PRIMARY KEY,
-            created_at    DOUBLE PRECISION NOT NULL,
-            config_json   TEXT NOT NULL,
-            plan_json     TEXT NOT NULL,
-            state_json    TEXT NOT NULL,
-            status        TEXT NOT NULL,
-            next_sequence BIGINT NOT NULL,
-            updated_at    DOUBLE PRECISION NOT NULL
-        )
-        """,
-        """
-        CREATE TABLE measurements (
-            session_id    TEXT NOT NULL REFERENCES sessions(session_id) ON DELETE CASCADE,
-            sequence      BIGINT NOT NULL,
-            request_json  TEXT NOT NULL,
-            response_json TEXT NOT NULL,
-            created_at    DOUBLE PRECISION NOT NULL,
-            kind          TEXT NOT NULL DEFAULT 'measurement',
-            PRIMARY KEY (session_id, sequence)
-        )
-        """,
-        "CREATE INDEX sessions_by_created_at ON sessions(created_at)",
-    ),
-)
-SCHEMA_VERSION = len(MIGRATIONS)
-
-# Key of the transaction-scoped advisory lock that serialises migrations (any constant that no
-# other application on the database uses; these are the bytes of "roadhead").
-MIGRATION_LOCK = 0x726F616468656164
 
 _SESSION_COLUMNS = (
     "session_id, created_at, config_json, plan_json, state_json, status, next_sequence, updated_at"
@@ -131,7 +84,7 @@ class PostgresSessionStore:
     lock_timeout_s
         How long a write waits for another process holding the session's row lock (or a call
         waits for a free connection of the pool) before StoreUnavailable: the counterpart of
-        SQLite's busy timeout. [s]
+        SQLite's busy timeout; > 0. [s]
 
     Notes
     -----
@@ -154,8 +107,8 @@ class PostgresSessionStore:
             raise ValueError(f"pool_size: must be >= 1, got {pool_size}")
         if connect_timeout_s <= 0:
             raise ValueError(f"connect_timeout_s: must be > 0, got {connect_timeout_s}")
-        if lock_timeout_s < 0:
-            raise ValueError(f"lock_timeout_s: must be >= 0, got {lock_timeout_s}")
+        if lock_timeout_s <= 0:  # PostgreSQL's lock_timeout 0 would wait for ever
+            raise ValueError(f"lock_timeout_s: must be > 0, got {lock_timeout_s}")
         try:
             params = conninfo_to_dict(url)
         except psycopg.Error:
@@ -163,12 +116,22 @@ class PostgresSessionStore:
         self.description = redacted(url)
         params.setdefault("connect_timeout", max(1, round(connect_timeout_s)))
         params.setdefault("application_name", "roadheader-planner")
+        conninfo = make_conninfo("", **params)
         self._lock_timeout_ms = round(lock_timeout_s * 1000)
+        try:
+            # a connection of our own first: a failure is the server's own message (the pool
+            # would only say that it timed out), and the migration needs just this one
+            with psycopg.connect(conninfo, autocommit=True) as conn:
+                self._configure(conn)
+                with conn.transaction(), conn.cursor() as cur:
+                    migrate(cur)
+        except psycopg.Error as exc:
+            raise StoreUnavailable(f"cannot open {self.description}: {exc}") from exc
         self._pool = ConnectionPool(
-            make_conninfo("", **params),
+            conninfo,
             min_size=1,
             max_size=pool_size,
-            timeout=max(lock_timeout_s, 0.1),
+            timeout=lock_timeout_s,  # waiting for a free connection of the pool
             kwargs={"autocommit": True},
             configure=self._configure,
             check=ConnectionPool.check_connection,
@@ -177,7 +140,6 @@ class PostgresSessionStore:
         )
         try:
             self._pool.open(wait=True, timeout=connect_timeout_s)
-            self._migrate()
         except BaseException as exc:
             self._pool.close()
             if isinstance(exc, psycopg.Error):
@@ -210,28 +172,6 @@ class PostgresSessionStore:
                 yield cur
         except psycopg.Error as exc:
             raise StoreUnavailable(f"{self.description}: {exc}") from exc
-
-    def _migrate(self) -> None:
-        with self._transaction() as cur:
-            cur.execute("SELECT pg_advisory_xact_lock(%s)", (MIGRATION_LOCK,))
-            cur.execute("SELECT to_regclass('schema_version') IS NOT NULL")
-            row = cur.fetchone()
-            version = 0
-            if row is not None and row[0]:
-                cur.execute("SELECT version FROM schema_version")
-                found = cur.fetchone()
-                version = 0 if found is None else int(found[0])
-            if version > SCHEMA_VERSION:
-                raise SchemaTooNew(version, SCHEMA_VERSION)
-            for step in MIGRATIONS[version:]:
-                for statement in step:
-                    cur.execute(statement)
-            if version != SCHEMA_VERSION:
-                cur.execute(
-                    "INSERT INTO schema_version (one, version) VALUES (TRUE, %s)"
-                    " ON CONFLICT (one) DO UPDATE SET version = EXCLUDED.version",
-                    (SCHEMA_VERSION,),
-                )
 
     @staticmethod
     def _session(cur: Cursor, session_id: str, *, lock: bool = False) -> SessionRecord | None:
