@@ -166,9 +166,18 @@ class PostgresSessionStore:
 
     @contextmanager
     def _transaction(self) -> Iterator[Cursor]:
-        """A cursor in one transaction: committed on success, else rolled back."""
+        """A cursor in one transaction: committed on success, else rolled back.
+
+        In pipeline mode: BEGIN goes out with the first query and the writes with COMMIT, so a
+        measurement costs two round trips to the server, not five.
+        """
         try:
-            with self._pool.connection() as conn, conn.transaction(), conn.cursor() as cur:
+            with (
+                self._pool.connection() as conn,
+                conn.pipeline(),
+                conn.transaction(),
+                conn.cursor() as cur,
+            ):
                 yield cur
         except psycopg.Error as exc:
             raise StoreUnavailable(f"{self.description}: {exc}") from exc

@@ -8,9 +8,9 @@ PostgreSQL refuses to run as root, so under root (the CI runs as root) the serve
 ``/tmp`` and handed to that user, and every binary is started with its uid and gid.
 
 The cluster authenticates TCP connections by password (SCRAM), so ``server.url()`` carries a
-password, as a production URL does, and tests can check that it never shows. It runs with
-``fsync=off``: the tests kill service processes, never the database host, and a committed
-transaction survives a killed client either way.
+password, as a production URL does, and tests can check that it never shows. For tests it runs
+with ``fsync=off``: they kill service processes, never the database host, and a committed
+transaction survives a killed client either way (benchmarks pass ``fsync=True``).
 """
 
 from __future__ import annotations
@@ -124,8 +124,12 @@ def _pg(bindir: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
 
 
 @contextmanager
-def postgres_server(bindir: Path | None = None) -> Iterator[PostgresServer]:
-    """Initialise and start a cluster; stop it and remove its directory when the block ends."""
+def postgres_server(bindir: Path | None = None, *, fsync: bool = False) -> Iterator[PostgresServer]:
+    """Initialise and start a cluster; stop it and remove its directory when the block ends.
+
+    ``fsync`` True runs it as a production server would (every commit flushed to disk, as the
+    SQLite ledger's ``synchronous=FULL`` does): what a benchmark comparing them needs.
+    """
     bindir = bindir or find_bindir()
     if bindir is None:
         raise PostgresMissing(
@@ -152,7 +156,7 @@ def postgres_server(bindir: Path | None = None) -> Iterator[PostgresServer]:
         if init.returncode != 0:
             raise RuntimeError(f"initdb failed: {init.stderr.strip()}")
         pwfile.unlink()
-        server = _start(bindir, directory, data, password)
+        server = _start(bindir, directory, data, password, fsync)
         try:
             yield server
         finally:
@@ -161,13 +165,13 @@ def postgres_server(bindir: Path | None = None) -> Iterator[PostgresServer]:
         shutil.rmtree(directory, ignore_errors=True)
 
 
-def _start(bindir: Path, directory: Path, data: Path, password: str) -> PostgresServer:
+def _start(bindir: Path, directory: Path, data: Path, password: str, fsync: bool) -> PostgresServer:
     log = directory / "postgres.log"
     for _ in range(START_ATTEMPTS):
         port = _free_port()
         options = (
-            f"-p {port} -k {directory} -c listen_addresses=127.0.0.1 -c fsync=off"
-            " -c full_page_writes=off -c max_connections=60 -c shared_buffers=16MB"
+            f"-p {port} -k {directory} -c listen_addresses=127.0.0.1 -c max_connections=60"
+            + ("" if fsync else " -c fsync=off -c full_page_writes=off")
         )
         started = _pg(
             bindir, "pg_ctl", "-D", data, "-l", log, "-o", options, "-w", "-t", PG_TIMEOUT_S,

@@ -1,0 +1,250 @@
+"""Replica benchmark: session measurements/s with one and with two service replicas on one
+PostgreSQL ledger, against one replica on SQLite (the default) in the same run.
+
+Run from the repository root (needs PostgreSQL's binaries, Debian's ``postgresql`` package)::
+
+    .venv/bin/python bench/replica_bench.py      # defaults below: about 2 minutes on 2 cores
+
+What it does:
+
+1. Starts a PostgreSQL server of its own (``tests/postgres.py``: ``initdb`` + ``pg_ctl`` in a
+   temporary directory, on a free port of 127.0.0.1) with ``fsync`` on, as a production server
+   runs, since the SQLite ledger fsyncs every commit too (``--pg-fsync-off`` for the tests'
+   setting).
+2. For each set-up of the table, starts its replicas (``python -m uvicorn api.main:app``, the
+   server of ``bench/service_bench.py``), each with ``ROADHEADER_SOLVER_WORKERS=1``,
+   ``ROADHEADER_TRACKING_WORKERS`` as the set-up says and ``ROADHEADER_WARM_STEPS=[20]``, on a
+   temporary SQLite file or on a fresh schema of the PostgreSQL server; waits until every worker
+   is warm; creates the sessions (tracking sessions of the worked example, ``max_steps`` 20) on
+   the first replica before the clock starts.
+3. ``--clients`` client threads, started together, each drive their own sessions with a seeded
+   ``planner.sim.plant.Plant`` (``bench/service_bench.drive_sessions``) for ``--measurements``
+   measurements each. With two replicas every client sends each request to the next replica in
+   turn, as a round-robin load balancer would, so consecutive measurements of a session are
+   answered by different processes (each continues from the state the other committed).
+4. Prints one row per set-up: measurements/s over the phase's wall time, client-side latency
+   percentiles, errors (the target is zero) and the ratios to the baselines.
+
+"PostgreSQL, 1 replica x 2 tracking workers" has as many tracking workers as the two replicas
+together: the two-replica row is to be read against it (what a second process adds beyond its
+worker) as well as against one replica with one worker. Clients, replicas and PostgreSQL share
+the machine's cores; the load average before and after is printed so a busy machine shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench._common import code_state, pct  # noqa: E402
+from bench.service_bench import (  # noqa: E402
+    HTTP_TIMEOUT_S,
+    Outcome,
+    Server,
+    cpu_model,
+    create_sessions,
+    drive_sessions,
+    table,
+)
+from tests.postgres import PostgresServer, postgres_server  # noqa: E402
+
+MEASUREMENTS_PER_SESSION = 25  # a worked-example session closes after about 30
+
+
+@dataclass(frozen=True)
+class SetUp:
+    name: str
+    backend: str  # "sqlite" or "postgresql"
+    replicas: int
+    tracking_workers: int  # per replica
+
+
+SETUPS = (
+    SetUp("SQLite, 1 replica", "sqlite", 1, 1),
+    SetUp("PostgreSQL, 1 replica", "postgresql", 1, 1),
+    SetUp("PostgreSQL, 1 replica x 2 tracking workers", "postgresql", 1, 2),
+    SetUp("PostgreSQL, 2 replicas", "postgresql", 2, 1),
+)
+
+
+@dataclass
+class Result:
+    setup: SetUp
+    measurements: int
+    errors: list[str]
+    wall_s: float
+    latencies_ms: list[float]
+    ready_s: float
+
+    @property
+    def per_s(self) -> float:
+        return self.measurements / self.wall_s if self.wall_s > 0 else math.nan
+
+
+class RoundRobin:
+    """What a round-robin load balancer does: each POST goes to the next replica's connection."""
+
+    def __init__(self, clients: list[httpx.Client]) -> None:
+        self._clients = clients
+        self._next = 0
+
+    def post(self, path: str, json: Any) -> httpx.Response:
+        client = self._clients[self._next % len(self._clients)]
+        self._next += 1
+        return client.post(path, json=json)
+
+
+def run(setup: SetUp, pg: PostgresServer, args: argparse.Namespace) -> Result:
+    env = {
+        "ROADHEADER_SOLVER_WORKERS": "1",
+        "ROADHEADER_TRACKING_WORKERS": str(setup.tracking_workers),
+        "ROADHEADER_WARM_STEPS": "[20]",
+        "ROADHEADER_LOG_LEVEL": "WARNING",
+    }
+    if setup.backend == "postgresql":
+        env["ROADHEADER_DATABASE_URL"] = pg.fresh_ledger_url()
+    per_client = math.ceil(args.measurements / MEASUREMENTS_PER_SESSION) + 1
+    with tempfile.TemporaryDirectory(prefix="replica-bench-") as tmp:
+        servers = []
+        for i in range(setup.replicas):
+            directory = Path(tmp) / f"replica-{i}"
+            directory.mkdir()
+            servers.append(Server(directory, env))
+        try:
+            t0 = time.perf_counter()
+            for s in servers:
+                s.wait_ready()
+            ready_s = time.perf_counter() - t0
+            setup_out = Outcome()
+            ids = create_sessions(servers[0], args.clients * per_client, setup_out)
+            if setup_out.errors or len(ids) < args.clients * per_client:
+                raise RuntimeError(f"creating the sessions failed: {setup_out.errors[:3]}")
+            outcomes = [Outcome() for _ in range(args.clients)]
+            barrier = threading.Barrier(args.clients + 1)
+
+            def client(i: int) -> None:
+                conns = [httpx.Client(base_url=s.base_url, timeout=HTTP_TIMEOUT_S) for s in servers]
+                try:
+                    for c in conns:
+                        c.get("/livez")  # keep-alive connections open before the clock starts
+                    barrier.wait()
+                    mine = ids[i * per_client : (i + 1) * per_client]
+                    job = drive_sessions(mine, args.measurements, args.seed * 100 + i)
+                    job(RoundRobin(conns), outcomes[i])  # type: ignore[arg-type]
+                finally:
+                    for c in conns:
+                        c.close()
+
+            threads = [threading.Thread(target=client, args=(i,)) for i in range(args.clients)]
+            for t in threads:
+                t.start()
+            barrier.wait()
+            t0 = time.perf_counter()
+            for t in threads:
+                t.join()
+            wall_s = time.perf_counter() - t0
+        finally:
+            for s in servers:
+                s.stop()
+    latencies = [x * 1e3 for o in outcomes for x in o.latencies_s]
+    errors = [e for o in outcomes for e in o.errors]
+    return Result(setup, len(latencies), errors, wall_s, latencies, ready_s)
+
+
+def report(results: list[Result]) -> str:
+    base_sqlite = results[0].per_s
+    base_pg = next(r.per_s for r in results if r.setup.backend == "postgresql")
+    rows: list[list[object]] = [
+        [
+            r.setup.name,
+            r.setup.replicas * r.setup.tracking_workers,
+            r.measurements,
+            len(r.errors),
+            r.wall_s,
+            r.per_s,
+            pct(r.latencies_ms, 50),
+            pct(r.latencies_ms, 95),
+            r.per_s / base_sqlite,
+            r.per_s / base_pg,
+        ]
+        for r in results
+    ]
+    return table(
+        [
+            "set-up",
+            "tracking workers",
+            "measurements",
+            "errors",
+            "wall [s]",
+            "measurements/s",
+            "p50 [ms]",
+            "p95 [ms]",
+            "x SQLite 1",
+            "x PostgreSQL 1",
+        ],
+        rows,
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clients", type=int, default=4, help="client threads (default 4)")
+    ap.add_argument(
+        "--measurements", type=int, default=100, help="measurements per client (default 100)"
+    )
+    ap.add_argument("--seed", type=int, default=0, help="random seed of the plants (default 0)")
+    ap.add_argument(
+        "--pg-fsync-off", action="store_true", help="run PostgreSQL with fsync=off (as the tests)"
+    )
+    args = ap.parse_args()
+    if args.clients < 1 or args.measurements < 1:
+        ap.error("--clients and --measurements must be at least 1")
+    load_start = os.getloadavg()[0]
+    print("Replica benchmark (bench/replica_bench.py)")
+    print(
+        f"machine: nproc={os.cpu_count()} ({cpu_model()})  python {platform.python_version()}"
+        f"  load avg at start {load_start:.2f}"
+    )
+    print(f"code: {code_state('planner', 'api')}")
+    print(
+        f"args: --clients {args.clients} --measurements {args.measurements} --seed {args.seed}"
+        + (" --pg-fsync-off" if args.pg_fsync_off else "")
+    )
+    results = []
+    with postgres_server(fsync=not args.pg_fsync_off) as pg:
+        version = pg.execute("SHOW server_version")[0][0]
+        print(f"PostgreSQL {version} on 127.0.0.1:{pg.port}, fsync {not args.pg_fsync_off}")
+        print()
+        for setup in SETUPS:
+            result = run(setup, pg, args)
+            print(
+                f"{setup.name}: {result.per_s:.1f} measurements/s "
+                f"(ready {result.ready_s:.1f} s, {len(result.errors)} errors)",
+                flush=True,
+            )
+            results.append(result)
+    print()
+    print(report(results))
+    print(f"\nload avg at start {load_start:.2f}, at the end {os.getloadavg()[0]:.2f}")
+    errors = [e for r in results for e in r.errors]
+    for e in errors[:5]:
+        print(f"error: {e}")
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
