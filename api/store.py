@@ -6,9 +6,10 @@ state included. Records are opaque JSON text written by the caller (tracker stat
 response); the store does no numerics and knows nothing of pydantic or the planner.
 
 This module is the interface: :class:`SessionStore`, the small protocol the service uses, its
-records and its errors. ``api.sqlite_store.SQLiteSessionStore`` is the default implementation; a
-PostgreSQL store for a multi-host deployment would implement the same protocol next to it
-(``SELECT ... FOR UPDATE`` in place of ``BEGIN IMMEDIATE``).
+records and its errors. ``api.sqlite_store.SQLiteSessionStore`` is the default implementation;
+``api.pg_store.PostgresSessionStore`` implements the same protocol on PostgreSQL for several
+service processes on one database (``SELECT ... FOR UPDATE`` in place of ``BEGIN IMMEDIATE``);
+``api.store_factory.open_store`` picks one from the settings.
 
 Durability contract: :meth:`SessionStore.record_measurement` returns only after its transaction is
 committed, so the service may answer the measurement as soon as the call returns.
@@ -21,7 +22,8 @@ The hierarchy::
     ├── SessionClosed      the session has finished or was cancelled; it takes no measurements
     ├── SequenceConflict   the measurement's sequence is not the session's next one
     ├── SchemaTooNew       the database was written by a newer version of this module
-    └── StoreUnavailable   the database cannot be read or written (locked, disk error, closed)
+    └── StoreUnavailable   the database cannot be read or written (locked, disk error, closed,
+                           unreachable)
 
 ``api/`` turns these into HTTP problem details (404, 409, 503).
 """
