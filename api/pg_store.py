@@ -30,17 +30,16 @@ from api.pg_schema import migrate
 from api.store import (
     CANCELLED,
     CLOSED_STATUSES,
-    ENTRY_KINDS,
     FIRST_SEQUENCE,
     MEASUREMENT,
     MeasurementRecord,
-    SequenceConflict,
-    SessionClosed,
     SessionExists,
     SessionNotFound,
     SessionRecord,
     StoreError,
     StoreUnavailable,
+    check_appendable,
+    check_kind,
 )
 
 Cursor = psycopg.Cursor[tuple[Any, ...]]
@@ -278,16 +277,9 @@ class PostgresSessionStore:
         ``plan_json`` None keeps the stored plan; ``kind`` is "measurement" or "relocalise"
         (ValueError otherwise).
         """
-        if kind not in ENTRY_KINDS:
-            raise ValueError(f"kind: must be one of {sorted(ENTRY_KINDS)}, got {kind!r}")
+        check_kind(kind)
         with self._transaction() as cur:
-            session = self._session(cur, session_id, lock=True)
-            if session is None:
-                raise SessionNotFound(session_id)
-            if session.status in CLOSED_STATUSES:
-                raise SessionClosed(session_id, session.status)
-            if sequence != session.next_sequence:
-                raise SequenceConflict(session_id, session.next_sequence, sequence)
+            check_appendable(self._session(cur, session_id, lock=True), session_id, sequence)
             self._insert_measurement(
                 cur, session_id, sequence, request_json, response_json, at, kind
             )

@@ -19,18 +19,17 @@ from types import TracebackType
 from api.store import (
     CANCELLED,
     CLOSED_STATUSES,
-    ENTRY_KINDS,
     FIRST_SEQUENCE,
     MEASUREMENT,
     MeasurementRecord,
     SchemaTooNew,
-    SequenceConflict,
-    SessionClosed,
     SessionExists,
     SessionNotFound,
     SessionRecord,
     StoreError,
     StoreUnavailable,
+    check_appendable,
+    check_kind,
 )
 
 # --- the schema -------------------------------------------------------------------------------
@@ -262,16 +261,9 @@ class SQLiteSessionStore:
         ``plan_json`` None keeps the stored plan (the tracker did not replan); ``kind`` is
         "measurement" or "relocalise" (ValueError otherwise).
         """
-        if kind not in ENTRY_KINDS:
-            raise ValueError(f"kind: must be one of {sorted(ENTRY_KINDS)}, got {kind!r}")
+        check_kind(kind)
         with self._transaction() as conn:
-            session = self._session(conn, session_id)
-            if session is None:
-                raise SessionNotFound(session_id)
-            if session.status in CLOSED_STATUSES:
-                raise SessionClosed(session_id, session.status)
-            if sequence != session.next_sequence:
-                raise SequenceConflict(session_id, session.next_sequence, sequence)
+            check_appendable(self._session(conn, session_id), session_id, sequence)
             self._insert_measurement(
                 conn, session_id, sequence, request_json, response_json, at, kind
             )

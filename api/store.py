@@ -132,6 +132,27 @@ class MeasurementRecord:
     """"measurement" or "relocalise" (entries written before the kind existed: "measurement")."""
 
 
+# --- the rule every store applies --------------------------------------------------------------
+
+
+def check_kind(kind: str) -> None:
+    """Raise ValueError unless ``kind`` is a ledger entry's kind (before any write)."""
+    if kind not in ENTRY_KINDS:
+        raise ValueError(f"kind: must be one of {sorted(ENTRY_KINDS)}, got {kind!r}")
+
+
+def check_appendable(session: SessionRecord | None, session_id: str, sequence: int) -> None:
+    """Raise what ``record_measurement`` raises when ``sequence`` cannot be appended to the
+    session as read in the writing transaction: SessionNotFound, SessionClosed or
+    SequenceConflict."""
+    if session is None:
+        raise SessionNotFound(session_id)
+    if session.status in CLOSED_STATUSES:
+        raise SessionClosed(session_id, session.status)
+    if sequence != session.next_sequence:
+        raise SequenceConflict(session_id, session.next_sequence, sequence)
+
+
 # --- the interface ----------------------------------------------------------------------------
 
 

@@ -15,6 +15,7 @@ import pytest
 from api.pg_schema import SCHEMA_VERSION
 from api.pg_store import PostgresSessionStore
 from api.store import SchemaTooNew, SequenceConflict, StoreUnavailable
+from tests.api.test_store import _run_threads
 from tests.postgres import PostgresServer
 
 T0 = 1_700_000_000.0  # [s]
@@ -88,26 +89,17 @@ def test_replicas_opening_one_new_database_together_migrate_it_once(
 ) -> None:
     n = 4
     barrier = threading.Barrier(n)
-    stores: list[PostgresSessionStore | BaseException] = [RuntimeError("not run")] * n
+    stores: list[PostgresSessionStore] = []
 
-    def open_one(i: int) -> None:
+    def open_one(_: int) -> None:
         barrier.wait()
-        try:
-            stores[i] = PostgresSessionStore(url, pool_size=1)
-        except BaseException as exc:
-            stores[i] = exc
+        stores.append(PostgresSessionStore(url, pool_size=1))
 
-    threads = [threading.Thread(target=open_one, args=(i,)) for i in range(n)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(timeout=30)
-    opened = [s for s in stores if isinstance(s, PostgresSessionStore)]
-    assert len(opened) == n, stores
-    _start(opened[0])
-    assert all(s.get("s1") is not None for s in opened)
+    assert _run_threads(n, open_one) == [None] * n
+    _start(stores[0])
+    assert all(s.get("s1") is not None for s in stores)
     assert postgres.execute(f"SELECT version FROM {_schema(url)}.schema_version") == [(1,)]
-    for s in opened:
+    for s in stores:
         s.close()
 
 
