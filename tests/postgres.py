@@ -137,8 +137,9 @@ def postgres_server(bindir: Path | None = None, *, fsync: bool = False) -> Itera
             "/usr/lib/postgresql/*/bin): install them with "
             "`apt-get install -y --no-install-recommends postgresql`"
         )
-    directory = Path(tempfile.mkdtemp(prefix="roadheader-pg-"))
     owner = _owner()
+    # under root in /tmp itself: a TMPDIR of root's own may not be open to the server's user
+    directory = Path(tempfile.mkdtemp(prefix="roadheader-pg-", dir="/tmp" if owner else None))
     if owner is not None:
         os.chown(directory, owner.pw_uid, owner.pw_gid)
     data = directory / "data"
