@@ -49,6 +49,7 @@ _SESSION_COLUMNS = (
 )
 _MEASUREMENT_COLUMNS = "session_id, sequence, request_json, response_json, created_at, kind"
 _SECRET_PARAMETERS = ("password", "sslpassword")
+PING_WAIT_S = 1.0  # [s] how long /readyz waits for a connection: a probe must not hang
 
 
 def redacted(url: str) -> str:
@@ -155,10 +156,11 @@ class PostgresSessionStore:
             conn.execute("SET synchronous_commit = on")
 
     @contextmanager
-    def _reading(self) -> Iterator[Cursor]:
-        """A cursor of a pooled connection in autocommit (each statement its own transaction)."""
+    def _reading(self, wait_s: float | None = None) -> Iterator[Cursor]:
+        """A cursor of a pooled connection in autocommit (each statement its own transaction);
+        ``wait_s`` bounds the wait for a connection (default: the lock timeout). [s]"""
         try:
-            with self._pool.connection() as conn, conn.cursor() as cur:
+            with self._pool.connection(timeout=wait_s) as conn, conn.cursor() as cur:
                 yield cur
         except psycopg.Error as exc:
             raise StoreUnavailable(f"{self.description}: {exc}") from exc
@@ -347,9 +349,10 @@ class PostgresSessionStore:
         return 0 if row is None else int(row[0])
 
     def ping(self) -> bool:
-        """Return True if the database answers a query (for /readyz)."""
+        """Return True if the database answers a query (for /readyz), within about a second
+        (a database that is down answers no faster than the pool's reconnection attempts)."""
         try:
-            with self._reading() as cur:
+            with self._reading(wait_s=PING_WAIT_S) as cur:
                 cur.execute("SELECT 1 FROM sessions LIMIT 1")
                 cur.fetchall()
         except StoreError:

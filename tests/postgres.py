@@ -69,6 +69,7 @@ class PostgresServer:
     directory: Path
     port: int
     password: str
+    fsync: bool = False
     user: str = "postgres"
 
     def url(self, dbname: str = "postgres", **query: str) -> str:
@@ -77,6 +78,17 @@ class PostgresServer:
         return f"postgresql://{self.user}:{self.password}@127.0.0.1:{self.port}/{dbname}" + (
             f"?{tail}" if tail else ""
         )
+
+    def stop(self) -> None:
+        """Stop the server (fast shutdown: open connections are cut); ``start()`` restarts it."""
+        _check(_pg(self.bindir, "pg_ctl", "-D", self.directory / "data", "-m", "fast", "-w",
+                   "-t", PG_TIMEOUT_S, "stop"))  # fmt: skip
+
+    def start(self) -> None:
+        """Start the stopped server again, on the same port."""
+        _check(_pg(self.bindir, "pg_ctl", "-D", self.directory / "data",
+                   "-l", self.directory / "postgres.log", "-o", _options(self), "-w",
+                   "-t", PG_TIMEOUT_S, "start"))  # fmt: skip
 
     def fresh_ledger_url(self) -> str:
         """The URL of a new, empty schema of database ``postgres`` (``search_path`` set to it in
@@ -166,19 +178,28 @@ def postgres_server(bindir: Path | None = None, *, fsync: bool = False) -> Itera
         shutil.rmtree(directory, ignore_errors=True)
 
 
+def _options(server: PostgresServer) -> str:
+    """The server's command-line options (``pg_ctl -o``)."""
+    return (
+        f"-p {server.port} -k {server.directory} -c listen_addresses=127.0.0.1"
+        " -c max_connections=60" + ("" if server.fsync else " -c fsync=off -c full_page_writes=off")
+    )
+
+
+def _check(done: subprocess.CompletedProcess[str]) -> None:
+    if done.returncode != 0:
+        raise RuntimeError(f"{done.args[0]} failed: {done.stderr.strip() or done.stdout.strip()}")
+
+
 def _start(bindir: Path, directory: Path, data: Path, password: str, fsync: bool) -> PostgresServer:
     log = directory / "postgres.log"
     for _ in range(START_ATTEMPTS):
-        port = _free_port()
-        options = (
-            f"-p {port} -k {directory} -c listen_addresses=127.0.0.1 -c max_connections=60"
-            + ("" if fsync else " -c fsync=off -c full_page_writes=off")
-        )
+        server = PostgresServer(bindir, directory, _free_port(), password, fsync)
         started = _pg(
-            bindir, "pg_ctl", "-D", data, "-l", log, "-o", options, "-w", "-t", PG_TIMEOUT_S,
-            "start",
+            bindir, "pg_ctl", "-D", data, "-l", log, "-o", _options(server), "-w",
+            "-t", PG_TIMEOUT_S, "start",
         )  # fmt: skip
         if started.returncode == 0:
-            return PostgresServer(bindir, directory, port, password)
+            return server
     tail = log.read_text()[-2000:] if log.exists() else started.stderr
     raise RuntimeError(f"PostgreSQL did not start on 127.0.0.1:\n{tail}")

@@ -16,7 +16,7 @@ from api.pg_schema import SCHEMA_VERSION
 from api.pg_store import PostgresSessionStore
 from api.store import SchemaTooNew, SequenceConflict, StoreUnavailable
 from tests.api.test_store import _run_threads
-from tests.postgres import PostgresServer
+from tests.postgres import PostgresServer, postgres_server
 
 T0 = 1_700_000_000.0  # [s]
 
@@ -206,3 +206,24 @@ def test_a_wrong_password_is_store_unavailable_and_not_shown(postgres: PostgresS
 def test_invalid_options_name_the_field(url: str, option: str, value: float) -> None:
     with pytest.raises(ValueError, match=option):
         PostgresSessionStore(url, **{option: value})  # type: ignore[arg-type]
+
+
+def test_a_database_that_goes_away_is_unavailable_and_the_store_recovers() -> None:
+    with (
+        postgres_server() as private,
+        PostgresSessionStore(private.url(), lock_timeout_s=0.5) as store,
+    ):
+        _start(store)
+        private.stop()
+        t0 = time.monotonic()
+        assert not store.ping()
+        assert time.monotonic() - t0 < 3.0  # a probe is answered, not held for the lock timeout
+        with pytest.raises(StoreUnavailable):
+            store.get("s1")
+        private.start()
+        deadline = time.monotonic() + 20.0  # the pool reconnects on its own, with back-off
+        while not store.ping():
+            assert time.monotonic() < deadline, "the store did not reconnect"
+            time.sleep(0.1)
+        _record(store, 1)
+        assert [m.sequence for m in store.history("s1")] == [1]
