@@ -98,8 +98,12 @@ class PostgresServer:
         return self.url(options=f"-csearch_path%3D{name}")
 
     def execute(self, statement: str, params: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
-        """Run one statement as the superuser over TCP (autocommit); its rows, if any."""
-        with psycopg.connect(self.url(), autocommit=True) as conn:
+        """Run one statement as the superuser (autocommit); its rows, if any. Over the unix
+        socket, which trusts its local users: no password hashing per call."""
+        socket_dir = str(self.directory)
+        with psycopg.connect(
+            host=socket_dir, port=self.port, user=self.user, dbname="postgres", autocommit=True
+        ) as conn:
             cur = conn.execute(statement.encode(), params)
             return cur.fetchall() if cur.description is not None else []
 

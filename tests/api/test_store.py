@@ -546,7 +546,13 @@ def test_child_dying_right_after_a_commit_loses_nothing(ledger: Ledger, ending: 
     _check_ledger(ledger, [*printed, last])
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+# three kill points on SQLite, where the client process writes the file itself; one on
+# PostgreSQL, where the kill only cuts the connection (the server rolls back what it had)
+@pytest.mark.parametrize(
+    ("ledger", "seed"),
+    [("sqlite", 1), ("sqlite", 2), ("sqlite", 3), ("postgresql", 1)],
+    indirect=["ledger"],
+)
 def test_sigkill_at_a_random_point_loses_no_returned_measurement(ledger: Ledger, seed: int) -> None:
     rng = random.Random(seed)
     with _start_child(ledger, "killed-by-parent", 100_000) as child:  # closes the pipes
