@@ -89,9 +89,9 @@ class PostgresSessionStore:
     Notes
     -----
     Connections run in autocommit: a read is one statement, and each write opens its own
-    transaction (``_transaction``). Every connection has ``synchronous_commit`` at least ``on``
-    (a server configured with ``off`` is overridden for ours), so a commit has reached the WAL on
-    disk when it returns, which is the store's durability contract. A connection is checked
+    transaction (``_transaction``). No connection runs with ``synchronous_commit = off`` (a
+    server configured so is overridden for ours), so a commit has reached the WAL on disk when it
+    returns, which is the store's durability contract. A connection is checked
     before it is handed out, so a restarted server costs no failed call, only a reconnect.
     """
 
