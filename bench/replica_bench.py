@@ -11,19 +11,22 @@ What it does:
    temporary directory, on a free port of 127.0.0.1) with ``fsync`` on, as a production server
    runs, since the SQLite ledger fsyncs every commit too (``--pg-fsync-off`` for the tests'
    setting).
-2. For each set-up of the table, starts its replicas (``python -m uvicorn api.main:app``, the
-   server of ``bench/service_bench.py``), each with ``ROADHEADER_SOLVER_WORKERS=1``,
-   ``ROADHEADER_TRACKING_WORKERS`` as the set-up says and ``ROADHEADER_WARM_STEPS=[20]``, on a
-   temporary SQLite file or on a fresh schema of the PostgreSQL server; waits until every worker
-   is warm; creates the sessions (tracking sessions of the worked example, ``max_steps`` 20) on
-   the first replica before the clock starts.
-3. ``--clients`` client threads, started together, each drive their own sessions with a seeded
-   ``planner.sim.plant.Plant`` (``bench/service_bench.drive_sessions``) for ``--measurements``
-   measurements each. With two replicas every client sends each request to the next replica in
-   turn, as a round-robin load balancer would, so consecutive measurements of a session are
-   answered by different processes (each continues from the state the other committed).
-4. Prints one row per set-up: measurements/s over the phase's wall time, client-side latency
-   percentiles, errors (the target is zero) and the ratios to the baselines.
+2. Starts every set-up's replicas (``python -m uvicorn api.main:app``, the server of
+   ``bench/service_bench.py``), one set-up after the other, each replica with
+   ``ROADHEADER_SOLVER_WORKERS=1``, ``ROADHEADER_TRACKING_WORKERS`` as the set-up says and
+   ``ROADHEADER_WARM_STEPS=[20]``, on a temporary SQLite file or on a fresh schema of the
+   PostgreSQL server, and waits until every worker is warm. Idle replicas take no CPU.
+3. ``--rounds`` rounds; in each, every set-up in turn (interleaved, so that a drift of the
+   machine's load hits all alike): tracking sessions of the worked example (``max_steps`` 20)
+   are created on its first replica, untimed; then ``--clients`` client threads, started
+   together, each drive their own sessions with a seeded ``planner.sim.plant.Plant``
+   (``bench/service_bench.drive_sessions``) for ``--measurements`` measurements each. With two
+   replicas every client sends each request to the next replica in turn, as a round-robin load
+   balancer would, so consecutive measurements of a session are answered by different processes
+   (each continues from the state the other committed).
+4. Prints one row per set-up: the median over the rounds of measurements/s (the phase's
+   measurements over its wall time) and the rounds' range, client-side latency percentiles over
+   all rounds, errors (the target is zero) and the ratios of the medians to the baselines.
 
 "PostgreSQL, 1 replica x 2 tracking workers" has as many tracking workers as the two replicas
 together: the two-replica row is to be read against it (what a second process adds beyond its
@@ -37,11 +40,12 @@ import argparse
 import math
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -83,16 +87,19 @@ SETUPS = (
 
 @dataclass
 class Result:
+    """One set-up's phases, one per round."""
+
     setup: SetUp
-    measurements: int
-    errors: list[str]
-    wall_s: float
-    latencies_ms: list[float]
-    ready_s: float
+    ready_s: float = math.nan
+    rates: list[float] = field(default_factory=list)  # [measurements/s] per round
+    latencies_ms: list[float] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+    measurements: int = 0
 
     @property
     def per_s(self) -> float:
-        return self.measurements / self.wall_s if self.wall_s > 0 else math.nan
+        """The median over the rounds [measurements/s]."""
+        return statistics.median(self.rates) if self.rates else math.nan
 
 
 class RoundRobin:
@@ -108,7 +115,8 @@ class RoundRobin:
         return client.post(path, json=json)
 
 
-def run(setup: SetUp, pg: PostgresServer, args: argparse.Namespace) -> Result:
+def start(setup: SetUp, pg: PostgresServer, directory: Path) -> list[Server]:
+    """The set-up's replicas, started (not yet ready)."""
     env = {
         "ROADHEADER_SOLVER_WORKERS": "1",
         "ROADHEADER_TRACKING_WORKERS": str(setup.tracking_workers),
@@ -117,52 +125,50 @@ def run(setup: SetUp, pg: PostgresServer, args: argparse.Namespace) -> Result:
     }
     if setup.backend == "postgresql":
         env["ROADHEADER_DATABASE_URL"] = pg.fresh_ledger_url()
+    servers = []
+    for i in range(setup.replicas):
+        replica = directory / f"replica-{i}"
+        replica.mkdir(parents=True)
+        servers.append(Server(replica, env))
+    return servers
+
+
+def phase(servers: list[Server], result: Result, args: argparse.Namespace, seed: int) -> None:
+    """Create the sessions (untimed), then drive them from ``--clients`` threads at once."""
     per_client = math.ceil(args.measurements / MEASUREMENTS_PER_SESSION) + 1
-    with tempfile.TemporaryDirectory(prefix="replica-bench-") as tmp:
-        servers = []
-        for i in range(setup.replicas):
-            directory = Path(tmp) / f"replica-{i}"
-            directory.mkdir()
-            servers.append(Server(directory, env))
+    setup_out = Outcome()
+    ids = create_sessions(servers[0], args.clients * per_client, setup_out)
+    if setup_out.errors or len(ids) < args.clients * per_client:
+        raise RuntimeError(f"creating the sessions failed: {setup_out.errors[:3]}")
+    outcomes = [Outcome() for _ in range(args.clients)]
+    barrier = threading.Barrier(args.clients + 1)
+
+    def client(i: int) -> None:
+        conns = [httpx.Client(base_url=s.base_url, timeout=HTTP_TIMEOUT_S) for s in servers]
         try:
-            t0 = time.perf_counter()
-            for s in servers:
-                s.wait_ready()
-            ready_s = time.perf_counter() - t0
-            setup_out = Outcome()
-            ids = create_sessions(servers[0], args.clients * per_client, setup_out)
-            if setup_out.errors or len(ids) < args.clients * per_client:
-                raise RuntimeError(f"creating the sessions failed: {setup_out.errors[:3]}")
-            outcomes = [Outcome() for _ in range(args.clients)]
-            barrier = threading.Barrier(args.clients + 1)
-
-            def client(i: int) -> None:
-                conns = [httpx.Client(base_url=s.base_url, timeout=HTTP_TIMEOUT_S) for s in servers]
-                try:
-                    for c in conns:
-                        c.get("/livez")  # keep-alive connections open before the clock starts
-                    barrier.wait()
-                    mine = ids[i * per_client : (i + 1) * per_client]
-                    job = drive_sessions(mine, args.measurements, args.seed * 100 + i)
-                    job(RoundRobin(conns), outcomes[i])  # type: ignore[arg-type]
-                finally:
-                    for c in conns:
-                        c.close()
-
-            threads = [threading.Thread(target=client, args=(i,)) for i in range(args.clients)]
-            for t in threads:
-                t.start()
+            for c in conns:
+                c.get("/livez")  # keep-alive connections open before the clock starts
             barrier.wait()
-            t0 = time.perf_counter()
-            for t in threads:
-                t.join()
-            wall_s = time.perf_counter() - t0
+            mine = ids[i * per_client : (i + 1) * per_client]
+            job = drive_sessions(mine, args.measurements, seed * 100 + i)
+            job(RoundRobin(conns), outcomes[i])  # type: ignore[arg-type]
         finally:
-            for s in servers:
-                s.stop()
+            for c in conns:
+                c.close()
+
+    threads = [threading.Thread(target=client, args=(i,)) for i in range(args.clients)]
+    for t in threads:
+        t.start()
+    barrier.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    wall_s = time.perf_counter() - t0
     latencies = [x * 1e3 for o in outcomes for x in o.latencies_s]
-    errors = [e for o in outcomes for e in o.errors]
-    return Result(setup, len(latencies), errors, wall_s, latencies, ready_s)
+    result.rates.append(len(latencies) / wall_s)
+    result.latencies_ms += latencies
+    result.measurements += len(latencies)
+    result.errors += [e for o in outcomes for e in o.errors]
 
 
 def report(results: list[Result]) -> str:
@@ -174,8 +180,8 @@ def report(results: list[Result]) -> str:
             r.setup.replicas * r.setup.tracking_workers,
             r.measurements,
             len(r.errors),
-            r.wall_s,
             r.per_s,
+            f"{min(r.rates):.1f}-{max(r.rates):.1f}",
             pct(r.latencies_ms, 50),
             pct(r.latencies_ms, 95),
             r.per_s / base_sqlite,
@@ -189,8 +195,8 @@ def report(results: list[Result]) -> str:
             "tracking workers",
             "measurements",
             "errors",
-            "wall [s]",
             "measurements/s",
+            "rounds' range",
             "p50 [ms]",
             "p95 [ms]",
             "x SQLite 1",
@@ -206,13 +212,14 @@ def main() -> int:
     ap.add_argument(
         "--measurements", type=int, default=100, help="measurements per client (default 100)"
     )
+    ap.add_argument("--rounds", type=int, default=3, help="rounds over the set-ups (default 3)")
     ap.add_argument("--seed", type=int, default=0, help="random seed of the plants (default 0)")
     ap.add_argument(
         "--pg-fsync-off", action="store_true", help="run PostgreSQL with fsync=off (as the tests)"
     )
     args = ap.parse_args()
-    if args.clients < 1 or args.measurements < 1:
-        ap.error("--clients and --measurements must be at least 1")
+    if min(args.clients, args.measurements, args.rounds) < 1:
+        ap.error("--clients, --measurements and --rounds must be at least 1")
     load_start = os.getloadavg()[0]
     print("Replica benchmark (bench/replica_bench.py)")
     print(
@@ -221,22 +228,38 @@ def main() -> int:
     )
     print(f"code: {code_state('planner', 'api')}")
     print(
-        f"args: --clients {args.clients} --measurements {args.measurements} --seed {args.seed}"
+        f"args: --clients {args.clients} --measurements {args.measurements}"
+        f" --rounds {args.rounds} --seed {args.seed}"
         + (" --pg-fsync-off" if args.pg_fsync_off else "")
     )
-    results = []
-    with postgres_server(fsync=not args.pg_fsync_off) as pg:
+    results = [Result(setup) for setup in SETUPS]
+    with (
+        postgres_server(fsync=not args.pg_fsync_off) as pg,
+        tempfile.TemporaryDirectory(prefix="replica-bench-") as tmp,
+    ):
         version = pg.execute("SHOW server_version")[0][0]
         print(f"PostgreSQL {version} on 127.0.0.1:{pg.port}, fsync {not args.pg_fsync_off}")
-        print()
-        for setup in SETUPS:
-            result = run(setup, pg, args)
-            print(
-                f"{setup.name}: {result.per_s:.1f} measurements/s "
-                f"(ready {result.ready_s:.1f} s, {len(result.errors)} errors)",
-                flush=True,
-            )
-            results.append(result)
+        replicas: list[list[Server]] = []
+        try:
+            for result in results:  # one set-up at a time: a start warms its workers
+                t0 = time.perf_counter()
+                replicas.append(start(result.setup, pg, Path(tmp) / str(len(replicas))))
+                for server in replicas[-1]:
+                    server.wait_ready()
+                result.ready_s = time.perf_counter() - t0
+            print(f"every set-up ready ({sum(len(r) for r in replicas)} replicas)\n")
+            for k in range(args.rounds):  # interleaved: a drift in the machine's load hits all
+                for result, servers in zip(results, replicas, strict=True):
+                    phase(servers, result, args, seed=args.seed + k)
+                    print(
+                        f"round {k + 1}: {result.setup.name}: {result.rates[-1]:.1f}"
+                        f" measurements/s ({len(result.errors)} errors so far)",
+                        flush=True,
+                    )
+        finally:
+            for servers in replicas:
+                for server in servers:
+                    server.stop()
     print()
     print(report(results))
     print(f"\nload avg at start {load_start:.2f}, at the end {os.getloadavg()[0]:.2f}")
