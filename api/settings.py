@@ -9,6 +9,7 @@ environment when the app is built (``api.main``), and tests pass a ``Settings`` 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -99,13 +100,14 @@ class Settings(BaseSettings):
             raise ValueError("set but empty (or blank); unset it to use the SQLite file")
         scheme, sep, _ = value.partition("://")
         if not sep or scheme not in POSTGRES_SCHEMES:
-            got = f"{scheme}://" if sep else "no scheme"
+            named = sep and re.fullmatch(r"[A-Za-z][A-Za-z0-9+.-]{0,15}", scheme)
+            got = f"{scheme}://" if named else "an unknown scheme" if sep else "no scheme"
             raise ValueError(f"must be a postgresql:// or postgres:// URL, got {got}")
-        from psycopg.conninfo import conninfo_to_dict
+        import psycopg.conninfo
 
         try:
-            conninfo_to_dict(value)
-        except Exception:  # psycopg.ProgrammingError, whose message may quote the password
+            psycopg.conninfo.conninfo_to_dict(value)
+        except psycopg.Error:  # its message may quote the password: not passed on
             raise ValueError("not a URL libpq can parse (check its percent-escapes)") from None
         return value
 

@@ -38,6 +38,7 @@ def test_postgresql_urls_are_accepted(monkeypatch: pytest.MonkeyPatch, url: str)
         (f"sqlite:///{SECRET}.sqlite3", "got sqlite://"),
         ("/data/roadheader.sqlite3", "got no scheme"),
         (f"host=db password={SECRET}", "got no scheme"),
+        (f"rh:{SECRET}@db://ledger", "got an unknown scheme"),
         (f"postgresql://rh:{SECRET}@db:notaport/ledger?x=%zz", "libpq"),
         ("  ", "unset it"),
     ],
