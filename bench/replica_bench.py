@@ -26,7 +26,10 @@ What it does:
    (each continues from the state the other committed).
 4. Prints one row per set-up: the median over the rounds of measurements/s (the phase's
    measurements over its wall time) and the rounds' range, client-side latency percentiles over
-   all rounds, errors (the target is zero) and the ratios of the medians to the baselines.
+   all rounds, errors (the target is zero), the CPU time per measurement of the service's
+   processes and of the PostgreSQL server (from /proc; "per core-s" is its inverse, the
+   measurements one core could answer in a second: the capacity, less sensitive to what else
+   runs on the machine than the rate is) and the ratios of the medians to the baselines.
 
 "PostgreSQL, 1 replica x 2 tracking workers" has as many tracking workers as the two replicas
 together: the two-replica row is to be read against it (what a second process adds beyond its
@@ -56,12 +59,14 @@ sys.path.insert(0, str(ROOT))
 
 from bench._common import code_state, pct  # noqa: E402
 from bench.service_bench import (  # noqa: E402
+    _TICKS,
     HTTP_TIMEOUT_S,
     Outcome,
     Server,
     cpu_model,
     create_sessions,
     drive_sessions,
+    sigterm_as_exit,
     table,
 )
 from tests.postgres import PostgresServer, postgres_server  # noqa: E402
@@ -95,6 +100,13 @@ class Result:
     latencies_ms: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     measurements: int = 0
+    service_cpu_s: float = 0.0  # the replicas' processes, workers included
+    database_cpu_s: float = 0.0  # the PostgreSQL server's processes
+
+    @property
+    def cpu_ms(self) -> float:
+        """CPU time of the service and its database per measurement [ms]."""
+        return (self.service_cpu_s + self.database_cpu_s) / self.measurements * 1e3
 
     @property
     def per_s(self) -> float:
@@ -133,7 +145,32 @@ def start(setup: SetUp, pg: PostgresServer, directory: Path) -> list[Server]:
     return servers
 
 
-def phase(servers: list[Server], result: Result, args: argparse.Namespace, seed: int) -> None:
+def database_cpu_s(pg: PostgresServer) -> float:
+    """CPU time [s] (user + system) of the PostgreSQL server: the postmaster and its children
+    (each backend is a process of its own, in a session of its own: found by parent pid)."""
+    postmaster = int((pg.directory / "data" / "postmaster.pid").read_text().split()[0])
+    total = 0.0
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{name}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()
+        if int(name) == postmaster or int(fields[1]) == postmaster:
+            total += (int(fields[11]) + int(fields[12])) / _TICKS  # utime, stime
+    return total
+
+
+def cpu_s(servers: list[Server], pg: PostgresServer) -> tuple[float, float]:
+    """CPU time [s] of the replicas (all their processes) and of the database."""
+    return sum(sum(s.cpu()) for s in servers), database_cpu_s(pg)
+
+
+def phase(
+    servers: list[Server], pg: PostgresServer, result: Result, args: argparse.Namespace, seed: int
+) -> None:
     """Create the sessions (untimed), then drive them from ``--clients`` threads at once."""
     per_client = math.ceil(args.measurements / MEASUREMENTS_PER_SESSION) + 1
     setup_out = Outcome()
@@ -161,9 +198,13 @@ def phase(servers: list[Server], result: Result, args: argparse.Namespace, seed:
         t.start()
     barrier.wait()
     t0 = time.perf_counter()
+    service0, database0 = cpu_s(servers, pg)
     for t in threads:
         t.join()
     wall_s = time.perf_counter() - t0
+    service1, database1 = cpu_s(servers, pg)
+    result.service_cpu_s += service1 - service0
+    result.database_cpu_s += database1 - database0
     latencies = [x * 1e3 for o in outcomes for x in o.latencies_s]
     result.rates.append(len(latencies) / wall_s)
     result.latencies_ms += latencies
@@ -184,6 +225,9 @@ def report(results: list[Result]) -> str:
             f"{min(r.rates):.1f}-{max(r.rates):.1f}",
             pct(r.latencies_ms, 50),
             pct(r.latencies_ms, 95),
+            r.cpu_ms,
+            r.database_cpu_s / r.measurements * 1e3,
+            1e3 / r.cpu_ms,
             r.per_s / base_sqlite,
             r.per_s / base_pg,
         ]
@@ -199,6 +243,9 @@ def report(results: list[Result]) -> str:
             "rounds' range",
             "p50 [ms]",
             "p95 [ms]",
+            "CPU [ms]",
+            "of it DB [ms]",
+            "per core-s",
             "x SQLite 1",
             "x PostgreSQL 1",
         ],
@@ -234,6 +281,7 @@ def main() -> int:
     )
     results = [Result(setup) for setup in SETUPS]
     with (
+        sigterm_as_exit(),
         postgres_server(fsync=not args.pg_fsync_off) as pg,
         tempfile.TemporaryDirectory(prefix="replica-bench-") as tmp,
     ):
@@ -250,7 +298,7 @@ def main() -> int:
             print(f"every set-up ready ({sum(len(r) for r in replicas)} replicas)\n")
             for k in range(args.rounds):  # interleaved: a drift in the machine's load hits all
                 for result, servers in zip(results, replicas, strict=True):
-                    phase(servers, result, args, seed=args.seed + k)
+                    phase(servers, pg, result, args, seed=args.seed + k)
                     print(
                         f"round {k + 1}: {result.setup.name}: {result.rates[-1]:.1f}"
                         f" measurements/s ({len(result.errors)} errors so far)",
