@@ -50,6 +50,14 @@ _SESSION_COLUMNS = (
 _MEASUREMENT_COLUMNS = "session_id, sequence, request_json, response_json, created_at, kind"
 _SECRET_PARAMETERS = ("password", "sslpassword")
 PING_WAIT_S = 1.0  # [s] how long /readyz waits for a connection: a probe must not hang
+# [s] PostgreSQL ends a session of ours that sits inside a transaction this long: ours never wait
+# between their statements, so it is a replica that died mid-write (its host gone, no TCP reset),
+# and its row lock would otherwise hold that session's measurements until TCP gives up (hours).
+IDLE_IN_TRANSACTION_S = 2.0
+# TCP keepalive of both ends (idle [s], interval [s], count): a peer whose host is gone, which
+# sends no reset, is given up within about 25 s, on the server (a replica's half-sent write and
+# its row lock) as on the replica (a request waiting on a database host that went away).
+KEEPALIVE = (10, 5, 3)
 
 
 def redacted(url: str) -> str:
@@ -116,6 +124,8 @@ class PostgresSessionStore:
         self.description = redacted(url)
         params.setdefault("connect_timeout", max(1, round(connect_timeout_s)))
         params.setdefault("application_name", "roadheader-planner")
+        for name, value in zip(("idle", "interval", "count"), KEEPALIVE, strict=True):
+            params.setdefault(f"keepalives_{name}", value)
         conninfo = make_conninfo("", **params)
         self._lock_timeout_ms = round(lock_timeout_s * 1000)
         try:
@@ -151,6 +161,13 @@ class PostgresSessionStore:
     def _configure(self, conn: psycopg.Connection[Any]) -> None:
         """Set up a new connection of the pool (called by the pool, in autocommit)."""
         conn.execute(f"SET lock_timeout = {self._lock_timeout_ms}")
+        conn.execute(
+            f"SET idle_in_transaction_session_timeout = {IDLE_IN_TRANSACTION_S * 1000:.0f}"
+        )
+        idle_s, interval_s, count = KEEPALIVE
+        conn.execute(f"SET tcp_keepalives_idle = {idle_s}")
+        conn.execute(f"SET tcp_keepalives_interval = {interval_s}")
+        conn.execute(f"SET tcp_keepalives_count = {count}")
         (sync,) = conn.execute("SHOW synchronous_commit").fetchone() or ("on",)
         if sync == "off":
             conn.execute("SET synchronous_commit = on")
@@ -167,18 +184,9 @@ class PostgresSessionStore:
 
     @contextmanager
     def _transaction(self) -> Iterator[Cursor]:
-        """A cursor in one transaction: committed on success, else rolled back.
-
-        In pipeline mode: BEGIN goes out with the first query and the writes with COMMIT, so a
-        measurement costs two round trips to the server, not five.
-        """
+        """A cursor in one transaction: committed on success, else rolled back."""
         try:
-            with (
-                self._pool.connection() as conn,
-                conn.pipeline(),
-                conn.transaction(),
-                conn.cursor() as cur,
-            ):
+            with self._pool.connection() as conn, conn.transaction(), conn.cursor() as cur:
                 yield cur
         except psycopg.Error as exc:
             raise StoreUnavailable(f"{self.description}: {exc}") from exc
@@ -282,10 +290,13 @@ class PostgresSessionStore:
         check_kind(kind)
         with self._transaction() as cur:
             check_appendable(self._session(cur, session_id, lock=True), session_id, sequence)
-            self._insert_measurement(
-                cur, session_id, sequence, request_json, response_json, at, kind
-            )
-            self._advance_session(cur, session_id, state_json, plan_json, status, at)
+            # both writes in one round trip; not the lock: after a pipeline's statement the
+            # server is not "idle in transaction", and IDLE_IN_TRANSACTION_S would not apply
+            with cur.connection.pipeline():
+                self._insert_measurement(
+                    cur, session_id, sequence, request_json, response_json, at, kind
+                )
+                self._advance_session(cur, session_id, state_json, plan_json, status, at)
 
     def get_measurement(self, session_id: str, sequence: int) -> MeasurementRecord | None:
         """Return one stored measurement (to answer an idempotent retry), or None."""

@@ -5,20 +5,26 @@ both back ends.) Each test has a schema of its own on the run's one real server.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import textwrap
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import psycopg
 import pytest
 
 from api.pg_schema import SCHEMA_VERSION
-from api.pg_store import PostgresSessionStore
+from api.pg_store import IDLE_IN_TRANSACTION_S, PostgresSessionStore
 from api.store import SchemaTooNew, SequenceConflict, StoreUnavailable
 from tests.api.test_store import _run_threads
 from tests.postgres import PostgresServer, postgres_server
 
 T0 = 1_700_000_000.0  # [s]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -171,13 +177,18 @@ def test_connections_the_server_dropped_are_replaced(
     assert store.get("s1") is not None
 
 
-def test_synchronous_commit_is_on_even_if_the_url_turns_it_off(postgres: PostgresServer) -> None:
+def test_the_session_settings_of_the_store_connections(postgres: PostgresServer) -> None:
     url = postgres.fresh_ledger_url() + "%20-csynchronous_commit%3Doff"
     with PostgresSessionStore(url) as store, store._reading() as cur:
         cur.execute("SHOW synchronous_commit")
         assert cur.fetchone() == ("on",)
         cur.execute("SHOW lock_timeout")
         assert cur.fetchone() == ("5s",)
+        cur.execute("SHOW idle_in_transaction_session_timeout")
+        assert cur.fetchone() == ("2s",)
+        cur.execute("SHOW tcp_keepalives_idle")
+        assert cur.fetchone() == ("10",)
+        assert cur.connection.info.get_parameters()["keepalives_count"] == "3"
 
 
 def test_an_unreachable_server_is_store_unavailable_without_the_password(
@@ -227,3 +238,41 @@ def test_a_database_that_goes_away_is_unavailable_and_the_store_recovers() -> No
             time.sleep(0.1)
         _record(store, 1)
         assert [m.sequence for m in store.history("s1")] == [1]
+
+
+# Opens a store, then freezes itself (SIGSTOP) inside a write, after the session's row is locked
+# and before anything else is sent: what the server sees of a replica whose host died mid-write.
+FROZEN_WRITER = textwrap.dedent(
+    """
+    import os, signal, sys
+    from api.pg_store import IDLE_IN_TRANSACTION_S, PostgresSessionStore
+
+    store = PostgresSessionStore(sys.argv[1])
+
+    def freeze(*args):
+        print("locked", flush=True)
+        os.kill(os.getpid(), signal.SIGSTOP)
+
+    store._insert_measurement = freeze
+    store.record_measurement("s1", 1, "{}", "{}", "{}", None, "executing", 0.0)
+    """
+)
+
+
+def test_a_replica_frozen_mid_write_loses_its_row_lock_to_the_others(
+    url: str, store: PostgresSessionStore
+) -> None:
+    _start(store)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with subprocess.Popen(
+        [sys.executable, "-c", FROZEN_WRITER, url], stdout=subprocess.PIPE, text=True, env=env
+    ) as frozen:
+        try:
+            assert frozen.stdout is not None and frozen.stdout.readline().strip() == "locked"
+            t0 = time.monotonic()
+            _record(store, 1)  # waits on the lock until the server ends the frozen session
+            waited_s = time.monotonic() - t0
+        finally:
+            frozen.kill()
+    assert IDLE_IN_TRANSACTION_S * 0.8 < waited_s < IDLE_IN_TRANSACTION_S + 2.5, waited_s
+    assert [m.request_json for m in store.history("s1")] == ['{"seq": 1}']
