@@ -532,7 +532,12 @@ def _check_ledger(ledger: Ledger, printed: list[int]) -> None:
     _record(store, "s1", session.next_sequence)
 
 
-@pytest.mark.parametrize("ending", ["exit", "sigkill-self"])
+# on PostgreSQL an exit and a SIGKILL end the same way for the server (the connection closes)
+@pytest.mark.parametrize(
+    ("ledger", "ending"),
+    [("sqlite", "exit"), ("sqlite", "sigkill-self"), ("postgresql", "sigkill-self")],
+    indirect=["ledger"],
+)
 def test_child_dying_right_after_a_commit_loses_nothing(ledger: Ledger, ending: str) -> None:
     last = 12
     with _start_child(ledger, ending, last) as child:
