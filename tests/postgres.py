@@ -47,8 +47,12 @@ def find_bindir() -> Path | None:
     if shutil.which("pg_config"):
         out = subprocess.run(["pg_config", "--bindir"], capture_output=True, text=True)
         candidates.append(out.stdout.strip())
-    versions = glob.glob("/usr/lib/postgresql/*/bin")
-    candidates += sorted(versions, key=lambda p: int(Path(p).parent.name or 0), reverse=True)
+
+    def version(path: str) -> int:
+        name = Path(path).parent.name
+        return int(name) if name.isdigit() else 0
+
+    candidates += sorted(glob.glob("/usr/lib/postgresql/*/bin"), key=version, reverse=True)
     for c in candidates:
         if c and (Path(c) / "initdb").exists() and (Path(c) / "pg_ctl").exists():
             return Path(c)
@@ -128,7 +132,7 @@ def _run_as() -> dict[str, object]:
     return {"user": owner.pw_uid, "group": owner.pw_gid, "extra_groups": []}
 
 
-def _pg(bindir: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
+def _pg(bindir: Path, *args: str | Path | int) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [bindir / str(args[0]), *map(str, args[1:])],
         capture_output=True,
