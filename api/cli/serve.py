@@ -50,8 +50,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         serve(args.host, args.port, settings=settings, sock=sock)
     except StoreUnavailable as exc:  # the message never holds a database URL's password
-        setting = "URL" if getattr(settings, "database_url", None) is not None else "PATH"
-        raise CliError(f"ROADHEADER_DATABASE_{setting}: {exc}") from exc
+        setting = "URL" if settings.database_url is not None else "PATH"
+        one_line = " ".join(str(exc).split())  # libpq's messages run over several lines
+        raise CliError(f"ROADHEADER_DATABASE_{setting}: {one_line}") from exc
     except StartupFailed as exc:
         raise CliError(str(exc), EXIT_FAILED) from exc
     finally:

@@ -196,6 +196,15 @@ def test_serve_with_a_database_that_cannot_be_opened_names_the_setting(tmp_path:
     assert "ROADHEADER_DATABASE_PATH" in line and str(database) in line
 
 
+def test_serve_with_a_postgresql_that_does_not_answer_names_the_setting_not_the_password(
+    tmp_path: Path,
+) -> None:
+    closed = _free_port()  # nothing listens there once the probe socket is closed
+    url = f"postgresql://planner:s3cret-pw@127.0.0.1:{closed}/roadheader?connect_timeout=5"
+    line = _one_line_and_exit_2(_serve(tmp_path, _free_port(), database_url=url))
+    assert "ROADHEADER_DATABASE_URL" in line and "s3cret-pw" not in line
+
+
 def test_serve_on_a_port_in_use_says_so(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
