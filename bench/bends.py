@@ -4,7 +4,8 @@ The same road-frame starts (chainage, lateral offset, heading against the tangen
 on the default straight roadway and on a line + 30 m-radius right bend + line roadway (the
 chainages put starts before, on and after the first tangent point), interleaved in this
 process so that load drifts hit both alike. Target (issue 11): plan p95 on the bend within
-1.5x of the straight case.
+1.5x of the straight case. Each plan's CPU time (``time.process_time``) is recorded next to
+its wall time: on a machine shared with other work the CPU ratio is the steadier reading.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ class BendResult:
     bend_solve_ms: list[float]
     """Time of each NLP solve on the bend (its candidates)."""
     straight_solve_ms: list[float]
+    straight_cpu_ms: list[float]
+    """CPU time of each plan (``time.process_time``), as ``straight_ms``."""
+    bend_cpu_ms: list[float]
 
 
 def bend_roadway():  # type: ignore[no-untyped-def]
@@ -56,23 +60,26 @@ def run(n_starts: int, seed: int) -> BendResult:
         (rng.uniform(0.0, 20.0), rng.uniform(-1.2, 1.2), rng.uniform(-6.0, 6.0))
         for _ in range(n_starts)
     ]
-    out = BendResult([], [], 0, 0, [], [])
+    out = BendResult([], [], 0, 0, [], [], [], [])
     roads = {"straight": Roadway(), "bend": bend_roadway()}
     for s, d, h in starts:
         for name, road in roads.items():
             x, y, th = road.pose_to_mine(np.array([s, d, math.radians(h)]))
             req = PlanRequest(start=Pose(float(x), float(y), float(th)), roadway=road)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 p = plan(req)
             except PlanInfeasible:
                 p = None
             dt = (time.perf_counter() - t0) * 1e3
+            cpu = (time.process_time() - c0) * 1e3
             if name == "bend":
                 out.bend_ms.append(dt)
+                out.bend_cpu_ms.append(cpu)
                 out.bend_infeasible += p is None
             else:
                 out.straight_ms.append(dt)
+                out.straight_cpu_ms.append(cpu)
                 out.straight_infeasible += p is None
             if p is not None:
                 solves = [c.solve_time_ms for c in p.solver.candidates]
@@ -81,19 +88,31 @@ def run(n_starts: int, seed: int) -> BendResult:
 
 
 def rows(res: BendResult) -> list[list[object]]:
+    s_cpu, b_cpu = res.straight_cpu_ms, res.bend_cpu_ms
     return [
         ["straight roadway", pct(res.straight_ms, 50), pct(res.straight_ms, 95),
-         pct(res.straight_solve_ms, 50), res.straight_infeasible, len(res.straight_ms)],
+         pct(s_cpu, 50), pct(s_cpu, 95), pct(res.straight_solve_ms, 50),
+         res.straight_infeasible, len(res.straight_ms)],
         ["line + 30 m right bend + line", pct(res.bend_ms, 50), pct(res.bend_ms, 95),
-         pct(res.bend_solve_ms, 50), res.bend_infeasible, len(res.bend_ms)],
+         pct(b_cpu, 50), pct(b_cpu, 95), pct(res.bend_solve_ms, 50),
+         res.bend_infeasible, len(res.bend_ms)],
         ["ratio bend / straight", pct(res.bend_ms, 50) / pct(res.straight_ms, 50),
          pct(res.bend_ms, 95) / pct(res.straight_ms, 95),
+         pct(b_cpu, 50) / pct(s_cpu, 50), cpu_p95_ratio(res),
          pct(res.bend_solve_ms, 50) / pct(res.straight_solve_ms, 50), "-", "-"],
     ]  # fmt: skip
 
 
-HEADERS = ["roadway", "p50 [ms]", "p95 [ms]", "NLP solve p50 [ms]", "infeasible", "n"]
+HEADERS = [
+    "roadway", "p50 [ms]", "p95 [ms]", "CPU p50 [ms]", "CPU p95 [ms]", "NLP solve p50 [ms]",
+    "infeasible", "n",
+]  # fmt: skip
 
 
 def p95_ratio(res: BendResult) -> float:
     return pct(res.bend_ms, 95) / pct(res.straight_ms, 95)
+
+
+def cpu_p95_ratio(res: BendResult) -> float:
+    """The p95 ratio of the plans' CPU times (steadier than wall time under load)."""
+    return pct(res.bend_cpu_ms, 95) / pct(res.straight_cpu_ms, 95)

@@ -129,7 +129,7 @@ class NumpyCorrectionNLP:
 
     def __init__(self, steps: int, params: Any, bounds: Any) -> None:
         from planner.planning import nlp as cnlp
-        from planner.planning import nlp_terms
+        from planner.planning import nlp_layout, nlp_terms
 
         self.n = steps
         self.m = cnlp.NLP_SUBSTEPS
@@ -144,8 +144,8 @@ class NumpyCorrectionNLP:
         self.w_smooth = cnlp.SMOOTHNESS_WEIGHT
         self.w_progress = cnlp.PROGRESS_WEIGHT
         self.turn_scale, self.step_scale = cnlp.TURN_SCALE_RAD, cnlp.STEP_SCALE_M
-        self.head_margin = cnlp.HEAD_MARGIN_M
-        self.tol_margin = cnlp.TOL_MARGIN
+        self.head_margin = nlp_layout.HEAD_MARGIN_M
+        self.tol_margin = nlp_layout.TOL_MARGIN
         self.frac = np.arange(1, self.m + 1) / self.m  # (m,)
         self.n_evals = 0
 
@@ -1166,7 +1166,11 @@ def section_bends(args: argparse.Namespace) -> list[list[object]]:
     print()
     ratio = bends.p95_ratio(res)
     target = bends.BEND_P95_RATIO_TARGET
-    return [["plan p95 bend / straight", f"{ratio:.2f}", f"<= {target}", verdict(ratio <= target)]]
+    cpu = bends.cpu_p95_ratio(res)
+    return [
+        ["plan p95 bend / straight", f"{ratio:.2f}", f"<= {target}", verdict(ratio <= target)],
+        ["plan CPU p95 bend / straight", f"{cpu:.2f}", f"<= {target}", verdict(cpu <= target)],
+    ]
 
 
 def bend_only(args: argparse.Namespace) -> int:

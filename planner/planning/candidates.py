@@ -266,10 +266,14 @@ class CandidateSearch:
         self.guess_v, guess_w = controls(request, arc_policy(request))
         self.guess_w = sign * guess_w
 
-    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult:
-        """Solve the main NLP for n steps; keep the plan if it verifies."""
+    def solve(
+        self, n: int, guess: str, gv: FloatArray, gw: FloatArray, *, probe: bool = False
+    ) -> NLPResult:
+        """Solve the main NLP for n steps; keep the plan if it verifies. ``probe``: with the
+        short iteration cap (``nlp.PROBE_ITERATIONS``; bend solvers only)."""
         params = self.frame.params_for(self.request, n)
-        res = get_nlp(n, self.frame.variant("main")).solve(params, self.frame.bounds, gv, gw)
+        nlp = get_nlp(n, self.frame.variant("main"))
+        res = nlp.solve(params, self.frame.bounds, gv, gw, probe=probe)
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)

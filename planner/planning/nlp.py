@@ -39,12 +39,12 @@ from planner.planning.bend_frame import PIECE_PARAMS, PIECES, CaCentreLine
 from planner.planning.nlp_layout import (
     PARAM_NAMES,
     BlockStack,
-    Interval,
     NLPBounds,
     NLPBox,
     NLPLayout,
     NLPParams,
     NLPResult,
+    request_box,
 )
 from planner.planning.nlp_terms import ca_arc, shooting_poses, sigmoid, softplus
 from planner.planning.zones import (
@@ -77,11 +77,12 @@ PROGRESS_WEIGHT = 0.05  # [m^2] reward of the mean step / STEP_SCALE_M: long ste
 TURN_SCALE_RAD = math.radians(3.0)  # [rad/step] turn-change normaliser (the default turn limit)
 STEP_SCALE_M = 0.8  # [m/step] step normaliser of smoothness and progress (the default max step)
 ELASTIC_SURROGATE_WEIGHT = 1e-4  # [1/m^2] the main objective's share of the elastic one
-HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
-TOL_MARGIN = 1e-6  # [m or rad] tolerances are tightened by this so re-simulation verifies them
 MAX_ITERATIONS = 300
 """IPOPT iteration cap of one solve: the only bound on a solve, so the same request gives the
 same answer at any load (a wall-time cap would not; deadlines belong to the caller's edge)."""
+PROBE_ITERATIONS = 40
+"""IPOPT iteration cap of a main ``-bend`` solver's probe (``solve(probe=True)``): a solve from
+a guess that has not proved feasibility, given up early (docs/model.md, "Candidates")."""
 SLACK_SCALE = {"lateral": 0.01, "heading": math.radians(0.2), "head": 0.01, "along": 0.1}
 """Normalisation of the elastic slacks [m, rad, m, m]: relaxing each by one unit costs the same."""
 SLACK_NAMES = tuple(SLACK_SCALE)
@@ -276,8 +277,12 @@ class CorrectionNLP:
         }
         problem = {"x": x.column(), "p": p, "f": f, "g": g.column()}
         self.bend = bend
-        self._solver = ca.nlpsol(
-            f"correction_{variant.replace('-', '_')}_{n}", "ipopt", problem, opts
+        name = f"correction_{variant.replace('-', '_')}_{n}"
+        self._solver = ca.nlpsol(name, "ipopt", problem, opts)
+        # the same problem with a short iteration cap: the search's probe on a bend
+        probe = opts | {"ipopt.max_iter": PROBE_ITERATIONS}
+        self._probe = (
+            ca.nlpsol(f"{name}_probe", "ipopt", problem, probe) if bend and not elastic else None
         )
         self._lock = threading.Lock()
         self.build_time_s = time.perf_counter() - t0
@@ -287,47 +292,11 @@ class CorrectionNLP:
         """The compiled ``(x, p) -> (f, g)`` of this NLP (for peers that check against it)."""
         return self._solver.oracle()
 
-    # ------------------------------------------------------------------------------------------
     def box(self, b: NLPBounds) -> NLPBox:
         """The numeric bounds of a request: every limit and requirement of ``b``."""
-        inf, xs, gs = np.inf, self.layout.x, self.layout.g
+        zone_row_max = ROW_EPS_M + self.zone_fold_shift if self.zoned else None
         elastic = self.variant.startswith("elastic")
-
-        # --- decision variables: -inf <= x <= inf unless bounded here ------------------------
-        x = Interval(xs, -inf, inf)
-        x["v"] = b.v_min, b.v_max  # v_min <= v <= v_max
-        x["omega"] = -b.turn_max, b.turn_max  # -turn_max <= omega <= turn_max
-        x["slack"] = 0.0, inf  # 0 <= slack (elastic)
-        lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
-        if not elastic and not self.bend:  # terminal tolerances, tightened: -tol <= D_n <= tol,
-            x["d", -1] = -lat, lat  # -tol <= TH_n <= tol
-            x["th", -1] = -head, head
-
-        # --- constraint rows: lo <= g <= hi -------------------------------------------------
-        g = Interval(gs, 0.0, 0.0)
-        g["dynamics"] = 0.0, 0.0  # next pose = arc step of the pose before
-        g["wheels"] = -b.wheel_max, b.wheel_max  # -wheel_max <= wheel speeds <= wheel_max
-        g["turn_change"] = -b.turn_change_max, b.turn_change_max
-        # on a bend the row models the line's turn over the first follow-on step: tightened
-        change = b.turn_change_max - (TOL_MARGIN if self.bend else 0.0) if b.follow_on else inf
-        g["follow_on_turn"] = -change, change  # -change <= om_n + TH_n <= change
-        # v_k - v_0 = 0 and om_k - om_0 = 0 when the controls are constant, free otherwise
-        g["constant"] = (0.0, 0.0) if b.constant_controls else (-inf, inf)
-        g["head"] = -inf if b.head_may_cross else HEAD_MARGIN_M, inf  # margin <= head's d
-        if self.zoned:  # gate * (side * d - limit) <= eps: the body out of each zone's strip
-            g["keep_out"] = -inf, ROW_EPS_M + self.zone_fold_shift
-            g["keep_out_follow_on"] = -inf, 0.0
-        if elastic:
-            for name, tol in (("lateral", b.lateral_tol), ("heading", b.heading_tol)):
-                # |D_n| - s <= tol and |TH_n| - s <= tol, as two rows each
-                g[f"terminal_{name}"] = np.array([-inf, -tol]), np.array([tol, inf])
-            g["along"] = np.array([b.along_min, -inf]), np.array([inf, b.along_max])
-        else:
-            g["along"] = b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN  # min <= S_n <= max
-            if self.bend:  # the same tolerances on the centre line's offset and tangent
-                g["terminal_lateral"] = -lat, lat
-                g["terminal_heading"] = -head, head
-        return NLPBox(x.lo, x.hi, g.lo, g.hi)
+        return request_box(self.layout, b, elastic=elastic, bend=self.bend, zone_row=zone_row_max)
 
     def shooting_point(self, params: NLPParams, v: FloatArray, omega: FloatArray) -> FloatArray:
         """The decision vector x of the controls ``(v, omega)``: the poses rolled out from the
@@ -344,6 +313,8 @@ class CorrectionNLP:
         bounds: NLPBounds,
         guess_v: FloatArray,
         guess_omega: FloatArray,
+        *,
+        probe: bool = False,
     ) -> NLPResult:
         """Solve for one request.
 
@@ -353,15 +324,20 @@ class CorrectionNLP:
         bounds : NLPBounds
         guess_v, guess_omega : arrays, shape (n,)
             Initial guess of the controls; the poses are initialised by rolling them out.
+        probe : bool
+            Stop after ``PROBE_ITERATIONS``, not ``MAX_ITERATIONS`` (``-bend`` solvers only).
         """
+        solver = self._probe if probe else self._solver
+        if solver is None:
+            raise ValueError(f"the {self.variant} solver has no probe (-bend solvers do)")
         xs = self.layout.x
         box = self.box(bounds)
         x0 = np.clip(self.shooting_point(params, guess_v, guess_omega), box.lbx, box.ubx)
         p = params.vector(bend=self.bend, zones=self.zoned)
         t0 = time.perf_counter()
         with self._lock:  # a compiled casadi Function keeps per-call work memory
-            sol = self._solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)
-            stats = self._solver.stats()
+            sol = solver(x0=x0, p=p, lbx=box.lbx, ubx=box.ubx, lbg=box.lbg, ubg=box.ubg)
+            stats = solver.stats()
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         x = np.asarray(sol["x"]).ravel()
         slacks = {k: float(val) for k, val in zip(self.slack_names, x[xs["slack"]], strict=True)}

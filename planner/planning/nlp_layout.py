@@ -5,7 +5,8 @@ blocks of its decision vector x and constraint rows g.
 limits and requirements of one request in the NLP frame, ``NLPLayout`` the slices of x and g of
 one compiled solver (planner/planning/nlp.py builds it with ``BlockStack`` while it builds the
 expressions), and ``Interval`` writes bounds by block, ``lo <= x[name] <= hi``, into the
-``NLPBox`` of one solve. A new variable or constraint is one ``push`` and one bound.
+``NLPBox`` of one solve (``request_box``: every limit and requirement of a request). A new
+variable or constraint is one ``push`` and one bound.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ import casadi as ca
 import numpy as np
 
 from planner.model.units import FloatArray
+
+HEAD_MARGIN_M = 1e-3  # [m] head clearance kept from the line when it may not cross
+TOL_MARGIN = 1e-6  # [m or rad] tolerances are tightened by this so re-simulation verifies them
 
 
 @dataclass(frozen=True)
@@ -159,6 +163,51 @@ class Interval:
             rows, index = self.blocks[key[0]], key[1]
             where = (rows.start if index >= 0 else rows.stop) + index
         self.lo[where], self.hi[where] = bounds
+
+
+def request_box(
+    layout: NLPLayout, b: NLPBounds, *, elastic: bool, bend: bool, zone_row: float | None
+) -> NLPBox:
+    """The numeric bounds of one solve of the solver with ``layout``: every limit and
+    requirement of ``b``. ``elastic`` and ``bend`` name the solver's variant; ``zone_row`` is
+    the upper bound of its keep-out rows (``-zones`` solvers), None without zones."""
+    inf, xs, gs = np.inf, layout.x, layout.g
+
+    # --- decision variables: -inf <= x <= inf unless bounded here ----------------------------
+    x = Interval(xs, -inf, inf)
+    x["v"] = b.v_min, b.v_max  # v_min <= v <= v_max
+    x["omega"] = -b.turn_max, b.turn_max  # -turn_max <= omega <= turn_max
+    x["slack"] = 0.0, inf  # 0 <= slack (elastic)
+    lat, head = b.lateral_tol - TOL_MARGIN, b.heading_tol - TOL_MARGIN
+    if not elastic and not bend:  # terminal tolerances, tightened: -tol <= D_n <= tol,
+        x["d", -1] = -lat, lat  # -tol <= TH_n <= tol
+        x["th", -1] = -head, head
+
+    # --- constraint rows: lo <= g <= hi -----------------------------------------------------
+    g = Interval(gs, 0.0, 0.0)
+    g["dynamics"] = 0.0, 0.0  # next pose = arc step of the pose before
+    g["wheels"] = -b.wheel_max, b.wheel_max  # -wheel_max <= wheel speeds <= wheel_max
+    g["turn_change"] = -b.turn_change_max, b.turn_change_max
+    # on a bend the row models the line's turn over the first follow-on step: tightened
+    change = b.turn_change_max - (TOL_MARGIN if bend else 0.0) if b.follow_on else inf
+    g["follow_on_turn"] = -change, change  # -change <= om_n + TH_n <= change
+    # v_k - v_0 = 0 and om_k - om_0 = 0 when the controls are constant, free otherwise
+    g["constant"] = (0.0, 0.0) if b.constant_controls else (-inf, inf)
+    g["head"] = -inf if b.head_may_cross else HEAD_MARGIN_M, inf  # margin <= head's d
+    if zone_row is not None:  # gate * (side * d - limit) <= eps: the body out of each strip
+        g["keep_out"] = -inf, zone_row
+        g["keep_out_follow_on"] = -inf, 0.0
+    if elastic:
+        for name, tol in (("lateral", b.lateral_tol), ("heading", b.heading_tol)):
+            # |D_n| - s <= tol and |TH_n| - s <= tol, as two rows each
+            g[f"terminal_{name}"] = np.array([-inf, -tol]), np.array([tol, inf])
+        g["along"] = np.array([b.along_min, -inf]), np.array([inf, b.along_max])
+    else:
+        g["along"] = b.along_min + TOL_MARGIN, b.along_max - TOL_MARGIN  # min <= S_n <= max
+        if bend:  # the same tolerances on the centre line's offset and tangent
+            g["terminal_lateral"] = -lat, lat
+            g["terminal_heading"] = -head, head
+    return NLPBox(x.lo, x.hi, g.lo, g.hi)
 
 
 @dataclass(frozen=True)

@@ -227,10 +227,13 @@ def _search(
         early = search.best()
         if early is not None and early[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
             return early
-    if arc_valid:
-        search.solve(
-            n_max, "arc", fit(search.guess_v, n_max, fill_v), fit(search.guess_w, n_max, 0.0)
-        )
+    if arc_valid or search.frame.bend:
+        # On a bend the heuristic proves feasibility less often, yet the main NLP from its
+        # controls nearly always converges to a verified plan, which proves it as well: a probe
+        # with a short iteration cap, so an infeasible request pays little before the elastic
+        # check explains it (docs/model.md, "Candidates").
+        gv, gw = fit(search.guess_v, n_max, fill_v), fit(search.guess_w, n_max, 0.0)
+        search.solve(n_max, "arc", gv, gw, probe=not arc_valid)
     if len(search.results) == warm_plans:  # no cold plan yet: the feasibility check decides
         elastic = search.elastic(n_max)
         if warm_plans and not (elastic.success and feasible(elastic)):

@@ -18,6 +18,8 @@ from planner.model.centre_line import ArcElement, CentreLine, LineElement
 from planner.model.plan import Plan
 from planner.model.problem import Limits, PlanRequest, Pose, Requirements
 from planner.model.roadway import Roadway
+from planner.planning import nlp
+from planner.planning.candidates import CandidateSearch, violations
 from planner.planning.search import plan
 from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request, request_in_road_frame
 from tests.oracle import (
@@ -159,6 +161,58 @@ def test_the_oracle_catches_a_follow_on_that_drives_straight_on_past_a_tangent_p
     assert repr(lat_bound) in str(failed.value)  # the follow-on's lateral check, no other
     follow = p.poses[p.metrics.transition_steps + 1 :]
     assert np.abs(road_coords(bend, follow[:, 0], follow[:, 1])[1]).max() > 5 * lat_bound
+
+
+# --- which solves a plan on a bend takes -------------------------------------------------------
+
+
+def _heuristic_proves_nothing(req: PlanRequest) -> bool:
+    """Whether the arc heuristic's controls fail to prove ``req`` feasible (too many steps, or a
+    broken limit or requirement): then the search cannot start from a proof."""
+    search = CandidateSearch(req)
+    v, w = search.guess_v, search.sign * search.guess_w
+    return v.size > req.limits.max_steps or bool(violations(req, v, w))
+
+
+@pytest.mark.parametrize("start", STARTS[:6], ids=lambda s: f"s{s[0]:g}_d{s[1]:g}")
+def test_a_plan_the_heuristic_does_not_prove_is_one_capped_main_solve(start: tuple) -> None:
+    """Round a bend the arc heuristic needs 21-25 steps from these starts (N = 15), yet the main
+    NLP from its controls converges within the probe's cap to a verified plan, which proves
+    feasibility itself: no elastic check, no second solve (issue 11's latency)."""
+    req = request_in_road_frame(*start, roadway=RIGHT)
+    assert _heuristic_proves_nothing(req)
+    p = plan(req)
+    check_plan(p)
+    [only] = p.solver.candidates
+    assert (only.steps, only.guess, only.feasible) == (15, "arc", True)
+    assert only.iterations <= nlp.PROBE_ITERATIONS
+
+
+def test_an_infeasible_request_on_a_bend_pays_one_capped_probe(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """1.6 m off and 8 deg away from the line on the arc no 15-step plan exists (the elastic
+    check finds a relaxation; the diagnosis is tests/planner/planning/test_diagnosis.py's). The
+    probe stops at its cap, not at IPOPT's 300 iterations, and the elastic check runs next
+    (the test stops there)."""
+    solve = nlp.CorrectionNLP.solve
+    solves: list[tuple[str, bool, str, int]] = []
+
+    class ElasticReached(Exception):
+        pass
+
+    def recorded(self: nlp.CorrectionNLP, *args: object, **kwargs: bool) -> nlp.NLPResult:
+        if self.variant.startswith("elastic"):
+            raise ElasticReached
+        res = solve(self, *args, **kwargs)  # type: ignore[arg-type]
+        solves.append((self.variant, kwargs.get("probe", False), res.status, res.iterations))
+        return res
+
+    monkeypatch.setattr(nlp.CorrectionNLP, "solve", recorded)
+    req = request_in_road_frame(TANGENT_POINT_M + 2.0, 1.6, 8.0, roadway=RIGHT)
+    with pytest.raises(ElasticReached):
+        plan(req)
+    assert solves == [("main-bend", True, "Maximum_Iterations_Exceeded", nlp.PROBE_ITERATIONS)]
 
 
 # --- symmetry and the straight case ------------------------------------------------------------

@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
 import pytest
 
 from planner.model.errors import PlanInfeasible, SolverFailed
 from planner.model.problem import MAX_STEPS_CAP, Requirements
 from planner.planning import candidates
-from planner.planning.nlp import CorrectionNLP, cached_solvers
+from planner.planning.nlp import CorrectionNLP, cached_solvers, get_nlp
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.search import PlannerOptions, fewer_steps, plan, solvers_for, warm_up
 from planner.planning.step_search import diagnosis_step_counts, step_count_search
@@ -177,8 +178,8 @@ def _failing(variant: str, status: str) -> Any:
     """``CorrectionNLP.solve`` whose ``variant`` solves end unconverged with ``status``."""
     solve = CorrectionNLP.solve
 
-    def fake(self: CorrectionNLP, *args: Any) -> NLPResult:
-        res = solve(self, *args)
+    def fake(self: CorrectionNLP, *args: Any, **kwargs: Any) -> NLPResult:
+        res = solve(self, *args, **kwargs)
         if self.variant != variant:
             return res
         return replace(res, status=status, success=False, iterations=300)
@@ -250,9 +251,18 @@ def test_ipopt_is_bounded_by_iterations_only(monkeypatch: pytest.MonkeyPatch) ->
         return nlpsol(*args)
 
     monkeypatch.setattr(ca, "nlpsol", spy)
-    for variant in ("main", "elastic"):
+    for variant in ("main", "elastic", "main-bend"):
         CorrectionNLP(2, variant)  # type: ignore[arg-type]
-    assert len(seen) == 2
+    # the bend main solver has a twin with the probe's cap (the search's first solve on a bend)
+    caps = [opts["ipopt.max_iter"] for opts in seen]
+    assert caps == [nlp.MAX_ITERATIONS] * 3 + [nlp.PROBE_ITERATIONS]
     for opts in seen:
-        assert opts["ipopt.max_iter"] == nlp.MAX_ITERATIONS
         assert not [k for k in opts if "time" in k and k != "print_time"], opts
+
+
+def test_only_a_bend_main_solver_has_a_probe() -> None:
+    """``solve(probe=True)`` on a solver without the twin is refused, not run uncapped."""
+    frame = candidates.nlp_frame(request(0.8, 0.0, 95.0))
+    guess = np.full(2, 0.8), np.zeros(2)
+    with pytest.raises(ValueError, match="probe"):
+        get_nlp(2, "main").solve(frame.params, frame.bounds, *guess, probe=True)
