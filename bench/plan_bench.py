@@ -1050,11 +1050,24 @@ def summary_rows(
             "(info)",
             "-",
         ],
+        *warm_summary(replans),
+    ]
+
+
+def warm_summary(replans: warm_replans.WarmReplanResult) -> list[list[object]]:
+    """The warm-replan rows of the summary (section 6)."""
+    return [
         [
             "warm replan p50 / p95 [ms]",
             f"{pct(replans.warm_ms, 50):.1f} / {pct(replans.warm_ms, 95):.1f}",
             "<= 5 / <= 10",
             verdict(pct(replans.warm_ms, 50) <= 5 and pct(replans.warm_ms, 95) <= 10),
+        ],
+        [
+            "warm replan CPU p50 / p95 [ms] (info: steadier under load)",
+            f"{pct(replans.warm_cpu_ms, 50):.1f} / {pct(replans.warm_cpu_ms, 95):.1f}",
+            "-",
+            "-",
         ],
         [
             "warm / cold replan p50 [x] (info)",
@@ -1095,6 +1108,7 @@ def parse_args() -> argparse.Namespace:
     ap.add_argument(
         "--warm-rounds", type=int, default=3, help="rounds of the warm-replan section (default 3)"
     )
+    ap.add_argument("--warm-only", action="store_true", help="run only section 6, the warm replans")
     ap.add_argument(
         "--gap-starts", type=int, default=30, help="starts of the exact-area gap (default 30)"
     )
@@ -1117,6 +1131,8 @@ def main() -> int:
         return gap_only(args)
     if args.bend_only:
         return bend_only(args)
+    if args.warm_only:
+        return warm_only(args)
     build = measure_build()  # 1, before anything else
     print_header(args, load_start)
     print_build(build)
@@ -1180,6 +1196,37 @@ def bend_only(args: argparse.Namespace) -> int:
     print(f"args: --bend-starts {args.bend_starts} --seed {args.seed}; load {load_start[0]:.2f}")
     print()
     print_summary(section_bends(args), "Summary, section 8", load_start)
+    return 0
+
+
+def warm_only(args: argparse.Namespace) -> int:
+    """Section 6 alone (``--warm-only``): its starts are the first ``--warm-starts`` feasible
+    ones of section 2's draw (the same seed gives the same starts as the full run)."""
+    from planner.model.errors import PlanInfeasible, SolverFailed
+    from planner.planning.search import plan, warm_up
+    from tests.common import ROADWAY, request_in_road_frame
+
+    load_start = os.getloadavg()
+    print(f"Planner benchmark, section 6 only; code: {code_state('planner')}")
+    print(
+        f"args: --starts {args.starts} --warm-starts {args.warm_starts} --warm-rounds "
+        f"{args.warm_rounds} --seed {args.seed}; load {load_start[0]:.2f}"
+    )
+    print()
+    warm_up(N_STEPS)
+    rng = np.random.default_rng(args.seed)
+    starts = [
+        (float(rng.uniform(-5.0, 5.0)), float(rng.uniform(-1.0, 1.0)), float(rng.uniform(-12, 12)))
+        for _ in range(args.starts)
+    ]  # as section 2 draws them
+    plans = []
+    for s, d, h in starts:
+        try:
+            plans.append(plan(request_in_road_frame(s, d, h, roadway=ROADWAY)))
+        except (PlanInfeasible, SolverFailed):
+            plans.append(None)
+    replans = section_warm_replans(args, Latency(starts, [], plans, {}))  # reads starts, plans
+    print_summary(warm_summary(replans), "Summary, section 6", load_start)
     return 0
 
 

@@ -38,6 +38,9 @@ class WarmReplanResult:
     worst_m2: float
     """Largest warm minus cold exact area [m^2] (<= 1e-6: never worse)."""
     cases: int
+    cold_cpu_ms: list[float]
+    """CPU time (``time.process_time``) of each cold plan, as ``cold_ms``."""
+    warm_cpu_ms: list[float]
 
 
 def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResult:
@@ -60,15 +63,17 @@ def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResu
                 float(th + sign * math.radians(HEADING_DEG)),
             )
             cases.append((replace(p.request, start=start), WarmStart.from_plan(p, k)))
-    out = WarmReplanResult([], [], [], [], [], 0, 0, 0, -math.inf, len(cases))
+    out = WarmReplanResult([], [], [], [], [], 0, 0, 0, -math.inf, len(cases), [], [])
     for r in range(rounds):
         for req, warm in cases:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             cold = plan(req)
             out.cold_ms.append((time.perf_counter() - t0) * 1e3)
-            t0 = time.perf_counter()
+            out.cold_cpu_ms.append((time.process_time() - c0) * 1e3)
+            t0, c0 = time.perf_counter(), time.process_time()
             hot = plan(req, warm=warm)
             dt = (time.perf_counter() - t0) * 1e3
+            out.warm_cpu_ms.append((time.process_time() - c0) * 1e3)
             out.warm_ms.append(dt)
             if all(c.guess == WARM_GUESS for c in hot.solver.candidates):
                 out.fast_ms.append(dt)
@@ -99,6 +104,8 @@ def rows(res: WarmReplanResult) -> list[list[object]]:
         row("  warm, fast path (cuts nothing: warm solves only)", res.fast_ms),
         row("  warm, then cold search (warm solve cut something)", res.fallback_ms),
         row("  NLP solves inside the fast path", res.warm_nlp_ms),
+        row("cold plan, CPU time", res.cold_cpu_ms),
+        row("warm replan, CPU time", res.warm_cpu_ms),
         [
             "ratio warm / cold, all",
             pct(res.warm_ms, 50) / pct(res.cold_ms, 50),

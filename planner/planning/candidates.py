@@ -41,6 +41,7 @@ from planner.planning.bend_frame import pieces_in_window
 from planner.planning.geometry import Region
 from planner.planning.nlp import NLP_SUBSTEPS, SLACK_NAMES, Variant, get_nlp
 from planner.planning.nlp_layout import NLPBounds, NLPParams, NLPResult
+from planner.planning.nlp_terms import shooting_poses
 from planner.planning.zones import ZoneModel, zone_model
 
 AREA_TIE_M2 = 0.01
@@ -274,6 +275,22 @@ class CandidateSearch:
         params = self.frame.params_for(self.request, n)
         nlp = get_nlp(n, self.frame.variant("main"))
         res = nlp.solve(params, self.frame.bounds, gv, gw, probe=probe)
+        self.consider(n, guess, res)
+        return res
+
+    def unsolved(
+        self, n: int, v: FloatArray, w: FloatArray, status: str, time_ms: float
+    ) -> NLPResult:
+        """Transition controls found without a solve (mine frame, shape (n,)) as the
+        ``NLPResult`` of one, for ``consider``; ``time_ms`` is what finding them took."""
+        params = self.frame.params_for(self.request, n)
+        nlp_w = self.sign * w
+        poses = np.stack(shooting_poses(params, v, nlp_w), axis=1)
+        return NLPResult(status, True, v, nlp_w, poses, math.nan, {}, 0, time_ms)
+
+    def consider(self, n: int, guess: str, res: NLPResult) -> None:
+        """Verify a solution of n steps (NLP frame) and keep its plan if it verifies; record
+        it as a candidate from ``guess``."""
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
@@ -298,7 +315,6 @@ class CandidateSearch:
         self.candidates.append(
             Candidate(n, guess, res.status, ok, area, res.iterations, res.solve_time_ms)
         )
-        return res
 
     def elastic(
         self, n: int, bounds: NLPBounds | None = None, weights: dict[str, float] | None = None

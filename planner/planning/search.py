@@ -43,9 +43,14 @@ from planner.planning.nlp import Variant, get_nlp
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
+from planner.planning.warm import CUTS_NOTHING_M2, corrected, within_corridor
+from planner.planning.warm import WarmStart as WarmStart  # callers import it from here
 
 WARM_GUESS = "warm"
 """The guess name of a candidate solved from a warm start (``plan.solver.candidates``)."""
+CORRECTED_STATUS = "warm_corrected"
+"""The status of a warm candidate that is the previous plan's controls corrected onto the new
+start without a solve (planner/planning/warm.py)."""
 ZONE_FREE_GUESS = "zone-free"
 """The guess name of a zone solver's candidate solved from the zone-free plan."""
 
@@ -61,35 +66,6 @@ class PlannerOptions:
     fewer_steps_fraction: float = 2.0 / 3.0
     """When the best plan cuts (almost) nothing outside the roadway, also try this fraction of
     the step limit: on a tie the plan with fewer steps wins."""
-
-
-@dataclass(frozen=True)
-class WarmStart:
-    """A previous plan's controls from where the machine is now: the warm start of a replan.
-
-    The replan starts part-way along the previous plan; the steps still to drive (the rest of
-    its transition, then its follow-on steps) are the initial guess of the new solve, truncated
-    or padded to its step count (docs/model.md, "Warm replans"). Mine frame, like ``Plan.v``.
-    """
-
-    v: tuple[float, ...]
-    """Step lengths still to drive [m/step]."""
-    omega: tuple[float, ...]
-    """Turns still to drive [rad/step]."""
-
-    def __post_init__(self) -> None:
-        if len(self.v) != len(self.omega):
-            raise InvalidParameter("warm_start", "v and omega must have the same length")
-        if not all(math.isfinite(x) for x in (*self.v, *self.omega)):
-            raise InvalidParameter("warm_start", "the controls must be finite")
-
-    @classmethod
-    def from_plan(cls, previous: Plan, steps_done: int = 0) -> WarmStart:
-        """The warm start of a replan after ``steps_done`` steps of ``previous``."""
-        return cls(
-            tuple(float(x) for x in previous.v[steps_done:]),
-            tuple(float(x) for x in previous.omega[steps_done:]),
-        )
 
 
 def plan(
@@ -270,9 +246,19 @@ def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> tuple[Plan,
     is never worse than a cold one (a warm guess may lead IPOPT to another local optimum;
     docs/model.md, "Warm replans").
     """
-    gv = np.asarray(warm.v, dtype=float)
-    gw = search.sign * np.asarray(warm.omega, dtype=float)
-    search.solve(n, WARM_GUESS, fit(gv, n, search.request.limits.max_step_m), fit(gw, n, 0.0))
+    gv = fit(np.asarray(warm.v, dtype=float), n, search.request.limits.max_step_m)
+    gw = fit(np.asarray(warm.omega, dtype=float), n, 0.0)  # mine frame
+    t0 = time.perf_counter()  # for the report only
+    fixed = corrected(search.request, gv, gw) if search.frame.zones is None else None
+    # the previous controls corrected onto this start, when they cut nothing: no solve
+    if fixed is not None and within_corridor(search.request, *fixed):
+        elapsed_ms = (time.perf_counter() - t0) * 1e3
+        res = search.unsolved(n, *fixed, CORRECTED_STATUS, elapsed_ms)
+        search.consider(n, WARM_GUESS, res)
+        best = search.best()
+        if best is not None and best[0].metrics.derived_area_m2 < CUTS_NOTHING_M2:
+            return best
+    search.solve(n, WARM_GUESS, gv, search.sign * gw)
     best = search.best()
     if best is not None and best[0].metrics.derived_area_m2 < AREA_TIE_M2 / 2:
         return best
