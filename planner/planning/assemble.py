@@ -7,7 +7,7 @@ import math
 import numpy as np
 import shapely
 
-from planner.model.plan import Plan, PlanMetrics, PlanStep, SolverInfo
+from planner.model.plan import AreaMetrics, Plan, PlanMetrics, PlanStep, SolverInfo
 from planner.model.problem import PlanRequest, Pose
 from planner.model.units import FloatArray
 from planner.model.vehicle import (
@@ -136,13 +136,17 @@ def make_plan(
     planner: str,
     solver: SolverInfo,
     region: Region | None = None,
+    *,
+    within_corridor: bool = False,
 ) -> Plan:
     """Assemble and score a plan from its transition controls (shared by every planner).
 
     The follow-on steps are appended, poses re-simulated with the exact arc step, wheel speeds
     computed with the request's nominal slip, and every area scored exactly with shapely.
     ``region``, when the caller has it, is ``plan_region`` of the same controls (it is not
-    computed twice).
+    computed twice). ``within_corridor``: the caller has shown that the swept region lies
+    within the corridor (``warm.within_corridor``), so its derived and overcut areas are zero
+    exactly and their overlays are skipped.
     """
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
@@ -152,7 +156,10 @@ def make_plan(
     points = body_points(poses, request.vehicle)
     if region is None:
         region = swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle)
-    areas = area_metrics(region, request.start.as_tuple(), request.roadway, request.vehicle)
+    if within_corridor:
+        areas = AreaMetrics(float(shapely.area(region)), 0.0, 0.0, 0.0)
+    else:
+        areas = area_metrics(region, request.start.as_tuple(), request.roadway, request.vehicle)
     lat, head_err = transition_errors(request, transition)
     dt = request.limits.step_duration_s
     steps = tuple(

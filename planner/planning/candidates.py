@@ -288,9 +288,11 @@ class CandidateSearch:
         poses = np.stack(shooting_poses(params, v, nlp_w), axis=1)
         return NLPResult(status, True, v, nlp_w, poses, math.nan, {}, 0, time_ms)
 
-    def consider(self, n: int, guess: str, res: NLPResult) -> None:
+    def consider(
+        self, n: int, guess: str, res: NLPResult, *, within_corridor: bool = False
+    ) -> None:
         """Verify a solution of n steps (NLP frame) and keep its plan if it verifies; record
-        it as a candidate from ``guess``."""
+        it as a candidate from ``guess``. ``within_corridor``: as ``make_plan`` takes it."""
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
@@ -301,7 +303,9 @@ class CandidateSearch:
         ok = res.success and not broken
         area: float | None = None
         if ok:
-            plan = make_plan(self.request, v, w, "optimal", _PENDING, region)
+            plan = make_plan(
+                self.request, v, w, "optimal", _PENDING, region, within_corridor=within_corridor
+            )
             area = plan.metrics.derived_area_m2
             self.results.append((plan, res))
         elif res.success:

@@ -254,7 +254,7 @@ def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> tuple[Plan,
     if fixed is not None and within_corridor(search.request, *fixed):
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         res = search.unsolved(n, *fixed, CORRECTED_STATUS, elapsed_ms)
-        search.consider(n, WARM_GUESS, res)
+        search.consider(n, WARM_GUESS, res, within_corridor=True)
         best = search.best()
         if best is not None and best[0].metrics.derived_area_m2 < CUTS_NOTHING_M2:
             return best
