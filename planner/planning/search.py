@@ -43,7 +43,7 @@ from planner.planning.nlp import Variant, get_nlp
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
-from planner.planning.warm import CUTS_NOTHING_M2, corrected, within_corridor
+from planner.planning.warm import CUTS_NOTHING_M2, corners_cut, corrected
 from planner.planning.warm import WarmStart as WarmStart  # callers import it from here
 
 WARM_GUESS = "warm"
@@ -250,11 +250,13 @@ def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> tuple[Plan,
     gw = fit(np.asarray(warm.omega, dtype=float), n, 0.0)  # mine frame
     t0 = time.perf_counter()  # for the report only
     fixed = corrected(search.request, gv, gw) if search.frame.zones is None else None
-    # the previous controls corrected onto this start, when they cut nothing: no solve
-    if fixed is not None and within_corridor(search.request, *fixed):
+    # the previous controls corrected onto this start, unless their corners show a cut (None:
+    # they cannot tell, and the exact score decides): no solve
+    cut = corners_cut(search.request, *fixed) if fixed is not None else True
+    if fixed is not None and cut is not True:
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         res = search.unsolved(n, *fixed, CORRECTED_STATUS, elapsed_ms)
-        search.consider(n, WARM_GUESS, res, within_corridor=True)
+        search.consider(n, WARM_GUESS, res, within_corridor=cut is False)
         best = search.best()
         if best is not None and best[0].metrics.derived_area_m2 < CUTS_NOTHING_M2:
             return best

@@ -21,10 +21,11 @@ from hypothesis import strategies as st
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest, Pose
 from planner.planning import nlp
+from planner.planning.assemble import plan_controls
 from planner.planning.candidates import fit
 from planner.planning.geometry import score
 from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, plan
-from planner.planning.warm import TARGET_SHARE, corrected, within_corridor
+from planner.planning.warm import TARGET_SHARE, corners_cut, corrected
 from tests.common import request_in_road_frame
 from tests.oracle import check_plan, resimulate
 
@@ -135,30 +136,27 @@ def test_no_correction_on_a_bend() -> None:
 
     req = request_in_road_frame(10.0, 0.3, 1.0, roadway=RIGHT)
     assert corrected(req, np.full(15, 0.8), np.zeros(15)) is None
-    assert not within_corridor(req, np.full(15, 0.8), np.zeros(15))
+    assert corners_cut(req, np.full(15, 0.8), np.zeros(15)) is None
 
 
 @settings(max_examples=40, deadline=None)
 @given(
-    d=st.floats(-1.2, 1.2),
+    d=st.floats(-1.6, 1.6),
     heading_deg=st.floats(-6.0, 6.0),
     turns_deg=st.lists(st.floats(-3.0, 3.0), min_size=1, max_size=15),
 )
-def test_within_corridor_means_no_derived_area(
+def test_the_corners_tell_a_cut_as_the_exact_score_does(
     d: float, heading_deg: float, turns_deg: list[float]
 ) -> None:
-    """Whenever the cheap corner test says the plan stays in the corridor, the exact shapely
-    score finds no derived area; when a corner leaves it and the start footprint, it does."""
+    """Whenever the corner test says the plan cuts nothing, the exact shapely score finds no
+    derived area; whenever it says the plan cuts, the score finds some."""
     req = request_in_road_frame(0.0, d, heading_deg)
     w = np.radians(np.array(turns_deg))
     v = np.full(w.size, 0.8)
-    inside = within_corridor(req, v, w)
-    from planner.planning.assemble import plan_controls
-
+    cut = corners_cut(req, v, w)
     all_v, all_w = plan_controls(req, v, w)
     _, areas = score(req.start.as_tuple(), all_v, all_w, req.vehicle, req.roadway)
-    if inside:
+    if cut is False:
         assert areas.derived_area_m2 <= 1e-12
-    start_fp = score(req.start.as_tuple(), [], [], req.vehicle, req.roadway)[1]
-    if start_fp.derived_area_m2 == 0.0 and areas.derived_area_m2 > 1e-9:
-        assert not inside
+    if cut is True:
+        assert areas.derived_area_m2 > 0.0
