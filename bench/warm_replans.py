@@ -41,13 +41,15 @@ class WarmReplanResult:
     cold_cpu_ms: list[float]
     """CPU time (``time.process_time``) of each cold plan, as ``cold_ms``."""
     warm_cpu_ms: list[float]
+    corrected_ms: list[float]
+    """Fast-path warm replans that took no NLP solve (the corrected previous controls)."""
 
 
 def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResult:
     """Cold and warm replans from every transition step of the plans from ``starts``
     ((s, d, heading_deg) in the road frame)."""
     from planner.model.problem import Pose
-    from planner.planning.search import WARM_GUESS, WarmStart, plan
+    from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, plan
     from tests.common import request_in_road_frame
 
     cases = []
@@ -63,7 +65,7 @@ def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResu
                 float(th + sign * math.radians(HEADING_DEG)),
             )
             cases.append((replace(p.request, start=start), WarmStart.from_plan(p, k)))
-    out = WarmReplanResult([], [], [], [], [], 0, 0, 0, -math.inf, len(cases), [], [])
+    out = WarmReplanResult([], [], [], [], [], 0, 0, 0, -math.inf, len(cases), [], [], [])
     for r in range(rounds):
         for req, warm in cases:
             t0, c0 = time.perf_counter(), time.process_time()
@@ -78,6 +80,8 @@ def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResu
             if all(c.guess == WARM_GUESS for c in hot.solver.candidates):
                 out.fast_ms.append(dt)
                 out.warm_nlp_ms.append(sum(c.solve_time_ms for c in hot.solver.candidates))
+                if all(c.status == CORRECTED_STATUS for c in hot.solver.candidates):
+                    out.corrected_ms.append(dt)
             else:
                 out.fallback_ms.append(dt)
             if r == 0:
@@ -103,7 +107,8 @@ def rows(res: WarmReplanResult) -> list[list[object]]:
         row("warm replan, all", res.warm_ms),
         row("  warm, fast path (cuts nothing: warm solves only)", res.fast_ms),
         row("  warm, then cold search (warm solve cut something)", res.fallback_ms),
-        row("  NLP solves inside the fast path", res.warm_nlp_ms),
+        row("    of which corrected, no NLP solve", res.corrected_ms),
+        row("  NLP solves (or the correction) inside the fast path", res.warm_nlp_ms),
         row("cold plan, CPU time", res.cold_cpu_ms),
         row("warm replan, CPU time", res.warm_cpu_ms),
         [
