@@ -82,8 +82,9 @@ class RefineResult:
     """Gradients taken."""
 
 
-class _Problem:
-    """The refinement's view of a request: exact area, limits as rows ``c(x) <= 0``."""
+class ControlProblem:
+    """The refinement's (and the warm correction's, planner/planning/warm.py) view of a
+    request: exact area, limits as rows ``c(x) <= 0``."""
 
     def __init__(self, request: PlanRequest, n: int) -> None:
         self.request = request
@@ -266,7 +267,7 @@ def refine(
     n = v.size
     if n == 0 or request.requirements.constant_controls:
         return None
-    prob = _Problem(request, n)
+    prob = ControlProblem(request, n)
     scale = prob.scale
     x = np.concatenate([v, omega]).astype(float)
     f = prob.area(x) if area0 is None else area0

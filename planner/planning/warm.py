@@ -6,7 +6,7 @@ its follow-on steps, truncated or padded to the step count the cold search solve
 the terminal tolerances by about the start's offset, and they are an optimum of a neighbouring
 problem. ``corrected`` moves them, by the least change in scaled controls, until the end pose
 lies on the line (a Gauss-Newton step on the end offset, whose gradient is the arc rollout's,
-``refine._Problem.end_offset``; the end heading is linear in the turns), while every linear
+``refine.ControlProblem.end_offset``; the end heading is linear in the turns), while every linear
 limit the previous plan touches is held where it is (an active set, as refine.py keeps one).
 The search (planner/planning/search.py) takes the result only when it verifies and cuts
 nothing; otherwise a warm NLP solve follows, then the cold search (docs/model.md, "Warm
@@ -30,7 +30,7 @@ from planner.model.units import FloatArray
 from planner.model.vehicle import CORNERS, body_points, subposes
 from planner.planning.assemble import plan_controls
 from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP
-from planner.planning.refine import _Problem
+from planner.planning.refine import ControlProblem
 
 CORRECTION_STEPS = 4
 """Gauss-Newton steps of ``corrected`` (each one linear solve of 2n unknowns)."""
@@ -88,7 +88,7 @@ def corrected(
     if request.roadway.has_bends or v.size == 0:
         return None
     n = v.size
-    prob = _Problem(request, n)
+    prob = ControlProblem(request, n)
     req = request.requirements
     lat_tol = TARGET_SHARE * req.terminal_lateral_tol_m
     head_tol = TARGET_SHARE * req.terminal_heading_tol_rad

@@ -16,7 +16,7 @@ from planner.model.problem import PlanRequest
 from planner.model.vehicle import rollout
 from planner.planning.candidates import violations
 from planner.planning.geometry import score
-from planner.planning.refine import _Problem
+from planner.planning.refine import ControlProblem
 from planner.planning.search import plan
 from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request
 
@@ -113,7 +113,7 @@ def test_end_offset_gradient_matches_finite_differences() -> None:
     n = 15
     x = np.r_[rng.uniform(0.2, 0.8, n), rng.uniform(-0.05, 0.05, n)]
     x[n + 3] = 0.0  # a straight step: the sinc series branch
-    prob = _Problem(req, n)
+    prob = ControlProblem(req, n)
     d, grad = prob.end_offset(x)
     road_end = req.roadway.pose_to_road(rollout(req.start.as_tuple(), x[:n], x[n:])[-1])
     assert d == pytest.approx(float(road_end[1]), abs=1e-12)
