@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,7 +18,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.model.plan import Plan
-from planner.model.problem import PlanRequest, Pose
 from planner.planning import nlp
 from planner.planning.assemble import plan_controls
 from planner.planning.candidates import fit
@@ -28,6 +26,7 @@ from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, pla
 from planner.planning.warm import TARGET_SHARE, corners_cut, corrected
 from tests.common import request_in_road_frame
 from tests.oracle import check_plan, resimulate
+from tests.planner.planning.test_warm_replans import off_path
 
 START = (-2.0, 0.6, 5.0)
 """(s [m], d [m], heading [deg]) in the road frame, 0.6 m left and 5 deg away: the plan from it
@@ -43,17 +42,6 @@ def previous() -> Plan:
     p = plan(request_in_road_frame(*START))
     assert p.metrics.derived_area_m2 == 0.0
     return p
-
-
-def off_path(p: Plan, k: int, lateral_m: float, heading_deg: float) -> PlanRequest:
-    """``p``'s request from its k-th pose, moved ``lateral_m`` to the left and turned."""
-    x, y, th = p.poses[k]
-    moved = Pose(
-        float(x - lateral_m * math.sin(th)),
-        float(y + lateral_m * math.cos(th)),
-        float(th + math.radians(heading_deg)),
-    )
-    return replace(p.request, start=moved)
 
 
 def guess(p: Plan, k: int) -> tuple[np.ndarray, np.ndarray]:
