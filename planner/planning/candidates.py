@@ -41,6 +41,7 @@ from planner.planning.bend_frame import pieces_in_window
 from planner.planning.geometry import Region
 from planner.planning.nlp import NLP_SUBSTEPS, SLACK_NAMES, Variant, get_nlp
 from planner.planning.nlp_layout import NLPBounds, NLPParams, NLPResult
+from planner.planning.nlp_terms import shooting_poses
 from planner.planning.zones import ZoneModel, zone_model
 
 AREA_TIE_M2 = 0.01
@@ -266,10 +267,32 @@ class CandidateSearch:
         self.guess_v, guess_w = controls(request, arc_policy(request))
         self.guess_w = sign * guess_w
 
-    def solve(self, n: int, guess: str, gv: FloatArray, gw: FloatArray) -> NLPResult:
-        """Solve the main NLP for n steps; keep the plan if it verifies."""
+    def solve(
+        self, n: int, guess: str, gv: FloatArray, gw: FloatArray, *, probe: bool = False
+    ) -> NLPResult:
+        """Solve the main NLP for n steps; keep the plan if it verifies. ``probe``: with the
+        short iteration cap (``nlp.PROBE_ITERATIONS``; bend solvers only)."""
         params = self.frame.params_for(self.request, n)
-        res = get_nlp(n, self.frame.variant("main")).solve(params, self.frame.bounds, gv, gw)
+        nlp = get_nlp(n, self.frame.variant("main"))
+        res = nlp.solve(params, self.frame.bounds, gv, gw, probe=probe)
+        self.consider(n, guess, res)
+        return res
+
+    def unsolved(
+        self, n: int, v: FloatArray, w: FloatArray, status: str, time_ms: float
+    ) -> NLPResult:
+        """Transition controls found without a solve (mine frame, shape (n,)) as the
+        ``NLPResult`` of one, for ``consider``; ``time_ms`` is what finding them took."""
+        params = self.frame.params_for(self.request, n)
+        nlp_w = self.sign * w
+        poses = np.stack(shooting_poses(params, v, nlp_w), axis=1)
+        return NLPResult(status, True, v, nlp_w, poses, math.nan, {}, 0, time_ms)
+
+    def consider(
+        self, n: int, guess: str, res: NLPResult, *, within_corridor: bool = False
+    ) -> None:
+        """Verify a solution of n steps (NLP frame) and keep its plan if it verifies; record
+        it as a candidate from ``guess``. ``within_corridor``: as ``make_plan`` takes it."""
         # IPOPT may overshoot a bound by ~1e-8 (bound_relax_factor); clip before verifying
         b = self.frame.bounds
         v = np.clip(res.v, b.v_min, b.v_max)
@@ -280,7 +303,9 @@ class CandidateSearch:
         ok = res.success and not broken
         area: float | None = None
         if ok:
-            plan = make_plan(self.request, v, w, "optimal", _PENDING, region)
+            plan = make_plan(
+                self.request, v, w, "optimal", _PENDING, region, within_corridor=within_corridor
+            )
             area = plan.metrics.derived_area_m2
             self.results.append((plan, res))
         elif res.success:
@@ -294,7 +319,6 @@ class CandidateSearch:
         self.candidates.append(
             Candidate(n, guess, res.status, ok, area, res.iterations, res.solve_time_ms)
         )
-        return res
 
     def elastic(
         self, n: int, bounds: NLPBounds | None = None, weights: dict[str, float] | None = None
