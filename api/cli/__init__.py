@@ -32,15 +32,10 @@ value that starts with '-' without '=' (``--start -1.0,0,90``) gets a hint to wr
 stays clean.
 
 This package holds the entry point (``main``, the argument parser); each command group has its
-<<<<<<< HEAD
-own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``sweep`` (the
-Dask options of tune and compare), and ``common`` what they share (exit codes, the time budget,
-progress bars). ``python -m api.cli`` runs it.
-=======
 own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``opcua`` (the
-sessions over OPC UA, docs/deployment.md), and ``common``
-what they share (exit codes, the time budget, progress bars). ``python -m api.cli`` runs it.
->>>>>>> main
+sessions over OPC UA, docs/deployment.md), ``sweep`` (the Dask options of tune and compare), and
+``common`` what they share (exit codes, the time budget, progress bars). ``python -m api.cli``
+runs it.
 """
 
 from __future__ import annotations
