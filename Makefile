@@ -26,8 +26,11 @@ lint: $(BIN)/activate
 typecheck: $(BIN)/activate
 	$(BIN)/mypy
 
+# Two test processes (pytest-xdist), each test file on one of them (its module fixtures, a
+# server, a cluster, are started once): the suite waits on servers and solver builds about a
+# third of the time, so two processes share two cores well.
 pytest: $(BIN)/activate
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadfile
 
 test: lint typecheck pytest
 
