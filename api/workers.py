@@ -49,7 +49,7 @@ from api.jobs import FailedJob, call
 from api.worker_slots import ReplacementObserver, Slot, Slots
 from planner.model.errors import SolversNotBuilt
 from planner.planning.nlp import build
-from planner.planning.search import SolverSet, set_solvers
+from planner.planning.search import SolverSet, set_solvers, solvers_for
 
 T = TypeVar("T")
 log = logging.getLogger("api.workers")
@@ -101,6 +101,18 @@ class _Place:
         if self._held:
             self._held = False
             self._semaphore.release()
+
+
+def probes_for(
+    solvers: SolverSet | None, keys: tuple[tuple[int, str], ...]
+) -> set[tuple[int, str]]:
+    """The diagnosis's probes that a job missing ``keys`` will ask for next, built at once: of
+    its solver set, those of the family (with or without zones) of each missing solver."""
+    if solvers is None:
+        return set()
+    steps, bend, _ = solvers
+    families = {variant.endswith("-zones") for _, variant in keys}
+    return {k for z in families for k in solvers_for(steps, bend=bend, zones=z)}
 
 
 class WorkerPool:
@@ -235,9 +247,7 @@ class WorkerPool:
                         raise
                     if slot.generation == generation:
                         slot.built -= set(exc.keys)  # the worker knows better than our record
-                    needed |= set(exc.keys)
-                    if solvers is not None:  # the diagnosis's probes: all of them at once
-                        needed |= set(set_solvers(solvers, probes=True))
+                    needed |= set(exc.keys) | probes_for(solvers, exc.keys)
                     deadline = time.monotonic() + self._queue_wait_s
                 except _NotStarted as exc:
                     # the worker was found dead before it took the job: another one may take it

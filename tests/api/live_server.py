@@ -29,6 +29,11 @@ def uvicorn_server(directory: Path, **settings: str) -> Iterator[str]:
         ROADHEADER_DATABASE_PATH=str(directory / "roadheader.sqlite3"),
         ROADHEADER_SOLVER_WORKERS="1",
         ROADHEADER_LOG_LEVEL="WARNING",
+        # budgets for a loaded machine, as tests.api.conftest.settings_for gives them: a bend
+        # with zones is a minute of solver builds there, and requests queue behind it
+        ROADHEADER_SOLVE_TIMEOUT_S="120",
+        ROADHEADER_WORKER_START_TIMEOUT_S="600",
+        ROADHEADER_QUEUE_WAIT_S="600",
     )
     env.update({f"ROADHEADER_{name.upper()}": value for name, value in settings.items()})
     log_path = directory / "server.log"

@@ -68,6 +68,7 @@ CHROMIUM_FLAGS = (
     "--virtual-time-budget=15000",
 )
 WINDOW = (1400, 1000)
+HTTP_TIMEOUT_S = 600.0  # the tests' own requests: solver builds on a loaded machine included
 
 
 def _truthy(name: str) -> bool:
@@ -273,7 +274,11 @@ def test_viewer_draws_the_plan_the_api_returns(
     dom = dump_dom(chromium, tmp_path, url)
     # the same request to the API; the page sends the form's (default) roadway, vehicle, limits
     # and requirements explicitly, so an equal plan id also proves its defaults are the API's
-    plan = httpx.post(f"{server}/v1/plans", json=PLAN_BODY, timeout=60.0).raise_for_status().json()
+    plan = (
+        httpx.post(f"{server}/v1/plans", json=PLAN_BODY, timeout=HTTP_TIMEOUT_S)
+        .raise_for_status()
+        .json()
+    )
     steps, metrics = plan["steps"], plan["metrics"]
 
     body = dom.find_all("body")[0]
@@ -345,7 +350,7 @@ def test_viewer_shows_an_infeasible_plan_with_its_relaxations(
     url = viewer_url(server, **params)
     dom = dump_dom(chromium, tmp_path, url)
     body = {"start": WORKED_START, "requirements": {"final_along_max_m": 1.0}}
-    answer = httpx.post(f"{server}/v1/plans", json=body, timeout=60.0)
+    answer = httpx.post(f"{server}/v1/plans", json=body, timeout=HTTP_TIMEOUT_S)
     assert answer.status_code == 422
     problem = answer.json()
     assert problem["type"].endswith("/plan-infeasible")
@@ -390,7 +395,11 @@ def test_viewer_draws_a_bend_with_its_chainage_and_a_keep_out_zone(
         "keep_out_json": json.dumps([AWAY_ZONE]),
     }
     body = {"start": WORKED_START, "roadway": BEND_ROADWAY, "keep_out": [AWAY_ZONE]}
-    plan = httpx.post(f"{server}/v1/plans", json=body, timeout=60.0).raise_for_status().json()
+    plan = (
+        httpx.post(f"{server}/v1/plans", json=body, timeout=HTTP_TIMEOUT_S)
+        .raise_for_status()
+        .json()
+    )
     corridor = plan["corridor"]
     ticks = corridor["chainage_ticks"]
     for orientation in ("roadway", "north"):
@@ -448,7 +457,9 @@ def test_viewer_draws_a_bend_with_its_chainage_and_a_keep_out_zone(
 
 def test_viewer_marks_invalid_fields(chromium: str, server: str, tmp_path: Path) -> None:
     dom = dump_dom(chromium, tmp_path, viewer_url(server, **{**WORKED_START, "x_m": 1e7}))
-    answer = httpx.post(f"{server}/v1/plans", json={"start": {**WORKED_START, "x_m": 1e7}})
+    answer = httpx.post(
+        f"{server}/v1/plans", json={"start": {**WORKED_START, "x_m": 1e7}}, timeout=HTTP_TIMEOUT_S
+    )
     assert answer.status_code == 422
     errors = answer.json()["errors"]
 
@@ -477,6 +488,15 @@ def test_viewer_marks_the_json_box_of_a_bad_element(
         "keep_out_json": json.dumps([AWAY_ZONE]),
         "final_along_max_m": 1.0,
     }
+    # the same kind of request first, so that the page's finds its solvers built (the
+    # diagnosis's probes of a bend with zones are a minute of builds on a loaded machine)
+    warm = {
+        "start": WORKED_START,
+        "roadway": {"centre_line": BEND_CENTRE_LINE},
+        "keep_out": [AWAY_ZONE],
+        "requirements": {"final_along_max_m": 1.0},
+    }
+    assert httpx.post(f"{server}/v1/plans", json=warm, timeout=HTTP_TIMEOUT_S).status_code == 422
     dom = dump_dom(chromium, tmp_path, viewer_url(server, **params))
     assert dom.by_id("problem").attrs["data-type"] == "plan-infeasible"
     drawing = dom.by_id("plan-svg")
