@@ -26,7 +26,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
-import math
 import time
 import uuid
 import weakref
@@ -288,7 +287,7 @@ class SessionService:
             if record.status in CLOSED_STATUSES:
                 raise SessionClosed(session_id, record.status)
             p = body.pose
-            pose = (p.x_m, p.y_m, math.radians(p.heading_deg))
+            pose = (p.x_m, p.y_m, p.heading_rad)
             state_json, response_json, plan_json, status = await self.track(
                 kind, record.config_json, job, record.state_json, pose, session_id
             )

@@ -10,9 +10,16 @@ from contextlib import contextmanager
 from dataclasses import replace
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    model_validator,
+)
 
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
+from planner.model.units import bearing_from_heading_deg, heading_from_bearing_deg
 
 # Bounded, finite numbers: absurd magnitudes are input errors, not work for the solver.
 Coord = Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
@@ -53,17 +60,62 @@ class Wire(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 
 
-class PoseModel(Wire):
-    """A pose of the reference point P in the mine frame."""
+def _always(_: Any) -> bool:
+    return True
 
-    x_m: Coord
-    y_m: Coord
-    heading_deg: Angle = Field(description="From +X (east), counter-clockwise [deg].")
+
+HEADING_DESCRIPTION = "Heading: from +x (east), counter-clockwise [deg] (docs/model.md)."
+BEARING_DESCRIPTION = "Bearing: from grid north (+y), clockwise [deg], as mine plans give it."
+
+
+class PoseModel(Wire):
+    """A pose of the reference point P in the mine frame, its direction as a heading or a bearing.
+
+    Exactly one of ``heading_deg`` and ``bearing_deg``; a bearing becomes the heading
+    ``90 - bearing`` (``planner.model.units``), and the pose serialises as that heading alone
+    (a pose given either way has one form: the same plan id, the same stored request).
+    """
+
+    x_m: Coord = Field(description="East of the mine frame's origin [m].")
+    y_m: Coord = Field(description="North of the mine frame's origin [m].")
+    heading_deg: Angle | None = Field(
+        default=None, description=HEADING_DESCRIPTION + " Give it or bearing_deg."
+    )
+    bearing_deg: Angle | None = Field(
+        default=None,
+        description=BEARING_DESCRIPTION + " Give it or heading_deg; becomes heading 90 - bearing.",
+        exclude_if=_always,  # serialised as the heading it became
+    )
+
+    @model_validator(mode="after")
+    def _one_direction(self) -> PoseModel:
+        if (self.heading_deg is None) == (self.bearing_deg is None):
+            raise ValueError(
+                "give exactly one of heading_deg (from +x, east, counter-clockwise) and "
+                "bearing_deg (from grid north, clockwise)"
+            )
+        if self.bearing_deg is not None:
+            self.heading_deg = heading_from_bearing_deg(self.bearing_deg)
+        return self
+
+    @property
+    def heading_rad(self) -> float:
+        """The heading [rad] (set by validation: one of the two directions is given)."""
+        assert self.heading_deg is not None  # the validator sets it
+        return math.radians(self.heading_deg)
+
+    @property
+    def given_deg(self) -> tuple[str, float]:
+        """The direction as sent: ``("heading_deg", h)`` or ``("bearing_deg", b)``."""
+        if self.bearing_deg is not None:
+            return "bearing_deg", self.bearing_deg
+        assert self.heading_deg is not None
+        return "heading_deg", self.heading_deg
 
 
 class PointModel(Wire):
-    x_m: Coord
-    y_m: Coord
+    x_m: Coord = Field(description="East of the mine frame's origin [m].")
+    y_m: Coord = Field(description="North of the mine frame's origin [m].")
 
 
 PlannerName = Literal["optimal", "arc", "pure_pursuit"]
@@ -71,27 +123,41 @@ PlannerName = Literal["optimal", "arc", "pure_pursuit"]
 
 
 class PointOut(BaseModel):
-    x_m: float
-    y_m: float
+    x_m: float = Field(description="East [m] (mine frame).")
+    y_m: float = Field(description="North [m] (mine frame).")
 
 
 class PoseOut(BaseModel):
-    x_m: float
-    y_m: float
-    heading_deg: float
+    """A pose in the mine frame, its direction both as a heading and as a bearing."""
+
+    x_m: float = Field(description="East [m] (mine frame).")
+    y_m: float = Field(description="North [m] (mine frame).")
+    heading_deg: float = Field(description=HEADING_DESCRIPTION)
+    bearing_deg: float = Field(description=BEARING_DESCRIPTION + " In [0, 360).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _with_bearing(cls, data: Any) -> Any:
+        """Fill in the bearing of a pose stored before the field (from its heading)."""
+        if isinstance(data, dict) and "bearing_deg" not in data and "heading_deg" in data:
+            return {**data, "bearing_deg": bearing_from_heading_deg(data["heading_deg"])}
+        return data
 
 
 class WheelSpeedsOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)  # read from planner.model.vehicle.WheelSpeeds
 
-    left_rad_s: float
-    right_rad_s: float
-    left_rpm: float
-    right_rpm: float
+    left_rad_s: float = Field(description="Left track's wheel speed [rad/s].")
+    right_rad_s: float = Field(description="Right track's wheel speed [rad/s].")
+    left_rpm: float = Field(description="Left track's wheel speed [rpm].")
+    right_rpm: float = Field(description="Right track's wheel speed [rpm].")
 
 
 def pose_out(x_m: float, y_m: float, heading_rad: float) -> PoseOut:
-    return PoseOut(x_m=x_m, y_m=y_m, heading_deg=math.degrees(heading_rad))
+    heading_deg = math.degrees(heading_rad)
+    return PoseOut(
+        x_m=x_m, y_m=y_m, heading_deg=heading_deg, bearing_deg=bearing_from_heading_deg(heading_deg)
+    )
 
 
 _INDEX = re.compile(r"\[(\d+)\]")

@@ -32,7 +32,7 @@ def _patch_model(model: type[BaseModel]) -> type[BaseModel]:
             ann = _patch_model(ann)
         if info.metadata:
             ann = Annotated[ann, *info.metadata]
-        fields[name] = (ann | None, None)
+        fields[name] = (ann | None, Field(default=None, description=info.description))
     return create_model(f"{model.__name__}Patch", __base__=Wire, **fields)
 
 
@@ -55,17 +55,23 @@ else:
 class VariantModel(Wire):
     """One row of a comparison: a planner and the parts of the base request it overrides."""
 
-    name: Annotated[str, Field(min_length=1, max_length=64)]
-    planner: PlannerName = "optimal"
-    start: PosePatch | None = None
-    roadway: RoadwayPatch | None = None
-    vehicle: VehiclePatch | None = None
-    limits: LimitsPatch | None = None
-    requirements: RequirementsPatch | None = None
-    slip: SlipPatch | None = None
-    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = None
+    name: Annotated[str, Field(min_length=1, max_length=64)] = Field(
+        description="The row's name, unique in the request."
+    )
+    planner: PlannerName = Field(default="optimal", description="The optimiser or a baseline.")
+    start: PosePatch | None = Field(default=None, description="Overrides of base.start.")
+    roadway: RoadwayPatch | None = Field(default=None, description="Overrides of base.roadway.")
+    vehicle: VehiclePatch | None = Field(default=None, description="Overrides of base.vehicle.")
+    limits: LimitsPatch | None = Field(default=None, description="Overrides of base.limits.")
+    requirements: RequirementsPatch | None = Field(
+        default=None, description="Overrides of base.requirements."
+    )
+    slip: SlipPatch | None = Field(default=None, description="Overrides of base.slip.")
+    follow_on_steps: Annotated[int, Field(ge=0, le=pp.MAX_FOLLOW_ON_STEPS), INTEGRAL] | None = (
+        Field(default=None, description="Override of base.follow_on_steps.")
+    )
     quality: Literal["fast", "best"] | None = Field(
-        None, description="The variant's plan quality; unset: the base's (the CLI: best)."
+        default=None, description="The variant's plan quality; unset: the base's (the CLI: best)."
     )
     keep_out: KeepOutList | None = Field(
         default=None, description="The variant's keep-out zones, in place of the base's ([]: none)."
@@ -110,8 +116,10 @@ MAX_VARIANTS = 8
 class CompareRequestModel(Wire):
     """Body of ``POST /v1/plans/compare``."""
 
-    base: PlanRequestModel
-    variants: Annotated[list[VariantModel], Field(min_length=1, max_length=MAX_VARIANTS)]
+    base: PlanRequestModel = Field(description="The plan request every variant starts from.")
+    variants: Annotated[list[VariantModel], Field(min_length=1, max_length=MAX_VARIANTS)] = Field(
+        description="The rows: each a planner and overrides deep-merged onto base."
+    )
 
 
 def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -133,7 +141,8 @@ def merge_request(base: dict[str, Any], override: dict[str, Any]) -> dict[str, A
     """A variant's ``override`` merged onto the plan request ``base`` (``merge``), where one form
     of the roadway replaces the other: a variant's ``roadway.centre_line`` drops the base's
     ``point`` and ``heading_deg``, and a variant's ``point`` or ``heading_deg`` the base's
-    ``centre_line`` (a variant that gives both gets the error a request with both gets).
+    ``centre_line`` (a variant that gives both gets the error a request with both gets); a
+    variant's start ``bearing_deg`` or ``heading_deg`` replaces the base's direction likewise.
 
     >>> base = {"roadway": {"point": {"x_m": 2.0, "y_m": 0.0}, "heading_deg": 90.0}}
     >>> line = {"start": {"x_m": 0.0, "y_m": 0.0}, "heading_deg": 0.0, "elements": []}
@@ -151,14 +160,21 @@ def merge_request(base: dict[str, Any], override: dict[str, Any]) -> dict[str, A
         elif ("point" in road or "heading_deg" in road) and "centre_line" not in road:
             merged.pop("centre_line", None)
         out["roadway"] = merged
+    start, merged = override.get("start"), out.get("start")
+    if isinstance(start, dict) and isinstance(merged, dict):
+        for given, other in (("bearing_deg", "heading_deg"), ("heading_deg", "bearing_deg")):
+            if start.get(given) is not None and other not in start:
+                out["start"] = {k: v for k, v in merged.items() if k != other}
     return out
 
 
 class CompareRowOut(BaseModel):
-    name: str
-    planner: PlannerName
-    metrics: MetricsOut | None
-    plan: PlanOut | None
+    """One variant's outcome: its plan, or the problem why it has none."""
+
+    name: str = Field(description="The variant's name.")
+    planner: PlannerName = Field(description="The variant's planner.")
+    metrics: MetricsOut | None = Field(description="The plan's metrics; null without a plan.")
+    plan: PlanOut | None = Field(description="The plan; null without one (see error).")
     error: ProblemOut | None = Field(
         default=None, description="Why this variant has no plan (plan-infeasible, solver-failed)."
     )
@@ -167,4 +183,4 @@ class CompareRowOut(BaseModel):
 class CompareOut(BaseModel):
     """200 answer of ``POST /v1/plans/compare``: one row per variant, in order."""
 
-    rows: list[CompareRowOut]
+    rows: list[CompareRowOut] = Field(description="One row per variant, in order.")

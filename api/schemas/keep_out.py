@@ -26,7 +26,7 @@ Ring = Annotated[list[Position], Field(min_length=3, max_length=MAX_ZONE_VERTICE
 class PolygonModel(Wire):
     """A GeoJSON Polygon in the mine frame (x east, y north, metres): one exterior ring."""
 
-    type: Literal["Polygon"]
+    type: Literal["Polygon"] = Field(description="GeoJSON geometry type.")
     coordinates: Annotated[list[Ring], Field(min_length=1, max_length=1)] = Field(
         description="[exterior ring]: the ring's [x_m, y_m] positions, closed or not; no holes."
     )
@@ -50,7 +50,7 @@ class KeepOutModel(Wire):
         description="What the zone is, as the mine names it (unique in the request; answers "
         "and diagnoses name it)."
     )
-    polygon: PolygonModel
+    polygon: PolygonModel = Field(description="The zone's outline (GeoJSON, mine frame).")
 
 
 KeepOutList = Annotated[list[KeepOutModel], Field(max_length=MAX_ZONES)]

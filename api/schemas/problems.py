@@ -11,36 +11,45 @@ from pydantic import BaseModel, Field
 
 class FieldErrorOut(BaseModel):
     field: str = Field(description="Dotted path of the offending field, e.g. limits.max_step_m.")
-    message: str
+    message: str = Field(description="What is wrong with it, and how to fix it where known.")
     type: str = Field(description="Machine-readable error kind, e.g. greater_than.")
 
 
 class RelaxationOut(BaseModel):
     requirement: str = Field(description="Request field path of the blocking requirement.")
-    current: float | bool | None
-    feasible_from: float | bool | None
-    unit: str
-    message: str
-    alone: bool
+    current: float | bool | None = Field(description="Its value in the request (in unit).")
+    feasible_from: float | bool | None = Field(
+        description="The least relaxation found that makes a plan exist; null if none was found."
+    )
+    unit: str = Field(description="Unit of current and feasible_from (m, deg, steps or empty).")
+    message: str = Field(description="The same for a human.")
+    alone: bool = Field(
+        description="Whether relaxing this alone suffices (false: all false entries together)."
+    )
 
 
 class ProblemOut(BaseModel):
     """An RFC 9457 problem (``application/problem+json``)."""
 
-    type: str
-    title: str
-    status: int
-    detail: str
-    instance: str | None = None
-    request_id: str | None = None
-    errors: list[FieldErrorOut] | None = None
-    blocking: list[RelaxationOut] | None = None
+    type: str = Field(description="The case's URI, https://roadheader.dev/problems/<kind>.")
+    title: str = Field(description="The case's short summary.")
+    status: int = Field(description="The HTTP status.")
+    detail: str = Field(description="This occurrence, for a human.")
+    instance: str | None = Field(default=None, description="The request path.")
+    request_id: str | None = Field(default=None, description="The request's id (X-Request-ID).")
+    errors: list[FieldErrorOut] | None = Field(
+        default=None, description="invalid-input: the fields."
+    )
+    blocking: list[RelaxationOut] | None = Field(
+        default=None,
+        description="plan-infeasible: what blocks, and from which value a plan exists.",
+    )
     expected: int | None = Field(default=None, description="409: the session's next sequence.")
     got: int | None = Field(default=None, description="409: the sequence that was sent.")
 
 
 class LivezOut(BaseModel):
-    status: Literal["alive"]
+    status: Literal["alive"] = Field(description="The event loop answers.")
 
 
 class PoolOut(BaseModel):
@@ -53,8 +62,10 @@ class PoolOut(BaseModel):
 
 
 class ReadyzOut(BaseModel):
-    status: Literal["ready", "not_ready"]
-    store: bool
+    status: Literal["ready", "not_ready"] = Field(
+        description="ready: the store answers and a warm solver worker is up."
+    )
+    store: bool = Field(description="Whether the session store answers.")
     workers_ready: int = Field(description="Warm workers of the solver lane (pools.solver).")
     workers_total: int = Field(description="Workers of the solver lane (pools.solver).")
     pools: dict[str, PoolOut] = Field(

@@ -52,14 +52,14 @@ drawing resolves, at about 2 vertices per metre of a 30 m arc (the scoring uses
 class LineElementModel(Wire):
     """A straight (a tangent) of the centre line."""
 
-    kind: Literal["line"]
+    kind: Literal["line"] = Field(description="A straight element.")
     length_m: ElementLength = Field(description="Length along the line [m].")
 
 
 class ArcElementModel(Wire):
     """A circular curve of the centre line, turning less than a full circle."""
 
-    kind: Literal["arc"]
+    kind: Literal["arc"] = Field(description="A circular arc element.")
     length_m: ElementLength = Field(
         description="Length along the centre line [m]; a curve of deflection Delta [rad] on "
         "radius R is R Delta long."
@@ -130,7 +130,10 @@ class RoadwayModel(Wire):
         description="Direction of a straight roadway, from +X (east), counter-clockwise [deg]. "
         "Not with centre_line.",
     )
-    width_m: Length = _DEFAULT_ROADWAY.width_m
+    width_m: Length = Field(
+        default=_DEFAULT_ROADWAY.width_m,
+        description="Width of the designed corridor, wall to wall [m].",
+    )
     centre_line: CentreLineModel | None = Field(
         default=None,
         description="A roadway with bends: its centre line (then point and heading_deg are "
@@ -222,8 +225,8 @@ def check_centre_line(request: pp.PlanRequest, line: CentreLineModel) -> None:
 class LineStringOut(BaseModel):
     """A GeoJSON LineString in the mine frame (x east, y north, metres)."""
 
-    type: Literal["LineString"]
-    coordinates: list[list[float]]
+    type: Literal["LineString"] = Field(description="GeoJSON geometry type.")
+    coordinates: list[list[float]] = Field(description="The line's [x_m, y_m] positions.")
 
 
 class ChainageTickOut(BaseModel):
@@ -237,7 +240,7 @@ class CorridorOut(BaseModel):
 
     chainage_from_m: float = Field(description="Chainage where the lines below start [m].")
     chainage_to_m: float = Field(description="Chainage where they end [m].")
-    centre_line: LineStringOut
+    centre_line: LineStringOut = Field(description="The centre line (d = 0).")
     left_edge: LineStringOut = Field(description="The corridor's edge at d = +width_m / 2.")
     right_edge: LineStringOut = Field(description="The corridor's edge at d = -width_m / 2.")
     chainage_ticks: list[ChainageTickOut] = Field(

@@ -45,14 +45,19 @@ from planner.control.state import TrackerOutput
 class SessionCreateModel(Wire):
     """Body of ``POST /v1/sessions``."""
 
-    plan_request: PlanRequestModel
-    controller: ControllerModel = ControllerModel()
-    filter: FilterModel = FilterModel()
-    replan: ReplanModel = ReplanModel()
-    step_policy: StepPolicyModel = StepPolicyModel()
-    gate: GateModel = GateModel()
-    horizon_steps: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = 30
-    """Measurements after which a session that has run through its plan has succeeded."""
+    plan_request: PlanRequestModel = Field(description="The plan to track (as POST /v1/plans).")
+    controller: ControllerModel = Field(default=ControllerModel(), description="The tracking law.")
+    filter: FilterModel = Field(default=FilterModel(), description="The state estimator.")
+    replan: ReplanModel = Field(default=ReplanModel(), description="When to plan again.")
+    step_policy: StepPolicyModel = Field(
+        default=StepPolicyModel(), description="Adaptive step length."
+    )
+    gate: GateModel = Field(default=GateModel(), description="Checks of each measurement.")
+    horizon_steps: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = Field(
+        default=30,
+        description="Measurements after which a session that has run through its plan has "
+        "succeeded.",
+    )
 
     def to_planner(self) -> TrackerConfig:
         """The tracker configuration; raises planner InvalidParameter/InvalidGeometry."""
@@ -90,7 +95,7 @@ class MeasurementModel(Wire):
     sequence: Annotated[int, Field(ge=1, le=10**9), INTEGRAL] = Field(
         description="1 for the pose the machine starts from, then 2, 3, ... without gaps."
     )
-    pose: PoseModel
+    pose: PoseModel = Field(description="The measured pose of P (heading_deg or bearing_deg).")
     measured_at: Annotated[AwareDatetime, Field(strict=False), RFC3339] | None = Field(
         default=None, description="When the pose was measured (RFC 3339 with a zone); stored."
     )
@@ -105,7 +110,7 @@ class RelocaliseModel(Wire):
     sequence: Annotated[int, Field(ge=1, le=10**9), INTEGRAL] = Field(
         description="The session's next sequence (measurements and relocalisations share it)."
     )
-    pose: PoseModel
+    pose: PoseModel = Field(description="The known pose of P (heading_deg or bearing_deg).")
     measured_at: Annotated[AwareDatetime, Field(strict=False), RFC3339] | None = Field(
         default=None, description="When the pose was fixed (RFC 3339 with a zone); stored."
     )
@@ -132,16 +137,16 @@ SessionStatus = Literal["executing", "holding", "succeeded", "aborted", "cancell
 class MeasurementOut(BaseModel):
     """200 answer of ``POST /v1/sessions/{id}/measurements`` (and ``/relocalise``)."""
 
-    sequence: int
-    estimate: EstimateOut
-    pose_error: PoseErrorOut
-    command: CommandOut
-    reference_index: int
+    sequence: int = Field(description="The sequence of the measurement answered.")
+    estimate: EstimateOut = Field(description="The estimate after the measurement.")
+    pose_error: PoseErrorOut = Field(description="The estimate against the reference pose.")
+    command: CommandOut = Field(description="What the machine drives next.")
+    reference_index: int = Field(description="Index of the reference step in the plan.")
     reference: PoseOut | None = Field(
         default=None, description="The plan's reference pose the command tracks."
     )
-    replanned: bool
-    status: TrackerStatus
+    replanned: bool = Field(description="Whether the session planned again on this step.")
+    status: TrackerStatus = Field(description="The session's status after the step.")
     plan: PlanOut | None = Field(default=None, description="The new plan when replanned.")
     measurement: MeasurementCheckOut = Field(
         default_factory=MeasurementCheckOut,
@@ -156,30 +161,38 @@ class MeasurementOut(BaseModel):
 class SessionCreatedOut(BaseModel):
     """201 answer of ``POST /v1/sessions``."""
 
-    session_id: str
-    status: SessionStatus
-    next_sequence: int
-    plan: PlanOut
+    session_id: str = Field(description="The session's id, for its URL.")
+    status: SessionStatus = Field(description="executing: ready for measurement 1.")
+    next_sequence: int = Field(description="The sequence the next measurement must carry.")
+    plan: PlanOut = Field(description="The plan the session tracks.")
 
 
 class MeasurementRecordOut(BaseModel):
-    sequence: int
-    kind: Literal["measurement", "relocalise"] = "measurement"
-    request: MeasurementModel
-    response: MeasurementOut
-    recorded_at: Timestamp
+    """One accepted measurement or relocalisation of a session's history."""
+
+    sequence: int = Field(description="Its sequence.")
+    kind: Literal["measurement", "relocalise"] = Field(
+        default="measurement", description="Which endpoint took it."
+    )
+    request: MeasurementModel = Field(
+        description="The body as stored (a pose given by bearing_deg as its heading_deg)."
+    )
+    response: MeasurementOut = Field(description="The answer it got.")
+    recorded_at: Timestamp = Field(description="When the service stored it.")
 
 
 class SessionOut(BaseModel):
     """Answer of ``GET`` and ``DELETE /v1/sessions/{id}``."""
 
-    session_id: str
-    status: SessionStatus
-    next_sequence: int
-    created_at: Timestamp
-    updated_at: Timestamp
+    session_id: str = Field(description="The session's id.")
+    status: SessionStatus = Field(description="Where the session is (docs/api.md, sessions).")
+    next_sequence: int = Field(description="The sequence the next measurement must carry.")
+    created_at: Timestamp = Field(description="When the session was created.")
+    updated_at: Timestamp = Field(description="When it last changed.")
     plan: PlanOut = Field(description="The plan being tracked (the latest, after replans).")
-    history: list[MeasurementRecordOut]
+    history: list[MeasurementRecordOut] = Field(
+        description="Every accepted measurement and relocalisation, in order."
+    )
 
 
 def measurement_out(out: TrackerOutput, step_s: float, plan: PlanOut | None) -> MeasurementOut:

@@ -52,20 +52,32 @@ Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
 class ControllerModel(Wire):
     """Gains of the sliding-mode tracking law, per step (planner.control.law.ControllerGains)."""
 
-    k1_per_step: Gain = _DEFAULT_GAINS.k1
-    k2_per_step: Gain = _DEFAULT_GAINS.k2
-    eps1_m_per_step: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = (
-        _DEFAULT_GAINS.eps1
+    # The degree defaults are the planner's radians (eps2 0.002 rad/step, delta2 0.01 rad) to 6
+    # decimals: a round number on the wire, under 4e-6 of the gain off (a test keeps them so)
+    k1_per_step: Gain = Field(
+        default=_DEFAULT_GAINS.k1,
+        description="Proportional gain on the along-track error [1/step].",
+    )
+    k2_per_step: Gain = Field(
+        default=_DEFAULT_GAINS.k2,
+        description="Proportional gain on the heading surface s2 = te + arctan(c vr ye) [1/step].",
+    )
+    eps1_m_per_step: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = Field(
+        default=_DEFAULT_GAINS.eps1,
+        description="Reaching-law amplitude on the along-track error [m/step].",
     )
     eps2_deg_per_step: Annotated[
         float, Field(allow_inf_nan=False, ge=0.0, le=degrees_at_most(0.1))
-    ] = math.degrees(_DEFAULT_GAINS.eps2)
-    delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = _DEFAULT_GAINS.delta1
-    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=degrees_at_most(1.0))] = (
-        math.degrees(_DEFAULT_GAINS.delta2)
+    ] = Field(default=0.114592, description="Reaching-law amplitude on s2 [deg/step].")
+    delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = Field(
+        default=_DEFAULT_GAINS.delta1, description="Boundary layer of the saturated sign on s1 [m]."
     )
-    k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = (
-        _DEFAULT_GAINS.k_lateral
+    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=degrees_at_most(1.0))] = (
+        Field(default=0.572958, description="Boundary layer of the saturated sign on s2 [deg].")
+    )
+    k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = Field(
+        default=_DEFAULT_GAINS.k_lateral,
+        description="Lateral gain c in arctan(c vr ye) [1/m]; 1 is the paper's law.",
     )
 
     def to_planner(self) -> ControllerGains:
@@ -86,20 +98,40 @@ class FilterModel(Wire):
     (``planner.control.config.FilterConfig``)
     """
 
-    kind: Literal["svd-ukf", "none"] = "svd-ukf"
-    position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = (
-        _DEFAULT_FILTER.position_sigma_m
+    kind: Literal["svd-ukf", "none"] = Field(
+        default="svd-ukf",
+        description="svd-ukf: the SVD unscented Kalman filter with slip states; none: the "
+        "measured poses as they are.",
     )
-    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=57.0)] = (
-        math.degrees(_DEFAULT_FILTER.heading_sigma_rad)
+    position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = Field(
+        default=_DEFAULT_FILTER.position_sigma_m,
+        description="Assumed standard deviation of the UWB position, x and y each [m].",
     )
-    slip_low: Ratio = _DEFAULT_FILTER.slip_low
-    slip_high: Ratio = _DEFAULT_FILTER.slip_high
-    slip_walk_std: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = (
-        _DEFAULT_FILTER.slip_walk_std
+    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=57.0)] = Field(
+        default=1.5, description="Assumed standard deviation of the UWB heading [deg]."
     )
-    slip_per_step_random: bool = _DEFAULT_FILTER.slip_per_step_random
-    slip_prior_sigma: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=0.5)] | None = None
+    slip_low: Ratio = Field(
+        default=_DEFAULT_FILTER.slip_low,
+        description="Lower end of the slip range the filter assumes.",
+    )
+    slip_high: Ratio = Field(
+        default=_DEFAULT_FILTER.slip_high,
+        description="Upper end of the slip range the filter assumes.",
+    )
+    slip_walk_std: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = Field(
+        default=_DEFAULT_FILTER.slip_walk_std,
+        description="Drift of the estimated mean slip per step [1/step].",
+    )
+    slip_per_step_random: bool = Field(
+        default=_DEFAULT_FILTER.slip_per_step_random,
+        description="Whether the slip is redrawn every step (the paper) or only a fixed bias "
+        "to estimate.",
+    )
+    slip_prior_sigma: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=0.5)] | None = Field(
+        default=None,
+        description="1-sigma uncertainty of the initial mean-slip estimate; null: that of a "
+        "slip drawn from U[slip_low, slip_high].",
+    )
 
     def to_planner(self) -> FilterConfig:
         return FilterConfig(
@@ -117,17 +149,23 @@ class FilterModel(Wire):
 class ReplanModel(Wire):
     """When a session or simulation plans again from the estimate (``ReplanPolicy``)."""
 
-    enabled: bool = _DEFAULT_REPLAN.enabled
-    lateral_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=100.0)] = (
-        _DEFAULT_REPLAN.lateral_threshold_m
+    enabled: bool = Field(
+        default=_DEFAULT_REPLAN.enabled, description="Whether to plan again at all."
     )
-    heading_threshold_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.01, le=180.0)] = (
-        math.degrees(_DEFAULT_REPLAN.heading_threshold_rad)
+    lateral_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=100.0)] = Field(
+        default=_DEFAULT_REPLAN.lateral_threshold_m,
+        description="Plan again when the estimate is this far beside the reference [m].",
     )
-    along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = (
-        _DEFAULT_REPLAN.along_threshold_m
+    heading_threshold_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.01, le=180.0)] = Field(
+        default=10.0, description="... or its heading this far off the reference's [deg]."
     )
-    max_replans: Annotated[int, Field(ge=0, le=100), INTEGRAL] = _DEFAULT_REPLAN.max_replans
+    along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = Field(
+        default=_DEFAULT_REPLAN.along_threshold_m,
+        description="... or this far ahead of or behind the reference [m].",
+    )
+    max_replans: Annotated[int, Field(ge=0, le=100), INTEGRAL] = Field(
+        default=_DEFAULT_REPLAN.max_replans, description="Most replans of one session or run."
+    )
 
     def to_planner(self) -> ReplanPolicy:
         return ReplanPolicy(
@@ -142,12 +180,17 @@ class ReplanModel(Wire):
 class StepPolicyModel(Wire):
     """Adaptive step length (``planner.control.config.StepPolicy``)."""
 
-    adaptive: bool = _DEFAULT_STEP_POLICY.adaptive
-    target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = (
-        _DEFAULT_STEP_POLICY.target_lateral_m
+    adaptive: bool = Field(
+        default=_DEFAULT_STEP_POLICY.adaptive,
+        description="Shorter steps when the estimate is uncertain or off the line.",
     )
-    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)] = (
-        _DEFAULT_STEP_POLICY.min_step_m
+    target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = Field(
+        default=_DEFAULT_STEP_POLICY.target_lateral_m,
+        description="Lateral accuracy the adaptive policy aims for [m].",
+    )
+    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)] = Field(
+        default=_DEFAULT_STEP_POLICY.min_step_m,
+        description="Shortest step the adaptive policy commands [m/step].",
     )
 
     def to_planner(self) -> StepPolicy:
@@ -186,7 +229,7 @@ class GateModel(Wire):
     )
     start_heading_tolerance_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=180.0)] = (
         Field(
-            default=math.degrees(_DEFAULT_GATE.start_heading_tolerance_rad),
+            default=45.0,
             description="... and its heading within this angle of the start heading.",
         )
     )
@@ -215,9 +258,11 @@ TrackerStatus = Literal["executing", "holding", "succeeded", "aborted"]
 
 
 class EstimateOut(BaseModel):
-    pose: PoseOut
-    slip_left: float
-    slip_right: float
+    """The state estimator's estimate after the step's measurement."""
+
+    pose: PoseOut = Field(description="Estimated pose of P (mine frame).")
+    slip_left: float = Field(description="Estimated slip of the left track.")
+    slip_right: float = Field(description="Estimated slip of the right track.")
 
 
 class PoseErrorOut(BaseModel):
@@ -225,20 +270,26 @@ class PoseErrorOut(BaseModel):
 
     along_m: float = Field(description="Ahead of the schedule > 0 [m].")
     lateral_m: float = Field(description="Left of the reference > 0 [m].")
-    heading_deg: float
+    heading_deg: float = Field(
+        description="Heading minus the reference's, counter-clockwise > 0 [deg]."
+    )
 
 
 class CommandOut(BaseModel):
-    v_m_per_step: float
-    turn_deg_per_step: float
-    wheel_speeds: WheelSpeedsOut
+    """The command of the step: what the machine drives next."""
+
+    v_m_per_step: float = Field(description="Step length [m/step].")
+    turn_deg_per_step: float = Field(description="Heading change over the step [deg/step].")
+    wheel_speeds: WheelSpeedsOut = Field(description="The drive wheel speeds that give it.")
     saturated: bool = Field(description="A limit cut the control law's command.")
 
 
 class MeasurementCheckOut(BaseModel):
     """Whether the pose was fused, and why not."""
 
-    accepted: bool = True
+    accepted: bool = Field(
+        default=True, description="Whether the pose was fused into the estimate."
+    )
     reason: (
         Literal[
             "outside-corridor", "far-from-start", "step-length", "turn", "innovation", "holding"
@@ -256,8 +307,10 @@ class FaultOut(BaseModel):
 
     model_config = ConfigDict(from_attributes=True)  # read from planner.control.state.Fault
 
-    kind: Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"]
-    detail: str
+    kind: Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"] = (
+        Field(description="What happened.")
+    )
+    detail: str = Field(description="The same for a human.")
 
 
 def command_out(command: Command, step_s: float) -> CommandOut:
