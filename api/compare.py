@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from pydantic import ValidationError
 
 from api.compare_table import TableRow, table_row
+from api.problem_hints import note_radians
 from api.problems import field_errors, planner_problem
 from api.schemas import (
     CompareRequestModel,
@@ -131,7 +132,7 @@ def variants(body: CompareRequestModel) -> list[Variant]:
             model = PlanRequestModel.model_validate(merged)
             out.append(Variant(variant.name, variant.planner, model, model.to_planner()))
         except ValidationError as exc:
-            errors += field_errors(exc.errors(), ("variants", i))
+            errors += field_errors(exc.errors(), ("variants", i), PlanRequestModel)
         except (InvalidParameter, InvalidGeometry) as exc:
             errors.append(
                 FieldErrorOut(
@@ -153,6 +154,7 @@ def plan_variant(variant: Variant) -> Plan:
 def row(variant: Variant, outcome: PlanOut | PlannerError) -> CompareRowOut:
     """The answer's row of a variant: its plan, or the problem that explains why it has none."""
     if isinstance(outcome, PlannerError):
+        note_radians(outcome, "start", variant.body.start)
         problem = planner_problem(None, outcome)
         return CompareRowOut(
             name=variant.name, planner=variant.planner, metrics=None, plan=None, error=problem

@@ -8,10 +8,12 @@ adds ``blocking`` (the planner's relaxations), a sequence conflict ``expected`` 
 
 The mapping::
 
-    RequestValidationError, malformed or non-UTF-8 JSON      422 invalid-input
+    RequestValidationError, malformed or non-UTF-8 JSON      422 invalid-input (+ did-you-mean)
+    a body without a JSON Content-Type                       422 invalid-input ("send JSON ...")
     InvalidParameter, InvalidGeometry (planner)              422 invalid-input (the field)
     PlanInfeasible                                           422 plan-infeasible (+ blocking)
     SolverFailed (numerics; deterministic, no retry)         422 solver-failed
+    SolverFailed (the machine's: memory, an exception)       503 solver-failed-retryable + R-A
     FilterDiverged                                           422 filter-diverged
     SessionNotFound                                          404 session-not-found
     SequenceConflict                                         409 sequence-conflict
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +42,9 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Match, Route
 
-from api.schemas import ELEMENT_KINDS, FieldErrorOut, ProblemOut, RelaxationOut, wire_field
+from api.problem_hints import body_model, not_json
+from api.problem_hints import field_errors as field_errors  # where the callers import it from
+from api.schemas import FieldErrorOut, ProblemOut, RelaxationOut, wire_field
 from api.store import (
     SequenceConflict,
     SessionClosed,
@@ -65,6 +69,7 @@ PROBLEMS: dict[str, tuple[int, str]] = {
     "invalid-input": (422, "Invalid input"),
     "plan-infeasible": (422, "No plan meets the requirements"),
     "solver-failed": (422, "The solver did not find a plan"),
+    "solver-failed-retryable": (503, "The solver failed for a reason of the machine; retry"),
     "filter-diverged": (422, "The state estimator diverged"),
     "session-not-found": (404, "No such session"),
     "sequence-conflict": (409, "Sequence conflict"),
@@ -145,52 +150,6 @@ def problem_response(body: ProblemOut, headers: dict[str, str] | None = None) ->
     )
 
 
-def field_path(loc: Sequence[int | str], prefix: Sequence[int | str] = ()) -> str:
-    """A pydantic error location as a dotted path; a leading ``body`` is dropped.
-
-    >>> field_path(("body", "limits", "max_step_m"))
-    'limits.max_step_m'
-    >>> field_path(("limits", "max_steps"), ("variants", 1))
-    'variants.1.limits.max_steps'
-    >>> field_path(("body", "roadway", "centre_line", "elements", 2, "arc", "radius_m"))
-    'roadway.centre_line.elements.2.radius_m'
-    """
-    parts = list(prefix) + list(loc)
-    if parts and parts[0] == "body":
-        parts = parts[1:]
-    # pydantic names a tagged union's member after the list index: not part of the field's path
-    parts = [
-        p
-        for i, p in enumerate(parts)
-        if not (p in ELEMENT_KINDS and i and isinstance(parts[i - 1], int))
-    ]
-    return ".".join(str(p) for p in parts) or "body"
-
-
-def _message(err: dict[str, Any]) -> str:
-    msg = str(err.get("msg", "invalid"))
-    if err.get("type") == "json_invalid":
-        error = (err.get("ctx") or {}).get("error")
-        pos = err.get("loc", ("body", None))[-1]
-        return f"malformed JSON at character {pos}: {error}" if error else "malformed JSON"
-    return msg
-
-
-def field_errors(errors: Iterable[Any], prefix: Sequence[int | str] = ()) -> list[FieldErrorOut]:
-    """pydantic/FastAPI validation errors as ``{"field", "message", "type"}`` entries."""
-    out = []
-    for err in errors:
-        loc = tuple(err.get("loc", ()))
-        if err.get("type") == "json_invalid":
-            loc = ("body",)
-        out.append(
-            FieldErrorOut(
-                field=field_path(loc, prefix), message=_message(err), type=str(err.get("type"))
-            )
-        )
-    return out
-
-
 def invalid(errors: list[FieldErrorOut]) -> HTTPProblem:
     """A 422 invalid-input problem naming the fields."""
     detail = "; ".join(f"{e.field}: {e.message}" for e in errors[:5])
@@ -216,8 +175,10 @@ def relaxation_out(r: Relaxation) -> RelaxationOut:
 def planner_problem(request: Request | None, exc: PlannerError) -> ProblemOut:
     """The problem of a planner error.
 
-    Planner errors are deterministic (the planner reads no clock), so none is worth a retry: a
-    deadline is the edge's ``WorkerTimeout`` (503 solver-timeout), never a planner error.
+    Planner errors are deterministic (the planner reads no clock), so none but a SolverFailed
+    whose IPOPT status is the machine's (``SolverFailed.retryable``: out of memory, an exception
+    in the linear solver) is worth a retry: a deadline is the edge's ``WorkerTimeout`` (503
+    solver-timeout), never a planner error.
     """
     if isinstance(exc, InvalidParameter | InvalidGeometry):
         field = wire_field(exc.field)
@@ -225,9 +186,11 @@ def planner_problem(request: Request | None, exc: PlannerError) -> ProblemOut:
         return problem(request, "invalid-input", f"{field}: {exc.message}", errors=[err])
     if isinstance(exc, PlanInfeasible):
         blocking = [relaxation_out(r) for r in exc.blocking]
-        return problem(request, "plan-infeasible", exc.message, blocking=blocking)
+        hint = " ".join(getattr(exc, "__notes__", ())) or None  # api.problem_hints.hint_radians
+        return problem(request, "plan-infeasible", exc.message, blocking=blocking, hint=hint)
     if isinstance(exc, SolverFailed):
-        return problem(request, "solver-failed", exc.message)
+        kind = "solver-failed-retryable" if exc.retryable else "solver-failed"
+        return problem(request, kind, exc.message)
     if isinstance(exc, FilterDiverged):
         return problem(request, "filter-diverged", str(exc))
     log.error("unexpected planner error: %r", exc)
@@ -284,8 +247,12 @@ def install(app: FastAPI, retry_after_s: int) -> None:
 
     async def on_validation(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, RequestValidationError)
-        body = invalid(field_errors(exc.errors()))
-        return await on_problem(request, body)
+        model = body_model(request)
+        errors = field_errors(exc.errors(), model=model)
+        wrong_type = not_json(request) if model is not None else None
+        if wrong_type and any(e.field == "body" for e in errors):
+            errors = [FieldErrorOut(field="body", message=wrong_type, type="content_type")]
+        return await on_problem(request, invalid(errors))
 
     async def on_problem(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, HTTPProblem)
@@ -301,7 +268,8 @@ def install(app: FastAPI, retry_after_s: int) -> None:
 
     async def on_planner(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, PlannerError)
-        return problem_response(planner_problem(request, exc))
+        body = planner_problem(request, exc)
+        return problem_response(body, retry if body.status == 503 else None)
 
     async def on_store(request: Request, exc: Exception) -> Response:
         assert isinstance(exc, StoreError)
@@ -377,10 +345,15 @@ PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
             "the controller, unique variant names, a simulation's start_offset keeping the machine "
             "inside the corridor or no farther out than the planned start). Or a verdict on a "
             "well-formed request: no plan meets the requirements (plan-infeasible, with "
-            "`blocking`), the solver found no plan (solver-failed), the state estimator "
-            "diverged (filter-diverged).",
+            "`blocking`, and a `hint` when the start heading looks like radians), the solver "
+            "found no plan (solver-failed, final), the state estimator diverged "
+            "(filter-diverged).",
         ),
-        (503, "Overloaded, solver out of time, or store unavailable; see Retry-After."),
+        (
+            503,
+            "Overloaded, solver out of time, a worker crashed, the solver failed for a reason "
+            "of the machine (solver-failed-retryable), or store unavailable; see Retry-After.",
+        ),
     )
 }
 """OpenAPI ``responses`` of every /v1 operation (404/409 are added where they apply)."""

@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from api import compare, jobs
+from api.problem_hints import hint_radians
 from api.problems import invalid, responses
 from api.schemas import (
     CompareOut,
@@ -19,7 +20,7 @@ from api.schemas import (
 )
 from api.settings import Settings
 from api.workers import WorkerError, WorkerPool
-from planner.model.errors import PlannerError
+from planner.model.errors import PlannerError, SolverFailed
 from planner.planning.search import solver_set
 
 
@@ -49,9 +50,10 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         request = body.to_planner()
         pid = plan_id_for(body, planner)
         solvers = solver_set(request)
-        text = await pool.run(
-            "plan", timeout_s, jobs.plan_job, request, planner, pid, solvers=solvers
-        )
+        with hint_radians("start", body.start):
+            text = await pool.run(
+                "plan", timeout_s, jobs.plan_job, request, planner, pid, solvers=solvers
+            )
         return PlanOut.model_validate_json(text)
 
     @router.post(
@@ -93,8 +95,10 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
             results = await asyncio.gather(*(run(v) for v in variants), return_exceptions=True)
         rows = []
         for variant, result in zip(variants, results, strict=True):
-            if isinstance(result, WorkerError):
-                raise result
+            if isinstance(result, WorkerError) or (
+                isinstance(result, SolverFailed) and result.retryable
+            ):
+                raise result  # the service's trouble, not the variant's: retry the request
             if isinstance(result, PlannerError):
                 rows.append(compare.row(variant, result))
                 continue

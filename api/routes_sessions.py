@@ -12,6 +12,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from starlette.responses import Response
 
+from api.problem_hints import hint_radians
 from api.problems import responses
 from api.schemas import (
     MeasurementModel,
@@ -49,7 +50,8 @@ def build(service: SessionService) -> APIRouter:
         """Plan from ``plan_request`` (with the tracker's margins on the step and turn limits)
         and open a session whose first measurement (sequence 1) is the pose the machine starts
         from. The session's state is stored; it survives a restart of the server."""
-        created = await service.create(body)
+        with hint_radians("plan_request.start", body.plan_request.start):
+            created = await service.create(body)
         response.headers["Location"] = f"/v1/sessions/{created.session_id}"
         return created
 

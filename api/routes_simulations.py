@@ -7,6 +7,7 @@ import hashlib
 from fastapi import APIRouter
 
 from api import jobs
+from api.problem_hints import hint_radians
 from api.problems import responses
 from api.schemas import SimulationOut, SimulationRequestModel, prefixed_errors
 from api.settings import Settings
@@ -31,12 +32,13 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         tracker (``controller``, ``filter``, ``replan``) answers a command, the machine drives
         it. Returns every step (true, measured, estimated and reference poses, the command) and
         the run's metrics; the same body always gives the same answer."""
-        with prefixed_errors("plan_request."):
+        start = body.plan_request.start
+        with hint_radians("plan_request.start", start), prefixed_errors("plan_request."):
             body.plan_request.to_planner()
         config = body.to_planner()
         digest = hashlib.sha256(body.model_dump_json().encode()).hexdigest()
         pid = f"sim-{digest[:20]}"
-        with prefixed_errors("plan_request."):
+        with hint_radians("plan_request.start", start), prefixed_errors("plan_request."):
             text = await pool.run(
                 "simulation",
                 settings.simulate_timeout_s,

@@ -44,6 +44,11 @@ class ProblemOut(BaseModel):
         default=None,
         description="plan-infeasible: what blocks, and from which value a plan exists.",
     )
+    hint: str | None = Field(
+        default=None,
+        description="How to fix the input, when the service can tell (plan-infeasible: a "
+        "start heading that looks like radians).",
+    )
     expected: int | None = Field(default=None, description="409: the session's next sequence.")
     got: int | None = Field(default=None, description="409: the sequence that was sent.")
 

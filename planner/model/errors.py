@@ -7,7 +7,8 @@ The hierarchy::
     ├── InvalidGeometry    the scene cannot be built (e.g. corridor narrower than the machine)
     ├── PlanInfeasible     no plan satisfies the requirements; names them and a relaxation
     ├── SolverFailed       IPOPT did not converge for a reason other than infeasibility
-    │                      (deterministic: solves are bounded by iterations, not time)
+    │                      (deterministic: solves are bounded by iterations, not time; but
+    │                      ``retryable`` when IPOPT's status is the machine's, e.g. memory)
     └── FilterDiverged     the state estimator produced a non-finite state
 
 ``api/`` is the one place that turns these into HTTP problem details.
@@ -66,6 +67,21 @@ class PlanInfeasible(PlannerError):
         self.blocking = blocking
 
 
+MACHINE_STATUSES = frozenset(
+    {
+        "Insufficient_Memory",
+        "Unrecoverable_Exception",
+        "NonIpopt_Exception_Thrown",
+        "Maximum_CpuTime_Exceeded",
+        "Maximum_WallTime_Exceeded",
+    }
+)
+"""IPOPT return statuses that tell of the process rather than the problem: memory, an
+exception thrown in the linear solver or CasADi, a time cap (none is set; if one were, it would
+depend on the load). The same request may well succeed on another try, unlike every other
+failure of a solver bounded by iterations."""
+
+
 class SolverFailed(PlannerError):
     """IPOPT gave no converged, verified plan: numerics or the iteration cap, never time."""
 
@@ -73,6 +89,11 @@ class SolverFailed(PlannerError):
         super().__init__(message)
         self.message = message
         self.status = status
+
+    @property
+    def retryable(self) -> bool:
+        """Whether a retry may succeed: the status is the machine's (``MACHINE_STATUSES``)."""
+        return self.status in MACHINE_STATUSES
 
 
 class FilterDiverged(PlannerError):

@@ -5,13 +5,17 @@ The document ``create_app`` serves at ``/openapi.json`` is valid OpenAPI 3.1
 security schemes on every /v1 operation (optional without a key configured: the empty
 requirement), declares the headers the service sends (``X-Request-ID`` on every answer,
 ``Location`` on a 201, ``Retry-After`` on a 503 problem, ``WWW-Authenticate`` on a 401), documents
-no 413 or 422 on an operation that takes no body, and carries the package's version. The real
+no 413 or 422 on an operation that takes no body, and carries the package's version. Every
+property has a description, and every default is a round number in the wire unit (``3.0`` deg,
+not ``3.0000000000000004``) that still converts to the planner's default. The real
 answers carry the declared headers (schemathesis checks every declared, required header too),
 and ``HEAD /livez`` and ``HEAD /readyz`` answer the status and headers of the GET without a body.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -20,6 +24,15 @@ import pytest
 from openapi_spec_validator import validate
 
 from api.main import create_app
+from api.schemas import (
+    ControllerModel,
+    FilterModel,
+    GateModel,
+    LimitsModel,
+    NoiseModelIn,
+    ReplanModel,
+    RequirementsModel,
+)
 from api.settings import Settings
 from tests.api.conftest import (
     TRACKING_PLAN_REQUEST,
@@ -191,3 +204,86 @@ async def test_head_livez_and_readyz_answer_the_get_without_its_body(
         assert head.content == b""
         assert int(head.headers["content-length"]) == len(get.content)
         assert (await http.head("/livez")).status_code == 200
+
+
+def _properties(doc: dict[str, Any]) -> Iterator[tuple[str, dict[str, Any]]]:
+    """Every property of every component schema, as ``("Model.field", schema)``."""
+    for name, schema in doc["components"]["schemas"].items():
+        for field, prop in schema.get("properties", {}).items():
+            yield f"{name}.{field}", prop
+
+
+def _defaults(node: Any, where: str = "") -> Iterator[tuple[str, Any]]:
+    """Every value under a ``default`` key of a schema, recursively (nested defaults too)."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key == "default":
+                yield from _values(value, where)
+            elif key != "examples":
+                yield from _defaults(value, f"{where}.{key}")
+    elif isinstance(node, list):
+        for value in node:
+            yield from _defaults(value, where)
+
+
+def _values(value: Any, where: str) -> Iterator[tuple[str, Any]]:
+    if isinstance(value, dict):
+        for key, inner in value.items():
+            yield from _values(inner, f"{where}.{key}")
+    elif isinstance(value, list):
+        for inner in value:
+            yield from _values(inner, where)
+    else:
+        yield where, value
+
+
+def test_every_property_has_a_description(open_doc: dict[str, Any]) -> None:
+    properties = dict(_properties(open_doc))
+    assert len(properties) > 300  # every model is in the walk (326 when this was written)
+    missing = sorted(name for name, prop in properties.items() if not prop.get("description"))
+    assert missing == [], f"{len(missing)} of {len(properties)} properties lack a description"
+
+
+def test_float_defaults_are_round_numbers_in_the_wire_unit(open_doc: dict[str, Any]) -> None:
+    defaults = list(_defaults(open_doc["components"]["schemas"]))
+    floats = [(where, x) for where, x in defaults if isinstance(x, float)]
+    assert len(floats) > 50  # nested request defaults are walked too
+    noisy = [(where, x) for where, x in floats if len(repr(x)) > 8 and x != round(x, 6)]
+    assert noisy == []
+    limits = open_doc["components"]["schemas"]["LimitsModel"]["properties"]
+    assert limits["max_turn_deg_per_step"]["default"] == 3.0
+    assert limits["max_turn_change_deg_per_step"]["default"] == 1.5
+
+
+def test_the_round_wire_defaults_are_the_planners_defaults() -> None:
+    """The degree defaults are written as literals (3.0, not degrees(radians(3))): each must
+    still convert to the planner's own default, to the 6 decimals it is written with."""
+    from planner.control.config import FilterConfig, ReplanPolicy
+    from planner.control.law import ControllerGains
+    from planner.estimation.gating import GateConfig
+    from planner.model.problem import Limits, Requirements
+    from planner.sim.plant import NoiseModel
+
+    wire = {
+        "limits.max_turn_deg_per_step": (LimitsModel(), Limits().max_turn_rad_per_step),
+        "limits.max_turn_change_deg_per_step": (
+            LimitsModel(),
+            Limits().max_turn_change_rad_per_step,
+        ),
+        "requirements.terminal_heading_tol_deg": (
+            RequirementsModel(),
+            Requirements().terminal_heading_tol_rad,
+        ),
+        "controller.eps2_deg_per_step": (ControllerModel(), ControllerGains().eps2),
+        "controller.delta2_deg": (ControllerModel(), ControllerGains().delta2),
+        "filter.heading_sigma_deg": (FilterModel(), FilterConfig().heading_sigma_rad),
+        "noise.heading_sigma_deg": (NoiseModelIn(), NoiseModel().heading_sigma_rad),
+        "replan.heading_threshold_deg": (ReplanModel(), ReplanPolicy().heading_threshold_rad),
+        "gate.start_heading_tolerance_deg": (GateModel(), GateConfig().start_heading_tolerance_rad),
+    }
+    for path, (model, rad) in wire.items():
+        deg = getattr(model, path.split(".")[1])
+        assert deg == round(math.degrees(rad), 6), path
+    # and what reaches the planner is its default, exactly where the degrees are round
+    assert LimitsModel().max_turn_deg_per_step == 3.0
+    assert math.radians(3.0) == Limits().max_turn_rad_per_step

@@ -44,7 +44,7 @@ async def test_plan_of_the_worked_example_has_the_contract_shape(
         "left_rpm",
         "right_rpm",
     }
-    assert set(data["steps"][0]["pose"]) == {"x_m", "y_m", "heading_deg"}
+    assert set(data["steps"][0]["pose"]) == {"x_m", "y_m", "heading_deg", "bearing_deg"}
     assert set(data["metrics"]) == WIRE_METRIC_KEYS
     assert data["swept_region"]["type"] in {"Polygon", "MultiPolygon"}
     assert {"status", "iterations", "solve_time_ms", "candidates"} <= set(data["solver"])
