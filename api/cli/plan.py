@@ -171,13 +171,14 @@ def format_plan(out: PlanOut) -> str:
     """A readable table of the steps and the metrics."""
     head = (
         f"{'step':>4} {'section':<10} {'v [m]':>7} {'turn [deg]':>10} {'x [m]':>8} {'y [m]':>8} "
-        f"{'heading [deg]':>13} {'wL [rpm]':>9} {'wR [rpm]':>9}"
+        f"{'heading [deg]':>13} {'bearing [deg]':>13} {'wL [rpm]':>9} {'wR [rpm]':>9}"
     )
     rows = [head, "-" * len(head)]
     for s in out.steps:
         rows.append(
             f"{s.index:>4} {s.section:<10} {s.v_m_per_step:>7.3f} {s.turn_deg_per_step:>10.3f} "
             f"{s.pose.x_m:>8.3f} {s.pose.y_m:>8.3f} {s.pose.heading_deg:>13.3f} "
+            f"{s.pose.bearing_deg:>13.3f} "
             f"{s.wheel_speeds.left_rpm:>9.4f} {s.wheel_speeds.right_rpm:>9.4f}"
         )
     m = out.metrics
