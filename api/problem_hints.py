@@ -74,18 +74,21 @@ def field_errors(
     model: type[BaseModel] | None = None,
 ) -> list[FieldErrorOut]:
     """pydantic/FastAPI validation errors as ``{"field", "message", "type"}`` entries; with the
-    validated ``model``, an unknown field's message names the closest field it may have meant."""
+    validated ``model``, an unknown field's message names the closest field it may have meant.
+
+    A pose with neither direction is ``<pose>.heading_deg`` missing (as it was before
+    ``bearing_deg``), one with both is ``<pose>`` (``direction_conflict``); both messages name
+    both fields.
+    """
     out = []
     for err in errors:
-        loc = tuple(err.get("loc", ()))
-        if err.get("type") == "json_invalid":
+        loc, kind = tuple(err.get("loc", ())), str(err.get("type"))
+        if kind == "json_invalid":
             loc = ("body",)
+        if kind == "direction_missing":  # a pose without a direction: its heading is missing
+            loc, kind = (*loc, "heading_deg"), "missing"
         out.append(
-            FieldErrorOut(
-                field=field_path(loc, prefix),
-                message=_message(err, model),
-                type=str(err.get("type")),
-            )
+            FieldErrorOut(field=field_path(loc, prefix), message=_message(err, model), type=kind)
         )
     return out
 

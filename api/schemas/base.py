@@ -17,6 +17,7 @@ from pydantic import (
     Field,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.model.units import bearing_from_heading_deg, heading_from_bearing_deg
@@ -64,6 +65,10 @@ def _always(_: Any) -> bool:
     return True
 
 
+ONE_DIRECTION = (
+    "give exactly one of heading_deg (from +x, east, counter-clockwise) and bearing_deg "
+    "(from grid north, clockwise)"
+)
 HEADING_DESCRIPTION = "Heading: from +x (east), counter-clockwise [deg] (docs/model.md)."
 BEARING_DESCRIPTION = "Bearing: from grid north (+y), clockwise [deg], as mine plans give it."
 
@@ -90,10 +95,9 @@ class PoseModel(Wire):
     @model_validator(mode="after")
     def _one_direction(self) -> PoseModel:
         if (self.heading_deg is None) == (self.bearing_deg is None):
-            raise ValueError(
-                "give exactly one of heading_deg (from +x, east, counter-clockwise) and "
-                "bearing_deg (from grid north, clockwise)"
-            )
+            # neither is answered as heading_deg missing, as before bearings (api.problem_hints)
+            kind = "direction_missing" if self.heading_deg is None else "direction_conflict"
+            raise PydanticCustomError(kind, ONE_DIRECTION)
         if self.bearing_deg is not None:
             self.heading_deg = heading_from_bearing_deg(self.bearing_deg)
         return self

@@ -68,15 +68,20 @@ def _assert_both_directions(answer: Any) -> int:
 
 
 @pytest.mark.parametrize(
-    "pose",
+    ("pose", "suffix", "kind"),
     [
-        {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0, "bearing_deg": 355.0},
-        {"x_m": 0.8, "y_m": 0.0},
+        (
+            {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0, "bearing_deg": 355.0},
+            "",
+            "direction_conflict",
+        ),
+        # neither: the heading is missing, at the field path it always had
+        ({"x_m": 0.8, "y_m": 0.0}, ".heading_deg", "missing"),
     ],
     ids=["both", "neither"],
 )
 async def test_exactly_one_direction_or_a_422_naming_both(
-    http: httpx.AsyncClient, pose: dict[str, float]
+    http: httpx.AsyncClient, pose: dict[str, float], suffix: str, kind: str
 ) -> None:
     for path, body, field in (
         ("/v1/plans", {"start": pose}, "start"),
@@ -87,8 +92,16 @@ async def test_exactly_one_direction_or_a_422_naming_both(
     ):
         response = await http.post(path, json=body)
         assert response.status_code == 422, path
-        errors = {e["field"]: e["message"] for e in response.json()["errors"]}
-        assert "heading_deg" in errors[field] and "bearing_deg" in errors[field], (path, errors)
+        (error,) = response.json()["errors"]
+        assert (error["field"], error["type"]) == (field + suffix, kind), path
+        assert error["message"] == (
+            "give exactly one of heading_deg (from +x, east, counter-clockwise) and bearing_deg "
+            "(from grid north, clockwise)"
+        )
+    if kind == "direction_conflict":  # a variant's start without a direction keeps the base's
+        compare = {"base": TRACKING_PLAN_REQUEST, "variants": [{"name": "v", "start": pose}]}
+        (error,) = (await http.post("/v1/plans/compare", json=compare)).json()["errors"]
+        assert (error["field"], error["type"]) == ("variants.0.start", kind)
 
 
 def test_a_bearing_becomes_its_heading_and_serialises_as_it() -> None:
