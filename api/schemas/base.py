@@ -15,9 +15,12 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    GetJsonSchemaHandler,
+    field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema, PydanticCustomError
 
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.model.units import bearing_from_heading_deg, heading_from_bearing_deg
@@ -73,6 +76,22 @@ HEADING_DESCRIPTION = "Heading: from +x (east), counter-clockwise [deg] (docs/mo
 BEARING_DESCRIPTION = "Bearing: from grid north (+y), clockwise [deg], as mine plans give it."
 
 
+class HeadingPoseModel(Wire):
+    """A pose whose direction is a heading (one form of ``PoseModel``, for its schema)."""
+
+    x_m: Coord = Field(description="East of the mine frame's origin [m].")
+    y_m: Coord = Field(description="North of the mine frame's origin [m].")
+    heading_deg: Angle = Field(description=HEADING_DESCRIPTION)
+
+
+class BearingPoseModel(Wire):
+    """A pose whose direction is a bearing (one form of ``PoseModel``, for its schema)."""
+
+    x_m: Coord = Field(description="East of the mine frame's origin [m].")
+    y_m: Coord = Field(description="North of the mine frame's origin [m].")
+    bearing_deg: Angle = Field(description=BEARING_DESCRIPTION + " Becomes heading 90 - bearing.")
+
+
 class PoseModel(Wire):
     """A pose of the reference point P in the mine frame, its direction as a heading or a bearing.
 
@@ -84,13 +103,31 @@ class PoseModel(Wire):
     x_m: Coord = Field(description="East of the mine frame's origin [m].")
     y_m: Coord = Field(description="North of the mine frame's origin [m].")
     heading_deg: Angle | None = Field(
-        default=None, description=HEADING_DESCRIPTION + " Give it or bearing_deg."
+        default=None,
+        description=HEADING_DESCRIPTION + " Give it or bearing_deg.",
     )
     bearing_deg: Angle | None = Field(
         default=None,
         description=BEARING_DESCRIPTION + " Give it or heading_deg; becomes heading 90 - bearing.",
         exclude_if=_always,  # serialised as the heading it became
     )
+
+    @classmethod
+    def __get_pydantic_json_schema__(
+        cls, core_schema: CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        """Either form, as JSON Schema states "exactly one": a oneOf of the two poses (a model
+        with both fields optional and a oneOf of "required" says the same, but generated
+        clients then lose the class and schemathesis cannot draw one)."""
+        forms = [handler(m.__pydantic_core_schema__) for m in (HeadingPoseModel, BearingPoseModel)]
+        return {"oneOf": forms, "title": cls.__name__, "description": cls.__doc__}
+
+    @field_validator("heading_deg", "bearing_deg", mode="before")
+    @classmethod
+    def _not_null(cls, value: Any) -> Any:
+        if value is None:  # left out is the default; a null sent is not a direction
+            raise PydanticCustomError("float_type", "Input should be a valid number")
+        return value
 
     @model_validator(mode="after")
     def _one_direction(self) -> PoseModel:

@@ -22,6 +22,9 @@ from api.schemas.problems import ProblemOut
 from api.schemas.roadway import RoadwayModel
 from planner.model import problem as pp
 
+DIRECTIONS = ("heading_deg", "bearing_deg")
+"""The two ways a pose gives its direction (``PoseModel``): exactly one of them."""
+
 
 def _patch_model(model: type[BaseModel]) -> type[BaseModel]:
     """``model`` with every field optional (nested wire models patched too), for overrides."""
@@ -142,12 +145,18 @@ def merge_request(base: dict[str, Any], override: dict[str, Any]) -> dict[str, A
     of the roadway replaces the other: a variant's ``roadway.centre_line`` drops the base's
     ``point`` and ``heading_deg``, and a variant's ``point`` or ``heading_deg`` the base's
     ``centre_line`` (a variant that gives both gets the error a request with both gets); a
-    variant's start ``bearing_deg`` or ``heading_deg`` replaces the base's direction likewise.
+    variant's start ``bearing_deg`` or ``heading_deg`` replaces the base's direction likewise
+    (a null one overrides nothing).
 
     >>> base = {"roadway": {"point": {"x_m": 2.0, "y_m": 0.0}, "heading_deg": 90.0}}
     >>> line = {"start": {"x_m": 0.0, "y_m": 0.0}, "heading_deg": 0.0, "elements": []}
     >>> merge_request(base, {"roadway": {"centre_line": line}})["roadway"] == {"centre_line": line}
     True
+    >>> start = {"start": {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}}
+    >>> merge_request(start, {"start": {"bearing_deg": 354.0, "heading_deg": None}})["start"]
+    {'x_m': 0.8, 'y_m': 0.0, 'bearing_deg': 354.0}
+    >>> merge_request(start, {"start": {"x_m": 1.0, "heading_deg": None}})["start"]
+    {'x_m': 1.0, 'y_m': 0.0, 'heading_deg': 95.0}
     """
     out = merge(base, override)
     road, merged = override.get("roadway"), out.get("roadway")
@@ -162,9 +171,10 @@ def merge_request(base: dict[str, Any], override: dict[str, Any]) -> dict[str, A
         out["roadway"] = merged
     start, merged = override.get("start"), out.get("start")
     if isinstance(start, dict) and isinstance(merged, dict):
-        for given, other in (("bearing_deg", "heading_deg"), ("heading_deg", "bearing_deg")):
-            if start.get(given) is not None and other not in start:
-                out["start"] = {k: v for k, v in merged.items() if k != other}
+        given = {k for k in DIRECTIONS if start.get(k) is not None}  # a null overrides nothing
+        kept = given or {k for k in DIRECTIONS if base.get("start", {}).get(k) is not None}
+        out["start"] = {k: v for k, v in merged.items() if k not in DIRECTIONS or k in kept}
+        out["start"].update({k: base["start"][k] for k in kept - given})
     return out
 
 

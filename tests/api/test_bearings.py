@@ -11,7 +11,9 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 import httpx
+import jsonschema
 import pytest
+from pydantic import ValidationError
 
 from api.cli.plan import format_plan
 from api.problem_hints import radians_hint
@@ -229,3 +231,28 @@ async def test_an_infeasible_plan_in_degrees_gets_no_hint(http: httpx.AsyncClien
     assert response.status_code == 422
     assert response.json()["type"] == PROBLEM_BASE + "plan-infeasible"
     assert "hint" not in response.json()
+
+
+POSES = [
+    {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0},
+    {"x_m": 0.8, "y_m": 0.0, "bearing_deg": 355.0},
+    {"x_m": 0.8, "y_m": 0.0},
+    {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0, "bearing_deg": 355.0},
+    {"x_m": 0.8, "y_m": 0.0, "heading_deg": None, "bearing_deg": 355.0},
+    {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0, "bearing_deg": None},
+    {"x_m": 0.8, "y_m": 0.0, "heading_deg": "95"},
+]
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_the_schema_and_the_service_agree_on_poses(pose: dict[str, Any]) -> None:
+    """The published schema (a oneOf of the heading and the bearing form) admits exactly the
+    poses the service takes: two methods, one answer."""
+    schema = {**PoseModel.model_json_schema(ref_template="#/$defs/{model}")}
+    schema_ok = jsonschema.Draft202012Validator(schema).is_valid(pose)
+    try:
+        PoseModel.model_validate(pose)
+        service_ok = True
+    except ValidationError:
+        service_ok = False
+    assert schema_ok == service_ok == (pose in POSES[:2])

@@ -117,7 +117,7 @@ def test_a_generated_client_plans_and_tracks_a_session(generated: ModuleType, se
     get_session = module(generated, "api.sessions.get_session")
     timeout = httpx.Timeout(180.0)
     keyed = generated.AuthenticatedClient(base_url=server, token=KEY, timeout=timeout)
-    start = models.PoseModel(**WORKED_START)
+    start = models.HeadingPoseModel(**WORKED_START)  # a pose is a heading or a bearing form
 
     with keyed:
         # a plan
@@ -145,9 +145,9 @@ def test_a_generated_client_plans_and_tracks_a_session(generated: ModuleType, se
         assert answer.headers["location"] == f"/v1/sessions/{created.session_id}"
         assert created.next_sequence == 1
 
-        # three measurements: the start, then the poses the plan goes through
+        # three measurements: the start, then the poses the plan goes through (as bearings)
         poses = [start] + [
-            models.PoseModel(x_m=s.pose.x_m, y_m=s.pose.y_m, heading_deg=s.pose.heading_deg)
+            models.BearingPoseModel(x_m=s.pose.x_m, y_m=s.pose.y_m, bearing_deg=s.pose.bearing_deg)
             for s in created.plan.steps[:2]
         ]
         for sequence, pose in enumerate(poses, start=1):
