@@ -116,11 +116,12 @@ class PoseModel(Wire):
     def __get_pydantic_json_schema__(
         cls, core_schema: CoreSchema, handler: GetJsonSchemaHandler
     ) -> JsonSchemaValue:
-        """Either form, as JSON Schema states "exactly one": a oneOf of the two poses (a model
-        with both fields optional and a oneOf of "required" says the same, but generated
+        """Either form, as JSON Schema states "exactly one": an anyOf of the two closed poses
+        (no object is both, so it is a oneOf that generators need not check for exclusivity; a
+        model with both fields optional and a oneOf of "required" says the same, but generated
         clients then lose the class and schemathesis cannot draw one)."""
         forms = [handler(m.__pydantic_core_schema__) for m in (HeadingPoseModel, BearingPoseModel)]
-        return {"oneOf": forms, "title": cls.__name__, "description": cls.__doc__}
+        return {"anyOf": forms, "title": cls.__name__, "description": cls.__doc__}
 
     @field_validator("heading_deg", "bearing_deg", mode="before")
     @classmethod

@@ -246,7 +246,7 @@ POSES = [
 
 @pytest.mark.parametrize("pose", POSES)
 def test_the_schema_and_the_service_agree_on_poses(pose: dict[str, Any]) -> None:
-    """The published schema (a oneOf of the heading and the bearing form) admits exactly the
+    """The published schema (an anyOf of the closed heading and bearing forms) admits exactly the
     poses the service takes: two methods, one answer."""
     schema = {**PoseModel.model_json_schema(ref_template="#/$defs/{model}")}
     schema_ok = jsonschema.Draft202012Validator(schema).is_valid(pose)
