@@ -111,7 +111,8 @@ def parse_scenario(text: str, source: str = "scenario") -> Scenario:
         )
         found = variants(body)
     except ValidationError as exc:
-        raise ScenarioError(_located(source, text, field_errors(exc.errors()))) from exc
+        errors = field_errors(exc.errors(), model=CompareRequestModel)  # with did-you-means
+        raise ScenarioError(_located(source, text, errors)) from exc
     except InvalidComparison as exc:
         raise ScenarioError(_located(source, text, exc.errors)) from exc
     except (InvalidParameter, InvalidGeometry) as exc:  # the base's, already prefixed

@@ -116,7 +116,7 @@ def _load_keep_out(path: str) -> list[Any]:
 
 
 def _validation_message(exc: ValidationError) -> str:
-    errors = field_errors(exc.errors())
+    errors = field_errors(exc.errors(), model=PlanRequestModel)  # a typo gets a did-you-mean
     return "invalid request: " + "; ".join(f"{e.field}: {e.message}" for e in errors)
 
 

@@ -93,6 +93,11 @@ def test_invalid_config_names_the_field(tmp_path: Path, capsys: pytest.CaptureFi
     cfg.write_text("{not json")
     assert main(["plan", "--start", "0.8,0,95", "--config", str(cfg)]) == EXIT_INVALID
     assert "line 1" in capsys.readouterr().err
+    cfg.write_text('{"limits": {"max_step": 15}}')  # a typo of max_steps: as the API answers it
+    assert main(["plan", "--start", "0.8,0,95", "--config", str(cfg)]) == EXIT_INVALID
+    assert "limits.max_step: Extra inputs are not permitted; did you mean 'max_steps'?" in (
+        capsys.readouterr().err
+    )
 
 
 def test_infeasible_plan_exits_3_and_names_the_requirement(

@@ -117,6 +117,10 @@ def test_a_bad_field_in_the_third_variant_names_its_line_and_path() -> None:
         (_variants('name = "a"\nturbo = true'), "variants.0.turbo: "),
         (_variants('name = "a"\nroadway = { width_m = 2.0 }'), "variants.0.roadway.width_m: "),
         (_variants('name = "a"\nlimits = { max_steps = "many" }'), "variants.0.limits.max_steps"),
+        (
+            _variants('name = "a"\nlimits = { max_step = 20 }'),  # a typo: as the API answers it
+            "variants.0.limits.max_step: Extra inputs are not permitted; did you mean 'max_steps'?",
+        ),
         (_variants("planner = 'arc'"), "variants.0.name: Field required"),
         (BASE, "variants: none"),
         ('title = "t"\n[[variants]]\nname = "a"\n', "base: missing"),
