@@ -323,6 +323,8 @@ class WorkerPool:
         except asyncio.CancelledError:
             raise
         except SolversNotBuilt:
+            if place is not None:
+                place.handed_over = False  # still ours (``_settle``): the job runs again
             self._observe(kind, t0, "needs-solvers")  # built next, outside the deadline
             raise
         except BaseException:
@@ -360,11 +362,13 @@ class WorkerPool:
     def _settle(self, slot: Slot, generation: int, fut: Future[Any], place: _Place | None) -> None:
         """A job ended (on the loop): free its bulk place; give the slot back or replace it.
 
-        A job that never started (its worker was gone, ``BrokenProcessPool``) keeps its place:
-        ``execute`` tries it on another worker, and frees the place if it gives up.
+        A job that never started (its worker was gone, ``BrokenProcessPool``) or stopped for a
+        solver build (``SolversNotBuilt``) keeps its place: ``execute`` runs it again, and frees
+        the place if it gives up.
         """
         self.running -= 1
-        started = not isinstance(None if fut.cancelled() else fut.exception(), BrokenProcessPool)
+        ended = None if fut.cancelled() else fut.exception()
+        started = not isinstance(ended, BrokenProcessPool | SolversNotBuilt)
         if place is not None and started:
             place.release()
         if fut.cancelled():

@@ -26,7 +26,7 @@ from fastapi import FastAPI
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.main import create_app
 from api.workers import WorkerPool, WorkerTimeout
-from planner.planning.nlp import cached_solvers
+from planner.planning.nlp import cached_solvers, get_nlp
 from planner.planning.search import solvers_for
 from tests.api.conftest import (
     AWAY_ZONE,
@@ -60,6 +60,14 @@ def solver_cache_job() -> tuple[int, list[tuple[int, str]]]:
 def sleepy_job() -> None:
     """In a worker: a job that never ends in time."""
     time.sleep(60.0)
+
+
+def unbuilt_solver_job() -> tuple[int, float]:
+    """In a worker: a job that needs a solver no worker warms (``SolversNotBuilt`` until the
+    pool has built it), then holds its worker a little; its pid and the solver's build time."""
+    nlp = get_nlp(7, "main")
+    time.sleep(1.0)
+    return os.getpid(), nlp.build_time_s
 
 
 @asynccontextmanager
@@ -290,3 +298,27 @@ async def test_an_infeasible_plan_builds_the_diagnosis_probes_outside_its_deadli
     assert f'{count}{{kind="plan",outcome="needs-solvers"}} 1.0' in metrics
     # the planner's verdict (a job's planner error is its "error" outcome) once, after the build
     assert f'{count}{{kind="plan",outcome="error"}} 1.0' in metrics
+
+
+async def test_a_bulk_job_that_needs_a_solver_keeps_its_place_while_it_is_built(
+    tmp_path: Path,
+) -> None:
+    """A bulk job (a simulation's kind) stopped by ``SolversNotBuilt`` runs again after the
+    build on the place it had: the bulk limit holds all along, and the place is freed once."""
+    async with app_with(tmp_path, solver_workers=2, warm_steps=()) as (app, client):
+        pool: WorkerPool = app.state.pool
+        assert pool.bulk_limit == 1 and pool._bulk is not None
+        job = asyncio.create_task(pool.run("simulate", 60.0, unbuilt_solver_job, bulk=True))
+        free: list[int] = []  # free places, polled: 1 until the job takes its place
+        while not job.done():
+            free.append(pool._bulk._value)
+            await asyncio.sleep(0.005)
+        pid, build_s = await job
+        assert build_s > 0.0 and pid in pool.pids()
+        taken = free[free.index(0) :]
+        assert set(taken) == {0}, "the place was free during the build or the second run"
+        assert pool._bulk._value == 1  # freed once at the end, not before and not twice
+        metrics = (await raw(client).get("/metrics")).text
+    count = "roadheader_solver_job_duration_seconds_count"
+    assert f'{count}{{kind="simulate",outcome="needs-solvers"}} 1.0' in metrics
+    assert f'{count}{{kind="simulate",outcome="ok"}} 1.0' in metrics
