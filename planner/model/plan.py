@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal, TypeAlias
 
 import numpy as np
 import shapely
@@ -13,6 +14,46 @@ from planner.model.units import FloatArray
 from planner.model.vehicle import WheelSpeeds
 
 Section = Literal["transition", "follow_on"]
+Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
+
+
+class SweptRegion:
+    """A plan's exact swept region (mine frame), computed on its first read.
+
+    A plan proven to cut nothing (every body corner in the corridor: its derived and overcut
+    areas are zero exactly) needs no overlay to be chosen, so its region, the costliest part
+    of its score, waits until a plot, an answer or a keep-out check reads it; a tracker acting
+    on a replan's controls never pays for it (docs/model.md, "Warm replans"). Pickling
+    computes it: a plan leaves its process whole.
+    """
+
+    __slots__ = ("_compute", "_region")
+
+    def __init__(self, region: Region | None = None, compute: Callable[[], Region] | None = None):
+        if (region is None) == (compute is None):
+            raise ValueError("give the region or the function that computes it")
+        self._region = region
+        self._compute = compute
+
+    @property
+    def region(self) -> Region:
+        if self._region is None:
+            assert self._compute is not None
+            self._region = self._compute()
+            self._compute = None
+        return self._region
+
+    @property
+    def computed(self) -> bool:
+        """Whether the region has been computed (for tests and benchmarks)."""
+        return self._region is not None
+
+    def __getstate__(self) -> Region:
+        return self.region
+
+    def __setstate__(self, region: Region) -> None:
+        self._region = region
+        self._compute = None
 
 
 @dataclass(frozen=True)
@@ -50,7 +91,9 @@ class PlanMetrics:
     """The scores of a plan; areas are of the transition and follow-on together."""
 
     transition_steps: int
-    swept_area_m2: float
+    swept: SweptRegion = field(repr=False, compare=False)
+    """The region ``swept_area_m2`` measures (a function of the request and the steps, so
+    left out of comparisons)."""
     derived_area_m2: float
     overcut_left_m2: float
     overcut_right_m2: float
@@ -63,6 +106,11 @@ class PlanMetrics:
     keep_out_clearance_m: float | None = None
     """Least distance of the swept region to any keep-out zone [m] (0 if it touches one);
     None when the request has no zones."""
+
+    @property
+    def swept_area_m2(self) -> float:
+        """Ground the footprint covers over the plan [m^2]."""
+        return float(shapely.area(self.swept.region))
 
 
 @dataclass(frozen=True)
@@ -103,9 +151,12 @@ class Plan:
     """"optimal" or a baseline's name."""
     steps: tuple[PlanStep, ...]
     metrics: PlanMetrics
-    swept_region: shapely.Polygon | shapely.MultiPolygon
-    """Region swept by the footprint over the whole plan (mine frame)."""
     solver: SolverInfo
+
+    @property
+    def swept_region(self) -> Region:
+        """Region swept by the footprint over the whole plan (mine frame)."""
+        return self.metrics.swept.region
 
     @property
     def v(self) -> FloatArray:

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 import shapely
 
-from planner.model.plan import AreaMetrics, Plan, PlanMetrics, PlanStep, SolverInfo
+from planner.model.plan import Plan, PlanMetrics, PlanStep, SolverInfo, SweptRegion
 from planner.model.problem import PlanRequest, Pose
 from planner.model.units import FloatArray
 from planner.model.vehicle import (
+    CORNERS,
     body_points,
     longest_step_m,
     max_wheel_speed_rad_per_step,
@@ -114,6 +116,44 @@ def plan_controls(
     return np.concatenate([v, fv]), np.concatenate([omega, fw])
 
 
+OUTSIDE_M = 1e-9
+"""A corner this far [m] outside the corridor and the start footprint proves a cut."""
+
+
+def corners_cut(request: PlanRequest, v: FloatArray, omega: FloatArray) -> bool | None:
+    """Whether the plan with transition controls ``(v, omega)`` (follow-on steps included)
+    cuts rock outside the roadway, from its body corners at every sub-pose alone; None when
+    the corners cannot tell (and on a roadway with bends).
+
+    False when every corner lies within the straight corridor: then so does the swept region
+    (each of its pieces is the convex hull of corners and the reference point, the corridor a
+    convex strip), and the plan cuts nothing, exactly. True when a corner lies outside both
+    the corridor and the start footprint (by ``OUTSIDE_M``): the body around it cuts.
+    """
+    if request.roadway.has_bends:
+        return None
+    all_v, all_w = plan_controls(request, v, omega)
+    sub = subposes(request.start.as_tuple(), all_v, all_w, DEFAULT_SAMPLES_PER_STEP)
+    points = body_points(sub, request.vehicle)
+    corners = np.concatenate([points[name] for name in CORNERS])
+    out = np.abs(request.roadway.to_road(corners)[:, 1]) - request.roadway.half_width_m
+    if np.all(out <= 0.0):
+        return False
+    veh = request.vehicle
+    x0, y0, th0 = request.start.as_tuple()
+    rel = corners - np.array([x0, y0])
+    along = rel[:, 0] * math.cos(th0) + rel[:, 1] * math.sin(th0)
+    lateral = rel[:, 1] * math.cos(th0) - rel[:, 0] * math.sin(th0)
+    beyond_start = np.maximum.reduce(
+        [
+            along - veh.reference_from_front_m,
+            -veh.rear_from_reference_m - along,
+            np.abs(lateral) - veh.width_m / 2.0,
+        ]
+    )
+    return True if np.any((out > OUTSIDE_M) & (beyond_start > OUTSIDE_M)) else None
+
+
 def plan_region(request: PlanRequest, v: FloatArray, omega: FloatArray) -> Region:
     """The exact swept region (mine frame) of the plan whose transition is ``(v, omega)``,
     follow-on steps included: the region ``make_plan`` scores."""
@@ -137,16 +177,16 @@ def make_plan(
     solver: SolverInfo,
     region: Region | None = None,
     *,
-    within_corridor: bool = False,
+    within_corridor: bool | None = None,
 ) -> Plan:
     """Assemble and score a plan from its transition controls (shared by every planner).
 
     The follow-on steps are appended, poses re-simulated with the exact arc step, wheel speeds
     computed with the request's nominal slip, and every area scored exactly with shapely.
     ``region``, when the caller has it, is ``plan_region`` of the same controls (it is not
-    computed twice). ``within_corridor``: the caller has shown that the swept region lies
-    within the corridor (``warm.within_corridor``), so its derived and overcut areas are zero
-    exactly and their overlays are skipped.
+    computed twice). When the swept region lies within the corridor (``corners_cut`` is False;
+    ``within_corridor``, when the caller has checked it), its derived and overcut areas are
+    zero exactly and their overlays are skipped: most plans cut nothing.
     """
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
@@ -154,12 +194,23 @@ def make_plan(
     all_v, all_w = plan_controls(request, v, omega)
     poses = rollout(request.start.as_tuple(), all_v, all_w)
     points = body_points(poses, request.vehicle)
-    if region is None:
-        region = swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle)
-    if within_corridor:
-        areas = AreaMetrics(float(shapely.area(region)), 0.0, 0.0, 0.0)
+    if within_corridor is None:
+        within_corridor = corners_cut(request, v, omega) is False
+    if region is not None:
+        swept = SweptRegion(region)
+    elif within_corridor and not request.keep_out:  # nothing to overlay: the region can wait
+        swept = SweptRegion(
+            compute=partial(swept_region, request.start.as_tuple(), all_v, all_w, request.vehicle)
+        )
     else:
-        areas = area_metrics(region, request.start.as_tuple(), request.roadway, request.vehicle)
+        swept = SweptRegion(swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle))
+    if within_corridor:
+        derived = left = right = 0.0
+    else:
+        areas = area_metrics(
+            swept.region, request.start.as_tuple(), request.roadway, request.vehicle
+        )
+        derived, left, right = areas.derived_area_m2, areas.overcut_left_m2, areas.overcut_right_m2
     lat, head_err = transition_errors(request, transition)
     dt = request.limits.step_duration_s
     steps = tuple(
@@ -177,14 +228,16 @@ def make_plan(
     )
     metrics = PlanMetrics(
         transition_steps=int(v.size),
-        swept_area_m2=areas.swept_area_m2,
-        derived_area_m2=areas.derived_area_m2,
-        overcut_left_m2=areas.overcut_left_m2,
-        overcut_right_m2=areas.overcut_right_m2,
+        swept=swept,
+        derived_area_m2=derived,
+        overcut_left_m2=left,
+        overcut_right_m2=right,
         max_step_m=float(np.max(all_v)) if all_v.size else 0.0,
         final_lateral_error_m=lat,
         final_heading_error_rad=head_err,
         head_crossed_centre_line=bool(v.size) and head_clearance_m(request, v, omega) < 0.0,
-        keep_out_clearance_m=keep_out_clearance_m(request, region),
+        keep_out_clearance_m=(
+            keep_out_clearance_m(request, swept.region) if request.keep_out else None
+        ),
     )
-    return Plan(request, planner, steps, metrics, region, solver)
+    return Plan(request, planner, steps, metrics, solver)

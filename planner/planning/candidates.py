@@ -289,7 +289,7 @@ class CandidateSearch:
         return NLPResult(status, True, v, nlp_w, poses, math.nan, {}, 0, time_ms)
 
     def consider(
-        self, n: int, guess: str, res: NLPResult, *, within_corridor: bool = False
+        self, n: int, guess: str, res: NLPResult, *, within_corridor: bool | None = None
     ) -> None:
         """Verify a solution of n steps (NLP frame) and keep its plan if it verifies; record
         it as a candidate from ``guess``. ``within_corridor``: as ``make_plan`` takes it."""

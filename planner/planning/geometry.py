@@ -17,20 +17,16 @@ area metrics therefore use snap-rounding on a nanometre grid.
 
 from __future__ import annotations
 
-from typing import TypeAlias
-
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
 from planner.model.errors import InvalidParameter
 from planner.model.plan import AreaMetrics
+from planner.model.plan import Region as Region  # what swept_region returns (mine frame)
 from planner.model.roadway import Roadway
 from planner.model.units import FloatArray
 from planner.model.vehicle import CORNERS, Vehicle, body_points, subposes
-
-Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
-"""What ``swept_region`` returns (mine frame)."""
 
 # Sub-poses per step, measured (shapely 2.2, GEOS 3.14.1): area error of 15 steps of 0.8 m from
 # the worked example (0.8, 0, 95 deg) against 200 sub-poses per step. It falls as 1/m^2; the
@@ -243,15 +239,110 @@ def swept_region(
     # (max-abs, not a norm: a step of 1e-300 m squared underflows to 0)
     moved = np.max(np.abs(np.diff(np.concatenate([corners, ref[:1]]), axis=1)), axis=-1)
     grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
-    body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
+    body = _bodies(poses, corners, vehicle)
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        # one strip per corner first: its quads share edges exactly, which GEOS unions fast
-        strips = [
-            _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
-            for i in range(len(CORNERS))
-        ]
-        swept = _polygonal(shapely.union_all(np.concatenate([body, strips]), grid_size=grid))
+        if grid is None:
+            pieces = [
+                r
+                for i in range(len(CORNERS))
+                for r in _ribbons(c0[i], c1[i], p0[i], p1[i], quads[i], ~redundant[i])
+            ]
+        else:  # one strip per corner first: its quads share edges exactly, which GEOS unions fast
+            pieces = [
+                _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
+                for i in range(len(CORNERS))
+            ]
+        swept = _polygonal(shapely.union_all(np.concatenate([body, pieces]), grid_size=grid))
     return swept
+
+
+def _bodies(poses: FloatArray, corners: FloatArray, vehicle: Vehicle) -> NDArray[np.object_]:
+    """The footprints at ``poses`` (K, 3), corners ``corners`` (4, K, 2), with every run of
+    poses of one heading (a straight step, e.g. a follow-on step) merged into one rectangle:
+    a rectangle moved forward along its own axis by less than its length at a time covers
+    exactly the rectangle from its first rear edge to its last front edge."""
+    theta = poses[:, 2]
+    ahead = np.einsum(
+        "kj,kj->k",
+        np.diff(poses[:, :2], axis=0),
+        np.stack([np.cos(theta[:-1]), np.sin(theta[:-1])], axis=1),
+    )
+    joined = (theta[1:] == theta[:-1]) & (ahead >= 0.0) & (ahead < vehicle.length_m)
+    rings = np.moveaxis(corners, 0, -2)  # (K, 4, 2)
+    if not joined.any():
+        every: NDArray[np.object_] = shapely.polygons(_closed_rings(rings))
+        return every
+    first = np.flatnonzero(np.concatenate([[True], ~joined]))  # the first pose of every run
+    last = np.concatenate([first[1:] - 1, [theta.size - 1]])
+    merged = rings[first].copy()
+    front = [CORNERS.index("front_left"), CORNERS.index("front_right")]
+    merged[:, front] = rings[last][:, front]
+    runs: NDArray[np.object_] = shapely.polygons(_closed_rings(merged))
+    return runs
+
+
+_CONVEX_M2 = 1e-12
+"""A quad is strictly convex when each of its four corner turns has a cross product beyond this
+[m^2] (a swept quad's are 0.01-1 m^2), all of one sign."""
+
+
+def _ribbons(
+    c0: FloatArray,
+    c1: FloatArray,
+    p0: FloatArray,
+    p1: FloatArray,
+    quads: NDArray[np.object_],
+    kept: NDArray[np.bool_],
+) -> list[shapely.Geometry]:
+    """The union of one corner's kept quads ``c0 c1 p1 p0`` (each (K-1, 2)), as a few polygons.
+
+    A run of consecutive kept quads, each strictly convex and all turning one way, tiles the
+    ribbon ``c_a .. c_b, P_b .. P_a`` when that ring is simple: their rings sum to its ring
+    (the chords ``c_j P_j`` cancel), so the winding numbers add, and with every quad's 0 or 1
+    and the ribbon's 0 or 1, no two quads overlap and their union is the ribbon. One valid
+    polygon of 2(b - a + 2) vertices then stands for the run, and GEOS skips its b - a
+    overlays. The other kept quads (twisted, or in a run whose ribbon is not simple) are
+    unioned as one strip, as before.
+    """
+    turns = [
+        _cross(c0, c1, p1),
+        _cross(c1, p1, p0),
+        _cross(p1, p0, c0),
+        _cross(p0, c0, c1),
+    ]
+    sign = np.where(
+        np.logical_and.reduce([t > _CONVEX_M2 for t in turns]),
+        1,
+        np.where(np.logical_and.reduce([t < -_CONVEX_M2 for t in turns]), -1, 0),
+    )
+    sign[~kept] = 0
+    pieces: list[shapely.Geometry] = []
+    rest = kept.copy()
+    # runs of one nonzero sign: boundaries where the sign changes
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], sign, [0]])) != 0)
+    starts, ends = edges[:-1], edges[1:]
+    runs = [(a, b) for a, b in zip(starts, ends, strict=True) if sign[a] != 0 and b - a >= 2]
+    if runs:
+        rings = [
+            np.concatenate([c0[a:b], c1[b - 1 : b], p1[a:b][::-1], p0[a : a + 1], c0[a : a + 1]])
+            for a, b in runs
+        ]
+        ribbons = [shapely.Polygon(ring) for ring in rings]
+        simple = shapely.is_valid(ribbons)
+        for (a, b), ribbon, ok in zip(runs, ribbons, simple, strict=True):
+            if ok:
+                pieces.append(ribbon)
+                rest[a:b] = False
+    if rest.any():
+        pieces.append(_polygonal(shapely.union_all(quads[rest])))
+    return pieces
+
+
+def _cross(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """``(b - a) x (c - b)``, the turn at ``b`` of the path a, b, c (each (..., 2)) [m^2]."""
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - b[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - b[..., 0]
+    )
 
 
 def _polygonal(geom: shapely.Geometry) -> Region:

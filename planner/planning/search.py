@@ -21,7 +21,7 @@ from planner.model.errors import InvalidParameter, PlanInfeasible, SolverFailed
 from planner.model.plan import Plan, SolverInfo
 from planner.model.problem import PlanRequest
 from planner.model.vehicle import max_wheel_speed_rad_per_step
-from planner.planning.assemble import make_plan
+from planner.planning.assemble import corners_cut, make_plan
 from planner.planning.baselines import BASELINES
 from planner.planning.candidates import (
     AREA_TIE_M2,
@@ -43,7 +43,7 @@ from planner.planning.nlp import Variant, build
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
-from planner.planning.warm import CUTS_NOTHING_M2, corners_cut, corrected
+from planner.planning.warm import CUTS_NOTHING_M2, corrected
 from planner.planning.warm import WarmStart as WarmStart  # callers import it from here
 
 WARM_GUESS = "warm"

@@ -27,9 +27,6 @@ from planner.model.errors import InvalidParameter
 from planner.model.plan import Plan
 from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray
-from planner.model.vehicle import CORNERS, body_points, subposes
-from planner.planning.assemble import plan_controls
-from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP
 from planner.planning.refine import ControlProblem
 
 CORRECTION_STEPS = 4
@@ -41,8 +38,6 @@ TARGET_SHARE = 0.5
 re-simulated check, which allows 1e-6 beyond them)."""
 ACTIVE_TOL = 1e-7
 """A linear limit within this [m/step or rad/step, as its row] of its bound is held."""
-OUTSIDE_M = 1e-9
-"""A corner this far [m] outside the corridor and the start footprint proves a cut."""
 CUTS_NOTHING_M2 = 1e-7
 """A corrected plan is the answer only when its exact derived area is below this [m^2]: it
 cuts nothing, so no cold plan of the same step count has less area by more than this (a
@@ -126,37 +121,3 @@ def corrected(
     if abs(d) > req.terminal_lateral_tol_m or abs(th) > req.terminal_heading_tol_rad:
         return None
     return x[:n], x[n:]
-
-
-def corners_cut(request: PlanRequest, v: FloatArray, omega: FloatArray) -> bool | None:
-    """Whether the plan with transition controls ``(v, omega)`` (follow-on steps included)
-    cuts rock outside the roadway, from its body corners at every sub-pose alone; None when
-    the corners cannot tell (and on a roadway with bends).
-
-    False when every corner lies within the straight corridor: then so does the swept region
-    (each of its pieces is the convex hull of corners and the reference point, the corridor a
-    convex strip), and the plan cuts nothing, exactly. True when a corner lies outside both
-    the corridor and the start footprint (by ``OUTSIDE_M``): the body around it cuts.
-    """
-    if request.roadway.has_bends:
-        return None
-    all_v, all_w = plan_controls(request, v, omega)
-    sub = subposes(request.start.as_tuple(), all_v, all_w, DEFAULT_SAMPLES_PER_STEP)
-    points = body_points(sub, request.vehicle)
-    corners = np.concatenate([points[name] for name in CORNERS])
-    out = np.abs(request.roadway.to_road(corners)[:, 1]) - request.roadway.half_width_m
-    if np.all(out <= 0.0):
-        return False
-    veh = request.vehicle
-    x0, y0, th0 = request.start.as_tuple()
-    rel = corners - np.array([x0, y0])
-    along = rel[:, 0] * math.cos(th0) + rel[:, 1] * math.sin(th0)
-    lateral = rel[:, 1] * math.cos(th0) - rel[:, 0] * math.sin(th0)
-    beyond_start = np.maximum.reduce(
-        [
-            along - veh.reference_from_front_m,
-            -veh.rear_from_reference_m - along,
-            np.abs(lateral) - veh.width_m / 2.0,
-        ]
-    )
-    return True if np.any((out > OUTSIDE_M) & (beyond_start > OUTSIDE_M)) else None

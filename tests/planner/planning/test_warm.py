@@ -19,11 +19,11 @@ from hypothesis import strategies as st
 
 from planner.model.plan import Plan
 from planner.planning import nlp
-from planner.planning.assemble import plan_controls
+from planner.planning.assemble import corners_cut, plan_controls
 from planner.planning.candidates import fit
 from planner.planning.geometry import score
 from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, plan
-from planner.planning.warm import TARGET_SHARE, corners_cut, corrected
+from planner.planning.warm import TARGET_SHARE, corrected
 from tests.common import request_in_road_frame
 from tests.oracle import check_plan, resimulate
 from tests.planner.planning.test_warm_replans import off_path
