@@ -483,3 +483,59 @@ def test_geometry_is_total_over_near_degenerate_controls(
         # the dense rectangles miss scallops of ~1e-3 relative at 40 per step; the score's quads
         # fill them, so it is at least the reference and at most that error above it
         assert reference - 1e-6 <= m.swept_area_m2 <= reference * (1 + 2e-3) + 1e-6
+
+
+# --- the region's construction against the plain union of its definition ------------------------
+
+
+def plain_union(
+    start: tuple[float, float, float], v: list[float], omega: list[float]
+) -> shapely.Geometry:
+    """The swept region by its definition alone (docs/model.md, "Excavation area"), built
+    without ``swept_region``'s shortcuts: the union of every footprint at the sub-poses and of
+    every corner's quad ``c_j c_j+1 P_j+1 P_j`` (a bow-tie made valid), in one overlay, on
+    closed-form arcs (independent of planner/)."""
+    m = DEFAULT_SAMPLES_PER_STEP
+    poses = [start]
+    x, y, th = start
+    for vk, wk in zip(v, omega, strict=True):
+        for j in range(1, m + 1):
+            half = wk * j / m / 2
+            chord = vk * j / m * (math.sin(half) / half if half else 1.0)
+            poses.append(
+                (x + chord * math.cos(th + half), y + chord * math.sin(th + half), th + wk * j / m)
+            )
+        x, y, th = poses[-1]
+    rects = [rectangle(p) for p in poses]
+    pieces = [shapely.Polygon(r) for r in rects]
+    for j in range(len(poses) - 1):
+        for i in range(4):
+            quad = shapely.Polygon([rects[j][i], rects[j + 1][i], poses[j + 1][:2], poses[j][:2]])
+            pieces.append(quad if quad.is_valid else shapely.make_valid(quad))
+    return shapely.union_all(shapely.get_parts(shapely.GeometryCollection(pieces)))
+
+
+@settings(deadline=None, max_examples=60)
+@example(steps=[(STEP, 0.0)] * 6 + [(STEP, TURN)] * 4, start=(0.3, -2.0, 1.4))  # straight runs
+@example(steps=[(MIN_STEP, TURN)] * 8 + [(MIN_STEP, -TURN)] * 8, start=(0.0, 0.0, 0.0))
+@given(
+    steps=st.lists(
+        st.tuples(st.floats(MIN_STEP, STEP), st.one_of(st.just(0.0), st.floats(-TURN, TURN))),
+        min_size=1,
+        max_size=20,
+    ),
+    start=st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0), st.floats(-4.0, 4.0)),
+)
+def test_swept_region_is_the_plain_union_of_its_footprints_and_quads(
+    steps: list[tuple[float, float]], start: tuple[float, float, float]
+) -> None:
+    """The ribbons standing for runs of quads, the rectangles standing for straight runs of
+    footprints and the dropped quads change the region by rounding only."""
+    v = [s for s, _ in steps]
+    omega = [w for _, w in steps]
+    region = swept_region(start, v, omega, VEHICLE)
+    reference = plain_union(start, v, omega)
+    assert region.is_valid
+    assert region.area == pytest.approx(reference.area, rel=1e-12, abs=1e-9)
+    assert outside(region, reference) < 1e-9
+    assert outside(reference, region) < 1e-9
