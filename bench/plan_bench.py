@@ -1070,6 +1070,18 @@ def warm_summary(replans: warm_replans.WarmReplanResult) -> list[list[object]]:
             "-",
         ],
         [
+            "warm replan + its swept region read, p50 / p95 [ms] (info)",
+            f"{pct(replans.with_region_ms, 50):.1f} / {pct(replans.with_region_ms, 95):.1f}",
+            "-",
+            f"region deferred on {replans.deferred}/{len(replans.warm_ms)}",
+        ],
+        [
+            "warm replan along plans that cut nothing, p50 / p95 [ms] (info)",
+            f"{pct(replans.clean_ms, 50):.1f} / {pct(replans.clean_ms, 95):.1f}",
+            "-",
+            f"{len(replans.clean_ms)} of {len(replans.warm_ms)}",
+        ],
+        [
             "warm / cold replan p50 [x] (info)",
             f"{warm_replans.median_ratio(replans):.2f}",
             "-",

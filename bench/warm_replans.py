@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -43,6 +43,15 @@ class WarmReplanResult:
     warm_cpu_ms: list[float]
     corrected_ms: list[float]
     """Fast-path warm replans that took no NLP solve (the corrected previous controls)."""
+    with_region_ms: list[float] = field(default_factory=list)
+    """Each warm replan plus reading its swept region (what a plot or an HTTP answer needs;
+    a plan that cuts nothing computes it on first read)."""
+    deferred: int = 0
+    """Warm replans whose region was left for its first read."""
+    clean_ms: list[float] = field(default_factory=list)
+    """Warm replans along previous plans that cut nothing (derived area 0)."""
+    cutting_ms: list[float] = field(default_factory=list)
+    """Warm replans along previous plans that cut rock: each one is a real optimisation."""
 
 
 def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResult:
@@ -64,10 +73,16 @@ def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResu
                 float(y + lat * math.cos(th)),
                 float(th + sign * math.radians(HEADING_DEG)),
             )
-            cases.append((replace(p.request, start=start), WarmStart.from_plan(p, k)))
+            cases.append(
+                (
+                    replace(p.request, start=start),
+                    WarmStart.from_plan(p, k),
+                    p.metrics.derived_area_m2,
+                )
+            )
     out = WarmReplanResult([], [], [], [], [], 0, 0, 0, -math.inf, len(cases), [], [], [])
     for r in range(rounds):
-        for req, warm in cases:
+        for req, warm, previous_m2 in cases:
             t0, c0 = time.perf_counter(), time.process_time()
             cold = plan(req)
             out.cold_ms.append((time.perf_counter() - t0) * 1e3)
@@ -77,6 +92,11 @@ def run(starts: list[tuple[float, float, float]], rounds: int) -> WarmReplanResu
             dt = (time.perf_counter() - t0) * 1e3
             out.warm_cpu_ms.append((time.process_time() - c0) * 1e3)
             out.warm_ms.append(dt)
+            (out.cutting_ms if previous_m2 > 0.0 else out.clean_ms).append(dt)
+            out.deferred += not hot.metrics.swept.computed
+            t0 = time.perf_counter()
+            hot.swept_region  # noqa: B018 (the read computes it)
+            out.with_region_ms.append(dt + (time.perf_counter() - t0) * 1e3)
             if all(c.guess == WARM_GUESS for c in hot.solver.candidates):
                 out.fast_ms.append(dt)
                 out.warm_nlp_ms.append(sum(c.solve_time_ms for c in hot.solver.candidates))
@@ -109,6 +129,9 @@ def rows(res: WarmReplanResult) -> list[list[object]]:
         row("  warm, then cold search (warm solve cut something)", res.fallback_ms),
         row("    of which corrected, no NLP solve", res.corrected_ms),
         row("  NLP solves (or the correction) inside the fast path", res.warm_nlp_ms),
+        row("  along previous plans that cut nothing", res.clean_ms),
+        row("  along previous plans that cut rock (each a real solve)", res.cutting_ms),
+        row("warm replan, then its swept region read", res.with_region_ms),
         row("cold plan, CPU time", res.cold_cpu_ms),
         row("warm replan, CPU time", res.warm_cpu_ms),
         [

@@ -8,9 +8,10 @@ quadrilaterals fill them up to the circular segments under each corner's chord, 
 error (docs/model.md, "Excavation area"). Consecutive footprints are never joined by their convex
 hull: under rotation that hull covers ground the body never touches.
 
-Two shortcuts leave that union unchanged: quads lying inside one of their two footprints are
-dropped, and a quad twisted into a bow-tie is replaced by a triangle that differs from it only
-inside a footprint (see ``_untwisted``). GEOS's floating-point overlay can return wrong areas for
+Four shortcuts leave that union unchanged: quads lying inside one of their two footprints are
+dropped; a quad twisted into a bow-tie is replaced by a triangle that differs from it only
+inside a footprint (see ``_untwisted``); a run of convex quads of one corner is one polygon, its
+ribbon (see ``_ribbons``); and a run of footprints of one heading is one rectangle (``_bodies``). GEOS's floating-point overlay can return wrong areas for
 nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
 area metrics therefore use snap-rounding on a nanometre grid.
 """
