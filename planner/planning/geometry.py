@@ -8,11 +8,12 @@ quadrilaterals fill them up to the circular segments under each corner's chord, 
 error (docs/model.md, "Excavation area"). Consecutive footprints are never joined by their convex
 hull: under rotation that hull covers ground the body never touches.
 
-Four shortcuts leave that union unchanged: quads lying inside one of their two footprints are
-dropped; a quad twisted into a bow-tie is replaced by a triangle that differs from it only
-inside a footprint (see ``_untwisted``); a run of convex quads of one corner is one polygon, its
-ribbon (see ``_ribbons``); and a run of footprints of one heading is one rectangle (``_bodies``). GEOS's floating-point overlay can return wrong areas for
-nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
+Four shortcuts leave that union unchanged (planner/planning/swept_pieces.py): quads lying
+inside one of their two footprints are dropped; a quad twisted into a bow-tie is replaced by a
+triangle that differs from it only inside a footprint (``untwisted``); a run of convex quads of
+one corner is one polygon, its ribbon (``corner_ribbons``); and a run of footprints of one
+heading is one rectangle (``body_runs``). GEOS's floating-point overlay can return wrong areas
+for nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
 area metrics therefore use snap-rounding on a nanometre grid.
 """
 
@@ -28,6 +29,14 @@ from planner.model.plan import Region as Region  # what swept_region returns (mi
 from planner.model.roadway import Roadway
 from planner.model.units import FloatArray
 from planner.model.vehicle import CORNERS, Vehicle, body_points, subposes
+from planner.planning.swept_pieces import (
+    body_runs,
+    closed_rings,
+    corner_ribbons,
+    inside_footprint,
+    polygonal,
+    untwisted,
+)
 
 # Sub-poses per step, measured (shapely 2.2, GEOS 3.14.1): area error of 15 steps of 0.8 m from
 # the worked example (0.8, 0, 95 deg) against 200 sub-poses per step. It falls as 1/m^2; the
@@ -48,9 +57,6 @@ DEFAULT_SAMPLES_PER_STEP = 3
 """Sub-poses per step of the swept-region union: the smallest count at which both the swept and
 the derived area (what the planner minimises) are within 0.1 % of 200 per step (measured above)."""
 
-_INSIDE_TOL_M = 1e-9
-"""Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out
-of its footprint by at most this much, so the region loses at most this times its perimeter."""
 
 _TINY_MOVE_M = 1e-6
 """A body point moving by more than 0 and less than this in a sub-step makes the path degenerate:
@@ -66,11 +72,6 @@ _BEND_DEPTH_SHARE = 0.95
 """On a bend, the left/right bands reach at most this share of the smallest radius: a region
 reaching further lies outside the roadway frame's domain (docs/model.md, "Roadways with
 bends")."""
-
-
-def _closed_rings(corners: FloatArray) -> FloatArray:
-    """Close rings of shape (..., k, 2) into (..., k+1, 2)."""
-    return np.concatenate([corners, corners[..., :1, :]], axis=-2)
 
 
 def _corner_array(poses: FloatArray, vehicle: Vehicle) -> FloatArray:
@@ -104,7 +105,7 @@ def footprints(poses: ArrayLike, vehicle: Vehicle) -> NDArray[np.object_]:
     p = np.asarray(poses, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InvalidParameter("poses", f"must have shape (K, 3), got {p.shape}")
-    rings: NDArray[np.object_] = shapely.polygons(_closed_rings(_corner_array(p, vehicle)))
+    rings: NDArray[np.object_] = shapely.polygons(closed_rings(_corner_array(p, vehicle)))
     return rings
 
 
@@ -118,48 +119,6 @@ def _controls(v: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if not (np.all(np.isfinite(v_arr)) and np.all(np.isfinite(w_arr))):
         raise InvalidParameter("controls", "v and omega must be finite")
     return v_arr, w_arr
-
-
-def _inside(points: FloatArray, poses: FloatArray, vehicle: Vehicle) -> NDArray[np.bool_]:
-    """Whether ``points[..., :]`` (..., 2) lie in the footprint at ``poses`` (..., 3), closed."""
-    rel = points - poses[..., :2]
-    cos, sin = np.cos(poses[..., 2]), np.sin(poses[..., 2])
-    along = rel[..., 0] * cos + rel[..., 1] * sin
-    lateral = rel[..., 1] * cos - rel[..., 0] * sin
-    tol = _INSIDE_TOL_M
-    return (
-        (along <= vehicle.reference_from_front_m + tol)
-        & (along >= -vehicle.rear_from_reference_m - tol)
-        & (np.abs(lateral) <= vehicle.width_m / 2.0 + tol)
-    )
-
-
-def _untwisted(
-    c0: FloatArray,
-    c1: FloatArray,
-    p0: FloatArray,
-    p1: FloatArray,
-    p0_in_next: NDArray[np.bool_],
-    p1_in_prev: NDArray[np.bool_],
-) -> NDArray[np.object_]:
-    """Valid stand-ins for self-intersecting quads ``c0 c1 p1 p0`` (each (B, 2)), shape (B,).
-
-    A quad c_j c_{j+1} P_{j+1} P_j twists into a bow-tie where the corner's segment to P crosses
-    its next position (the instantaneous centre of rotation lies beside that segment) or the
-    corner crosses P's path. If P_j lies in footprint j+1 (``p0_in_next``), the triangle
-    c_j c_{j+1} P_j covers the bow-tie and differs from it only inside footprint j+1; mirrored
-    with P_{j+1} in footprint j. So the union with the footprints is unchanged. The lobes of
-    ``make_valid`` would touch their neighbours along nearly collinear edges, which GEOS 3.14
-    sometimes unions wrongly (it dropped whole lobes in our tests); the triangles do not.
-    """
-    apex = np.where(p0_in_next[:, None], p0, p1)
-    triangle = (p0_in_next | p1_in_prev)[:, None]
-    # a triangle is a ring with its apex repeated; P leaving both footprints keeps the quad
-    ring = np.stack([c0, c1, np.where(triangle, apex, p1), np.where(triangle, apex, p0)], axis=-2)
-    fixed: NDArray[np.object_] = shapely.polygons(_closed_rings(ring))
-    broken = ~shapely.is_valid(fixed)  # collapsed triangles, and the rare quads kept above
-    fixed[broken] = shapely.make_valid(fixed[broken], method="structure", keep_collapsed=False)
-    return fixed
 
 
 def swept_region(
@@ -219,15 +178,16 @@ def swept_region(
     c0, c1, p0, p1 = corners[:, :-1], corners[:, 1:], ref[:, :-1], ref[:, 1:]  # (4, K-1, 2)
     # A quad whose four vertices lie in one of its two footprints lies in it (both are convex), so
     # it adds nothing: dropping those halves the union's cost and leaves the region unchanged.
-    redundant = (_inside(c1, poses[:-1], vehicle) & _inside(p1, poses[:-1], vehicle)) | (
-        _inside(c0, poses[1:], vehicle) & _inside(p0, poses[1:], vehicle)
+    before, after = poses[:-1], poses[1:]
+    redundant = (inside_footprint(c1, before, vehicle) & inside_footprint(p1, before, vehicle)) | (
+        inside_footprint(c0, after, vehicle) & inside_footprint(p0, after, vehicle)
     )
-    quads = shapely.polygons(_closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
+    quads = shapely.polygons(closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
     twisted = ~redundant & ~shapely.is_valid(quads)
     if np.any(twisted):
-        p_in_next = np.broadcast_to(_inside(p0[0], poses[1:], vehicle), twisted.shape)
-        p_in_prev = np.broadcast_to(_inside(p1[0], poses[:-1], vehicle), twisted.shape)
-        quads[twisted] = _untwisted(
+        p_in_next = np.broadcast_to(inside_footprint(p0[0], poses[1:], vehicle), twisted.shape)
+        p_in_prev = np.broadcast_to(inside_footprint(p1[0], poses[:-1], vehicle), twisted.shape)
+        quads[twisted] = untwisted(
             c0[twisted],
             c1[twisted],
             p0[twisted],
@@ -240,132 +200,21 @@ def swept_region(
     # (max-abs, not a norm: a step of 1e-300 m squared underflows to 0)
     moved = np.max(np.abs(np.diff(np.concatenate([corners, ref[:1]]), axis=1)), axis=-1)
     grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
-    body = _bodies(poses, corners, vehicle)
+    body = body_runs(poses, corners, vehicle)
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
         if grid is None:
             pieces = [
                 r
                 for i in range(len(CORNERS))
-                for r in _ribbons(c0[i], c1[i], p0[i], p1[i], quads[i], ~redundant[i])
+                for r in corner_ribbons(c0[i], c1[i], p0[i], p1[i], quads[i], ~redundant[i])
             ]
         else:  # one strip per corner first: its quads share edges exactly, which GEOS unions fast
             pieces = [
-                _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
+                polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
                 for i in range(len(CORNERS))
             ]
-        swept = _polygonal(shapely.union_all(np.concatenate([body, pieces]), grid_size=grid))
+        swept = polygonal(shapely.union_all(np.concatenate([body, pieces]), grid_size=grid))
     return swept
-
-
-def _bodies(poses: FloatArray, corners: FloatArray, vehicle: Vehicle) -> NDArray[np.object_]:
-    """The footprints at ``poses`` (K, 3), corners ``corners`` (4, K, 2), with every run of
-    poses of one heading (a straight step, e.g. a follow-on step) merged into one rectangle:
-    a rectangle moved forward along its own axis by less than its length at a time covers
-    exactly the rectangle from its first rear edge to its last front edge."""
-    theta = poses[:, 2]
-    ahead = np.einsum(
-        "kj,kj->k",
-        np.diff(poses[:, :2], axis=0),
-        np.stack([np.cos(theta[:-1]), np.sin(theta[:-1])], axis=1),
-    )
-    joined = (theta[1:] == theta[:-1]) & (ahead >= 0.0) & (ahead < vehicle.length_m)
-    rings = np.moveaxis(corners, 0, -2)  # (K, 4, 2)
-    if not joined.any():
-        every: NDArray[np.object_] = shapely.polygons(_closed_rings(rings))
-        return every
-    first = np.flatnonzero(np.concatenate([[True], ~joined]))  # the first pose of every run
-    last = np.concatenate([first[1:] - 1, [theta.size - 1]])
-    merged = rings[first].copy()
-    front = [CORNERS.index("front_left"), CORNERS.index("front_right")]
-    merged[:, front] = rings[last][:, front]
-    runs: NDArray[np.object_] = shapely.polygons(_closed_rings(merged))
-    return runs
-
-
-_CONVEX_M2 = 1e-12
-"""A quad is strictly convex when each of its four corner turns has a cross product beyond this
-[m^2] (a swept quad's are 0.01-1 m^2), all of one sign."""
-
-
-def _ribbons(
-    c0: FloatArray,
-    c1: FloatArray,
-    p0: FloatArray,
-    p1: FloatArray,
-    quads: NDArray[np.object_],
-    kept: NDArray[np.bool_],
-) -> list[shapely.Geometry]:
-    """The union of one corner's kept quads ``c0 c1 p1 p0`` (each (K-1, 2)), as a few polygons.
-
-    A run of consecutive kept quads, each strictly convex and all turning one way, tiles the
-    ribbon ``c_a .. c_b, P_b .. P_a`` when that ring is simple: their rings sum to its ring
-    (the chords ``c_j P_j`` cancel), so the winding numbers add, and with every quad's 0 or 1
-    and the ribbon's 0 or 1, no two quads overlap and their union is the ribbon. One valid
-    polygon of 2(b - a + 2) vertices then stands for the run, and GEOS skips its b - a
-    overlays. The other kept quads (twisted, or in a run whose ribbon is not simple) are
-    unioned as one strip, as before.
-    """
-    turns = [
-        _cross(c0, c1, p1),
-        _cross(c1, p1, p0),
-        _cross(p1, p0, c0),
-        _cross(p0, c0, c1),
-    ]
-    sign = np.where(
-        np.logical_and.reduce([t > _CONVEX_M2 for t in turns]),
-        1,
-        np.where(np.logical_and.reduce([t < -_CONVEX_M2 for t in turns]), -1, 0),
-    )
-    sign[~kept] = 0
-    pieces: list[shapely.Geometry] = []
-    rest = kept.copy()
-    # runs of one nonzero sign: boundaries where the sign changes
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], sign, [0]])) != 0)
-    starts, ends = edges[:-1], edges[1:]
-    runs = [(a, b) for a, b in zip(starts, ends, strict=True) if sign[a] != 0 and b - a >= 2]
-    if runs:
-        rings = [
-            np.concatenate([c0[a:b], c1[b - 1 : b], p1[a:b][::-1], p0[a : a + 1], c0[a : a + 1]])
-            for a, b in runs
-        ]
-        ribbons = [shapely.Polygon(ring) for ring in rings]
-        simple = shapely.is_valid(ribbons)
-        for (a, b), ribbon, ok in zip(runs, ribbons, simple, strict=True):
-            if ok:
-                pieces.append(ribbon)
-                rest[a:b] = False
-    if rest.any():
-        pieces.append(_polygonal(shapely.union_all(quads[rest])))
-    return pieces
-
-
-def _cross(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
-    """``(b - a) x (c - b)``, the turn at ``b`` of the path a, b, c (each (..., 2)) [m^2]."""
-    return (b[..., 0] - a[..., 0]) * (c[..., 1] - b[..., 1]) - (b[..., 1] - a[..., 1]) * (
-        c[..., 0] - b[..., 0]
-    )
-
-
-def _polygonal(geom: shapely.Geometry) -> Region:
-    """The polygonal part of an overlay result, as a Polygon or MultiPolygon.
-
-    Snap-rounding can collapse a sliver thinner than the grid into a line, so an overlay of
-    polygons may return a GeometryCollection of polygons and lines; GEOS refuses such mixed
-    input to the next overlay ("Overlay input is mixed-dimension"). The lines have no area.
-
-    >>> line = shapely.LineString([(2, 0), (3, 0)])
-    >>> mixed = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), line])
-    >>> _polygonal(mixed).geom_type, float(_polygonal(mixed).area)
-    ('Polygon', 1.0)
-    """
-    if isinstance(geom, shapely.Polygon | shapely.MultiPolygon):
-        return geom
-    parts = shapely.get_parts(geom)
-    polys = [p for p in parts if isinstance(p, shapely.Polygon) and not p.is_empty]
-    polys += [q for p in parts if isinstance(p, shapely.MultiPolygon) for q in p.geoms]
-    if len(polys) == 1:
-        return polys[0]
-    return shapely.MultiPolygon(polys)
 
 
 def area_metrics(
@@ -482,7 +331,5 @@ def derived_region(
     # nanometre of the start footprint's, where the floating-point overlay can fail.
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        excavated = _polygonal(
-            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
-        )
-        return _polygonal(shapely.difference(region, excavated, grid_size=grid))
+        excavated = polygonal(shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid))
+        return polygonal(shapely.difference(region, excavated, grid_size=grid))
