@@ -24,6 +24,7 @@ from planner.planning.geometry import (
     DEFAULT_SAMPLES_PER_STEP,
     Region,
     area_metrics,
+    cut_areas,
     swept_region,
 )
 
@@ -186,7 +187,9 @@ def make_plan(
     ``region``, when the caller has it, is ``plan_region`` of the same controls (it is not
     computed twice). When the swept region lies within the corridor (``corners_cut`` is False;
     ``within_corridor``, when the caller has checked it), its derived and overcut areas are
-    zero exactly and their overlays are skipped: most plans cut nothing.
+    zero exactly and their overlays are skipped: most plans cut nothing. Otherwise, on a
+    straight roadway without zones, they come from the pieces of the region that leave the
+    corridor (``geometry.cut_areas``), and the region itself waits for its first read.
     """
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
@@ -196,21 +199,21 @@ def make_plan(
     points = body_points(poses, request.vehicle)
     if within_corridor is None:
         within_corridor = corners_cut(request, v, omega) is False
+    start = request.start.as_tuple()
+    later = partial(swept_region, start, all_v, all_w, request.vehicle)
     if region is not None:
         swept = SweptRegion(region)
-    elif within_corridor and not request.keep_out:  # nothing to overlay: the region can wait
-        swept = SweptRegion(
-            compute=partial(swept_region, request.start.as_tuple(), all_v, all_w, request.vehicle)
-        )
-    else:
-        swept = SweptRegion(swept_region(request.start.as_tuple(), all_v, all_w, request.vehicle))
+    elif request.keep_out or request.roadway.has_bends:  # the zones' distances need the region,
+        swept = SweptRegion(later())  # and on a bend its cut is the whole region's
+    else:  # the region can wait for its first read
+        swept = SweptRegion(compute=later)
     if within_corridor:
         derived = left = right = 0.0
-    else:
-        areas = area_metrics(
-            swept.region, request.start.as_tuple(), request.roadway, request.vehicle
-        )
+    elif swept.computed:
+        areas = area_metrics(swept.region, start, request.roadway, request.vehicle)
         derived, left, right = areas.derived_area_m2, areas.overcut_left_m2, areas.overcut_right_m2
+    else:  # from the region's pieces that leave the corridor alone
+        derived, left, right = cut_areas(start, all_v, all_w, request.vehicle, request.roadway)
     lat, head_err = transition_errors(request, transition)
     dt = request.limits.step_duration_s
     steps = tuple(

@@ -155,6 +155,19 @@ def swept_region(
     >>> round(float(region.area), 9)
     33.6
     """
+    pieces, grid = _pieces(start_pose, v, omega, vehicle, samples_per_step)
+    if pieces.size == 1:
+        region: Region = pieces[0]
+        return region
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        return polygonal(shapely.union_all(pieces, grid_size=grid))
+
+
+def _pieces(
+    start_pose: ArrayLike, v: ArrayLike, omega: ArrayLike, vehicle: Vehicle, samples_per_step: int
+) -> tuple[NDArray[np.object_], float | None]:
+    """The polygons whose union is ``swept_region``'s, and the snap-rounding grid of that
+    union (None: floating-point overlay) [m]."""
     v_arr, w_arr = _controls(v, omega)
     if (
         isinstance(samples_per_step, bool)
@@ -168,8 +181,7 @@ def swept_region(
     if start.shape != (3,) or not np.all(np.isfinite(start)):
         raise InvalidParameter("start_pose", f"must be 3 finite numbers, got {start!r}")
     if v_arr.size == 0:
-        region: Region = footprints(start[None, :], vehicle)[0]
-        return region
+        return footprints(start[None, :], vehicle), None
 
     poses = subposes(start, v_arr, w_arr, int(samples_per_step))  # (K, 3)
     points = body_points(poses, vehicle)
@@ -213,8 +225,7 @@ def swept_region(
                 polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
                 for i in range(len(CORNERS))
             ]
-        swept = polygonal(shapely.union_all(np.concatenate([body, pieces]), grid_size=grid))
-    return swept
+    return np.concatenate([body, pieces]), grid
 
 
 def area_metrics(
@@ -269,7 +280,43 @@ def score(
 ) -> tuple[Region, AreaMetrics]:
     """Swept region of a path and its area metrics: ``swept_region`` then ``area_metrics``."""
     region = swept_region(start_pose, v, omega, vehicle, samples_per_step)
-    return region, area_metrics(region, start_pose, roadway, vehicle)
+    derived, left, right = cut_areas(start_pose, v, omega, vehicle, roadway, samples_per_step)
+    return region, AreaMetrics(float(shapely.area(region)), derived, left, right)
+
+
+def cut_areas(
+    start_pose: ArrayLike,
+    v: ArrayLike,
+    omega: ArrayLike,
+    vehicle: Vehicle,
+    roadway: Roadway,
+    samples_per_step: int = DEFAULT_SAMPLES_PER_STEP,
+) -> tuple[float, float, float]:
+    """Derived, left and right overcut areas of a path [m^2], as ``area_metrics`` of its swept
+    region gives them, without the whole region on a straight roadway.
+
+    Each piece of the region is the convex hull of its vertices and the corridor a convex
+    strip, so a piece within the corridor cuts nothing: the derived region is the union of the
+    other pieces minus the corridor and the start footprint, and those are usually few (on a
+    bend, whose corridor is not convex, every piece counts).
+
+    >>> import math
+    >>> start = [-0.5, 0.0, math.pi / 2]  # P on the corridor's left edge, 2 m along the line
+    >>> [round(a, 6) for a in cut_areas(start, [2.0], [0.0], Vehicle(), Roadway())]
+    [2.8, 2.8, 0.0]
+    """
+    pieces, grid = _pieces(start_pose, v, omega, vehicle, samples_per_step)
+    if roadway.centre_line is None:
+        s_lo, s_hi, _ = _road_extent(shapely.box(*shapely.total_bounds(pieces)), roadway)
+        corridor = roadway.corridor(s_lo, s_hi)
+        shapely.prepare(corridor)
+        pieces = pieces[~shapely.within(pieces, corridor)]
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        cutting = polygonal(shapely.union_all(pieces, grid_size=grid))
+    if cutting.is_empty:  # (an empty piece, such as a collapsed quad, is not within anything)
+        return 0.0, 0.0, 0.0
+    m = area_metrics(cutting, start_pose, roadway, vehicle)
+    return m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2
 
 
 def _road_extent(region: Region, roadway: Roadway) -> tuple[float, float, float]:

@@ -35,7 +35,7 @@ from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray
 from planner.model.vehicle import max_wheel_speed_rad_per_step, rollout
 from planner.planning.assemble import follow_on_controls, make_plan
-from planner.planning.geometry import score
+from planner.planning.geometry import cut_areas
 
 TERMINAL_MARGIN = 2e-6
 """The refinement keeps the terminal offset and heading this far inside their tolerances [m or
@@ -138,14 +138,14 @@ class ControlProblem:
         v, w = x[: self.n], x[self.n :]
         end = rollout(req.start.as_tuple(), v, w)[-1]  # as make_plan does: the same area
         fv, fw = follow_on_controls(req, end)
-        _, m = score(
+        derived, _, _ = cut_areas(
             req.start.as_tuple(),
             np.concatenate([v, fv]),
             np.concatenate([w, fw]),
             req.vehicle,
             req.roadway,
         )
-        return m.derived_area_m2
+        return derived
 
     # --- the end offset d (nonlinear) and its gradient --------------------------------------------
     def end_offset(self, x: FloatArray) -> tuple[float, FloatArray]:

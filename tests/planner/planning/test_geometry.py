@@ -17,6 +17,7 @@ from planner.model.vehicle import Vehicle
 from planner.planning.geometry import (
     DEFAULT_SAMPLES_PER_STEP,
     area_metrics,
+    cut_areas,
     footprints,
     score,
     swept_region,
@@ -539,3 +540,27 @@ def test_swept_region_is_the_plain_union_of_its_footprints_and_quads(
     assert region.area == pytest.approx(reference.area, rel=1e-12, abs=1e-9)
     assert outside(region, reference) < 1e-9
     assert outside(reference, region) < 1e-9
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    steps=st.lists(
+        st.tuples(st.floats(MIN_STEP, STEP), st.one_of(st.just(0.0), st.floats(-TURN, TURN))),
+        min_size=1,
+        max_size=20,
+    ),
+    offset=st.tuples(st.floats(-2.0, 2.0), st.floats(80.0, 100.0)),
+)
+def test_the_cut_from_the_pieces_leaving_the_corridor_is_the_whole_regions(
+    steps: list[tuple[float, float]], offset: tuple[float, float]
+) -> None:
+    """Pieces within the corridor cut nothing: leaving them out changes no area."""
+    d, heading_deg = offset
+    start = (ROADWAY.point_x_m - d, 0.0, math.radians(heading_deg))
+    v = [s for s, _ in steps]
+    omega = [w for _, w in steps]
+    whole = area_metrics(swept_region(start, v, omega, VEHICLE), start, ROADWAY, VEHICLE)
+    derived, left, right = cut_areas(start, v, omega, VEHICLE, ROADWAY)
+    assert derived == pytest.approx(whole.derived_area_m2, abs=SNAPPED_TOL_M2)
+    assert left == pytest.approx(whole.overcut_left_m2, abs=SNAPPED_TOL_M2)
+    assert right == pytest.approx(whole.overcut_right_m2, abs=SNAPPED_TOL_M2)

@@ -43,11 +43,13 @@ def test_the_overlays_a_plan_skips_would_give_zero(clean_plan) -> None:  # type:
     assert float(shapely.difference(clean_plan.swept_region, corridor).area) < 1e-9
 
 
-def test_a_plan_that_cuts_computes_its_region_to_score_it() -> None:
+def test_a_plan_that_cuts_is_scored_from_the_pieces_that_leave_the_corridor() -> None:
     p = plan(request())  # the worked example cuts about 2.3 m^2
-    assert p.metrics.swept.computed
+    assert not p.metrics.swept.computed  # its cut came from a few pieces of the region
     m = area_metrics(p.swept_region, p.request.start.as_tuple(), ROADWAY, VEHICLE)
-    assert p.metrics.derived_area_m2 == m.derived_area_m2 > 1.0
+    assert m.derived_area_m2 > 1.0
+    assert p.metrics.derived_area_m2 == pytest.approx(m.derived_area_m2, abs=SNAPPED_TOL_M2)
+    assert p.metrics.overcut_left_m2 == pytest.approx(m.overcut_left_m2, abs=SNAPPED_TOL_M2)
 
 
 def test_pickling_a_plan_carries_its_region(clean_plan) -> None:  # type: ignore[no-untyped-def]
