@@ -20,11 +20,11 @@ Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
 class SweptRegion:
     """A plan's exact swept region (mine frame), computed on its first read.
 
-    A plan proven to cut nothing (every body corner in the corridor: its derived and overcut
-    areas are zero exactly) needs no overlay to be chosen, so its region, the costliest part
-    of its score, waits until a plot, an answer or a keep-out check reads it; a tracker acting
-    on a replan's controls never pays for it (docs/model.md, "Warm replans"). Pickling
-    computes it: a plan leaves its process whole.
+    On a straight roadway without keep-out zones a plan is scored without its whole region
+    (its cut is zero when every body corner stays in the corridor, or comes from the few
+    pieces of the region that leave it: docs/model.md, "Excavation area"), so the region, the
+    costliest part of a score, waits until a plot or an answer reads it; a tracker acting on a
+    replan's controls never pays for it. Pickling computes it: a plan leaves its process whole.
     """
 
     __slots__ = ("_compute", "_region")
