@@ -50,6 +50,7 @@ from api.schemas import (
     merge_request,
     plan_id_for,
     plan_out,
+    plan_request_to_planner,
     prefixed_errors,
     wire_field,
 )
@@ -116,7 +117,7 @@ def variants(body: CompareRequestModel) -> list[Variant]:
         Every bad override and every repeated name, as ``variants.N.<field>`` (N from 0).
     """
     with prefixed_errors("base."):
-        body.base.to_planner()
+        plan_request_to_planner(body.base)
     base = body.base.model_dump()
     errors: list[FieldErrorOut] = []
     out: list[Variant] = []
@@ -136,7 +137,9 @@ def variants(body: CompareRequestModel) -> list[Variant]:
             if "quality" not in body.base.model_fields_set and variant.quality is None:
                 merged.pop("quality", None)  # unset: with_default_quality may fill it in
             model = PlanRequestModel.model_validate(merged)
-            out.append(Variant(variant.name, variant.planner, model, model.to_planner()))
+            out.append(
+                Variant(variant.name, variant.planner, model, plan_request_to_planner(model))
+            )
         except ValidationError as exc:
             errors += field_errors(exc.errors(), ("variants", i), PlanRequestModel)
         except (InvalidParameter, InvalidGeometry) as exc:

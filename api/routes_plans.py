@@ -17,6 +17,7 @@ from api.schemas import (
     PlanOut,
     PlanRequestModel,
     plan_id_for,
+    plan_request_to_planner,
 )
 from api.settings import Settings
 from api.sweeps import ServiceCluster
@@ -48,7 +49,7 @@ def build(pool: WorkerPool, settings: Settings, cluster: ServiceCluster | None =
         Poses, the head and rear points and the swept region are in the mine frame (x east,
         y north, metres; headings from +x, counter-clockwise, degrees).
         """
-        request = body.to_planner()
+        request = plan_request_to_planner(body)
         pid = plan_id_for(body, planner)
         solvers = solver_set(request)
         with hint_radians("start", body.start):

@@ -9,7 +9,13 @@ from fastapi import APIRouter
 from api import jobs
 from api.problem_hints import hint_radians
 from api.problems import responses
-from api.schemas import SimulationOut, SimulationRequestModel, prefixed_errors
+from api.schemas import (
+    SimulationOut,
+    SimulationRequestModel,
+    plan_request_to_planner,
+    prefixed_errors,
+    simulation_to_planner,
+)
 from api.settings import Settings
 from api.workers import WorkerPool
 from planner.planning.search import solver_set
@@ -34,8 +40,8 @@ def build(pool: WorkerPool, settings: Settings) -> APIRouter:
         the run's metrics; the same body always gives the same answer."""
         start = body.plan_request.start
         with hint_radians("plan_request.start", start), prefixed_errors("plan_request."):
-            body.plan_request.to_planner()
-        config = body.to_planner()
+            plan_request_to_planner(body.plan_request)
+        config = simulation_to_planner(body)
         digest = hashlib.sha256(body.model_dump_json().encode()).hexdigest()
         pid = f"sim-{digest[:20]}"
         with hint_radians("plan_request.start", start), prefixed_errors("plan_request."):

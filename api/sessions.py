@@ -45,7 +45,9 @@ from api.schemas import (
     SessionOut,
     measurement_out,
     plan_out,
+    plan_request_to_planner,
     prefixed_errors,
+    session_to_planner,
 )
 from api.store import (
     CLOSED_STATUSES,
@@ -97,7 +99,7 @@ def state_from_json(text: str) -> TrackerState:
 @lru_cache(maxsize=256)
 def tracker_config_from_json(config_json: str) -> TrackerConfig:
     """The tracker configuration of a stored session body (cached per worker)."""
-    return SessionCreateModel.model_validate_json(config_json).to_planner()
+    return session_to_planner(SessionCreateModel.model_validate_json(config_json))
 
 
 def plan_id(session_id: str, replans: int) -> str:
@@ -218,8 +220,8 @@ class SessionService:
     async def create(self, body: SessionCreateModel) -> SessionCreatedOut:
         """Plan and store a new session."""
         with prefixed_errors("plan_request."):
-            body.plan_request.to_planner()
-        body.to_planner()  # the tracker's own parameters (their fields are top level)
+            plan_request_to_planner(body.plan_request)
+        session_to_planner(body)  # the tracker's own parameters (their fields are top level)
         config_json = body.model_dump_json()
         session_id = "ses-" + uuid.uuid4().hex
         with prefixed_errors("plan_request."):

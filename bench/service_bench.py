@@ -62,7 +62,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from api.schemas import PlanRequestModel, plan_out  # noqa: E402
+from api.schemas import PlanRequestModel, plan_out, plan_request_to_planner  # noqa: E402
 from bench._common import code_state, pct  # noqa: E402
 from planner.model.problem import PlanRequest  # noqa: E402
 from planner.model.roadway import Roadway  # noqa: E402
@@ -776,7 +776,9 @@ def main() -> int:
     print()
 
     bodies = plan_bodies(args.plan_starts, args.seed)
-    requests: list[PlanRequest] = [PlanRequestModel.model_validate(b).to_planner() for b in bodies]
+    requests: list[PlanRequest] = [
+        plan_request_to_planner(PlanRequestModel.model_validate(b)) for b in bodies
+    ]
     setup_errors = Outcome()
     phases: list[Phase] = []
     inproc_ms: list[float] = []

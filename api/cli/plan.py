@@ -23,7 +23,7 @@ from api.cli.common import (
     within,
 )
 from api.problems import field_errors
-from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out
+from api.schemas import PlanOut, PlanRequestModel, plan_id_for, plan_out, plan_request_to_planner
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, SolverFailed
 from planner.model.problem import Quality
 from planner.planning.search import PLANNER_NAMES, plan_with
@@ -157,7 +157,7 @@ def with_quality(body: PlanRequestModel, quality: Quality | None) -> PlanRequest
 def run_plan(body: PlanRequestModel, planner: str) -> PlanOut:
     """Plan a validated body; planner errors become CliError with their exit code."""
     try:
-        result = plan_with(body.to_planner(), planner)
+        result = plan_with(plan_request_to_planner(body), planner)
     except (InvalidParameter, InvalidGeometry) as exc:
         raise CliError(f"invalid request: {exc}") from exc
     except PlanInfeasible as exc:

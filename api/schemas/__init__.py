@@ -1,5 +1,11 @@
 """Wire models of the v1 contract and their conversion to and from planner types.
 
+The models themselves are the client's (``roadheader_client.models``: pydantic alone, so that
+the client distribution needs no planner); this package re-exports them and adds the server's
+side: each request model to the planner's dataclass (``plan_request_to_planner``,
+``session_to_planner``, ``simulation_to_planner``, ...) and each planner result to its answer
+model (``plan_out``, ``measurement_out``, ``simulation_out``, ...).
+
 JSON, SI units, the unit in every numeric field's name, angles in degrees, the mine frame of
 docs/model.md. Field names are fixed by the contract (docs/api.md); fields may be added. Every
 model is strict (no string-to-number coercion), rejects unknown fields, and rejects NaN and
@@ -10,7 +16,7 @@ Modules: ``base`` (number types, the strict base model, poses, field-path prefix
 zones), ``plans`` (plans), ``comparisons`` (plan comparisons), ``tracker`` (the tracker's
 parameters and one step's outputs, shared by sessions and simulations), ``sessions`` (tracking
 sessions), ``simulations`` (closed-loop runs), ``problems`` (problem details, health). Import the
-models from this package.
+models and conversions from this package.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ from api.schemas.comparisons import (
     merge,
     merge_request,
 )
-from api.schemas.keep_out import KeepOutModel, PolygonModel
+from api.schemas.keep_out import KeepOutModel, PolygonModel, zones_to_planner
 from api.schemas.plans import (
     CandidateOut,
     GeometryOut,
@@ -58,6 +64,7 @@ from api.schemas.plans import (
     VehicleModel,
     plan_id_for,
     plan_out,
+    plan_request_to_planner,
 )
 from api.schemas.problems import (
     FieldErrorOut,
@@ -76,6 +83,8 @@ from api.schemas.roadway import (
     LineElementModel,
     LineStringOut,
     RoadwayModel,
+    centre_line_to_planner,
+    roadway_to_planner,
 )
 from api.schemas.sessions import (
     RFC3339,
@@ -89,6 +98,7 @@ from api.schemas.sessions import (
     SessionStatus,
     Timestamp,
     measurement_out,
+    session_to_planner,
 )
 from api.schemas.simulations import (
     MAX_SIMULATION_STEPS,
@@ -98,7 +108,9 @@ from api.schemas.simulations import (
     SimulationRequestModel,
     SimulationStepOut,
     StartOffsetModel,
+    noise_to_planner,
     simulation_out,
+    simulation_to_planner,
 )
 from api.schemas.tracker import (
     CommandOut,
@@ -117,9 +129,15 @@ from api.schemas.tracker import (
     TrackerStatus,
     check_out,
     command_out,
+    controller_model,
     faults_out,
+    filter_to_planner,
+    gains_to_planner,
+    gate_to_planner,
     pose_array_out,
     pose_error_out,
+    replan_to_planner,
+    step_policy_to_planner,
 )
 
 __all__ = [
@@ -198,20 +216,33 @@ __all__ = [
     "VehicleModel",
     "WheelSpeedsOut",
     "Wire",
+    "centre_line_to_planner",
     "check_out",
     "command_out",
+    "controller_model",
     "degrees_at_most",
     "faults_out",
+    "filter_to_planner",
+    "gains_to_planner",
+    "gate_to_planner",
     "measurement_out",
     "merge",
     "merge_request",
+    "noise_to_planner",
     "plan_id_for",
     "plan_out",
+    "plan_request_to_planner",
     "pose_array_out",
     "pose_error_out",
     "pose_out",
     "prefixed",
     "prefixed_errors",
+    "replan_to_planner",
+    "roadway_to_planner",
+    "session_to_planner",
     "simulation_out",
+    "simulation_to_planner",
+    "step_policy_to_planner",
     "wire_field",
+    "zones_to_planner",
 ]

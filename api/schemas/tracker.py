@@ -1,99 +1,82 @@
-"""Wire models of the tracker shared by sessions and simulations: its parameters (controller,
-filter, replan, step policy, gates) and one step's outputs (estimate, pose error, command, the
-measurement's verdict, faults), with their conversions from the planner's types."""
+"""The tracker on the server: its wire parameters (``roadheader_client.models.tracker``) to the
+planner's (controller gains, filter, replan, step policy, gates), and one step's outputs from the
+planner's types to the wire."""
 
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
-
-from api.schemas.base import (
-    INTEGRAL,
-    PoseOut,
-    WheelSpeedsOut,
-    Wire,
-    degrees_at_most,
-    pose_out,
+from roadheader_client.models.tracker import (
+    CommandOut,
+    ControllerModel,
+    EstimateOut,
+    FaultOut,
+    FilterModel,
+    Gain,
+    GateModel,
+    MeasurementCheckOut,
+    PoseErrorOut,
+    Ratio,
+    ReplanModel,
+    Sigma,
+    StepPolicyModel,
+    TrackerStatus,
 )
+
+from api.schemas.base import PoseOut, WheelSpeedsOut, pose_out
 from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy
 from planner.control.law import Command, ControllerGains
 from planner.control.state import Fault
 from planner.estimation.gating import GateConfig, MeasurementCheck
 from planner.model.vehicle import WheelSpeeds
 
+__all__ = [
+    "CommandOut",
+    "ControllerModel",
+    "EstimateOut",
+    "FaultOut",
+    "FilterModel",
+    "Gain",
+    "GateModel",
+    "MeasurementCheckOut",
+    "PoseErrorOut",
+    "Ratio",
+    "ReplanModel",
+    "Sigma",
+    "StepPolicyModel",
+    "TrackerStatus",
+    "check_out",
+    "command_out",
+    "controller_model",
+    "faults_out",
+    "filter_to_planner",
+    "gains_to_planner",
+    "gate_to_planner",
+    "pose_array_out",
+    "pose_error_out",
+    "replan_to_planner",
+    "step_policy_to_planner",
+]
+
 # --- parameters --------------------------------------------------------------------------------
 
-_DEFAULT_GAINS = ControllerGains()
 
-
-_DEFAULT_FILTER = FilterConfig()
-
-
-_DEFAULT_REPLAN = ReplanPolicy()
-
-
-_DEFAULT_STEP_POLICY = StepPolicy()
-
-
-_DEFAULT_GATE = GateConfig()
-
-
-Gain = Annotated[float, Field(allow_inf_nan=False, ge=0.0, lt=1.0)]
-
-
-Sigma = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)]
-
-
-Ratio = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.95)]
-
-
-class ControllerModel(Wire):
-    """Gains of the sliding-mode tracking law, per step (planner.control.law.ControllerGains)."""
-
-    # The degree defaults are the planner's radians (eps2 0.002 rad/step, delta2 0.01 rad) to 6
-    # decimals: a round number on the wire, under 4e-6 of the gain off (a test keeps them so)
-    k1_per_step: Gain = Field(
-        default=_DEFAULT_GAINS.k1,
-        description="Proportional gain on the along-track error [1/step].",
+def gains_to_planner(controller: ControllerModel) -> ControllerGains:
+    """The planner's ``ControllerGains`` of ``controller`` (angles in radians)."""
+    return ControllerGains(
+        k1=controller.k1_per_step,
+        k2=controller.k2_per_step,
+        eps1=controller.eps1_m_per_step,
+        eps2=math.radians(controller.eps2_deg_per_step),
+        delta1=controller.delta1_m,
+        delta2=math.radians(controller.delta2_deg),
+        k_lateral=controller.k_lateral_per_m,
     )
-    k2_per_step: Gain = Field(
-        default=_DEFAULT_GAINS.k2,
-        description="Proportional gain on the heading surface s2 = te + arctan(c vr ye) [1/step].",
-    )
-    eps1_m_per_step: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = Field(
-        default=_DEFAULT_GAINS.eps1,
-        description="Reaching-law amplitude on the along-track error [m/step].",
-    )
-    eps2_deg_per_step: Annotated[
-        float, Field(allow_inf_nan=False, ge=0.0, le=degrees_at_most(0.1))
-    ] = Field(default=0.114592, description="Reaching-law amplitude on s2 [deg/step].")
-    delta1_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = Field(
-        default=_DEFAULT_GAINS.delta1, description="Boundary layer of the saturated sign on s1 [m]."
-    )
-    delta2_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=degrees_at_most(1.0))] = (
-        Field(default=0.572958, description="Boundary layer of the saturated sign on s2 [deg].")
-    )
-    k_lateral_per_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=100.0)] = Field(
-        default=_DEFAULT_GAINS.k_lateral,
-        description="Lateral gain c in arctan(c vr ye) [1/m]; 1 is the paper's law.",
-    )
-
-    def to_planner(self) -> ControllerGains:
-        return ControllerGains(
-            k1=self.k1_per_step,
-            k2=self.k2_per_step,
-            eps1=self.eps1_m_per_step,
-            eps2=math.radians(self.eps2_deg_per_step),
-            delta1=self.delta1_m,
-            delta2=math.radians(self.delta2_deg),
-            k_lateral=self.k_lateral_per_m,
-        )
 
 
 def controller_model(gains: ControllerGains) -> ControllerModel:
-    """The wire form of ``gains``, the inverse of ``ControllerModel.to_planner`` (angles in
+    """The wire form of ``gains``, the inverse of ``gains_to_planner`` (angles in
     degrees; ``roadheader tune`` prints its best gains so)."""
     return ControllerModel(
         k1_per_step=gains.k1,
@@ -106,225 +89,50 @@ def controller_model(gains: ControllerGains) -> ControllerModel:
     )
 
 
-class FilterModel(Wire):
-    """The state estimator and the UWB noise it assumes.
-
-    (``planner.control.config.FilterConfig``)
-    """
-
-    kind: Literal["svd-ukf", "none"] = Field(
-        default="svd-ukf",
-        description="svd-ukf: the SVD unscented Kalman filter with slip states; none: the "
-        "measured poses as they are.",
-    )
-    position_sigma_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=10.0)] = Field(
-        default=_DEFAULT_FILTER.position_sigma_m,
-        description="Assumed standard deviation of the UWB position, x and y each [m].",
-    )
-    heading_sigma_deg: Annotated[float, Field(allow_inf_nan=False, ge=1e-4, le=57.0)] = Field(
-        default=1.5, description="Assumed standard deviation of the UWB heading [deg]."
-    )
-    slip_low: Ratio = Field(
-        default=_DEFAULT_FILTER.slip_low,
-        description="Lower end of the slip range the filter assumes.",
-    )
-    slip_high: Ratio = Field(
-        default=_DEFAULT_FILTER.slip_high,
-        description="Upper end of the slip range the filter assumes.",
-    )
-    slip_walk_std: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = Field(
-        default=_DEFAULT_FILTER.slip_walk_std,
-        description="Drift of the estimated mean slip per step [1/step].",
-    )
-    slip_per_step_random: bool = Field(
-        default=_DEFAULT_FILTER.slip_per_step_random,
-        description="Whether the slip is redrawn every step (the paper) or only a fixed bias "
-        "to estimate.",
-    )
-    slip_prior_sigma: Annotated[float, Field(allow_inf_nan=False, ge=1e-6, le=0.5)] | None = Field(
-        default=None,
-        description="1-sigma uncertainty of the initial mean-slip estimate; null: that of a "
-        "slip drawn from U[slip_low, slip_high].",
+def filter_to_planner(model: FilterModel) -> FilterConfig:
+    """The planner's ``FilterConfig`` of ``model`` (the heading sigma in radians)."""
+    return FilterConfig(
+        kind=model.kind,
+        position_sigma_m=model.position_sigma_m,
+        heading_sigma_rad=math.radians(model.heading_sigma_deg),
+        slip_low=model.slip_low,
+        slip_high=model.slip_high,
+        slip_walk_std=model.slip_walk_std,
+        slip_per_step_random=model.slip_per_step_random,
+        slip_prior_sigma=model.slip_prior_sigma,
     )
 
-    def to_planner(self) -> FilterConfig:
-        return FilterConfig(
-            kind=self.kind,
-            position_sigma_m=self.position_sigma_m,
-            heading_sigma_rad=math.radians(self.heading_sigma_deg),
-            slip_low=self.slip_low,
-            slip_high=self.slip_high,
-            slip_walk_std=self.slip_walk_std,
-            slip_per_step_random=self.slip_per_step_random,
-            slip_prior_sigma=self.slip_prior_sigma,
-        )
+
+def replan_to_planner(model: ReplanModel) -> ReplanPolicy:
+    """The planner's ``ReplanPolicy`` of ``model`` (angles in radians)."""
+    return ReplanPolicy(
+        enabled=model.enabled,
+        lateral_threshold_m=model.lateral_threshold_m,
+        heading_threshold_rad=math.radians(model.heading_threshold_deg),
+        along_threshold_m=model.along_threshold_m,
+        max_replans=model.max_replans,
+    )
 
 
-class ReplanModel(Wire):
-    """When a session or simulation plans again from the estimate (``ReplanPolicy``)."""
-
-    enabled: bool = Field(
-        default=_DEFAULT_REPLAN.enabled, description="Whether to plan again at all."
-    )
-    lateral_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=100.0)] = Field(
-        default=_DEFAULT_REPLAN.lateral_threshold_m,
-        description="Plan again when the estimate is this far beside the reference [m].",
-    )
-    heading_threshold_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.01, le=180.0)] = Field(
-        default=10.0, description="... or its heading this far off the reference's [deg]."
-    )
-    along_threshold_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1000.0)] = Field(
-        default=_DEFAULT_REPLAN.along_threshold_m,
-        description="... or this far ahead of or behind the reference [m].",
-    )
-    max_replans: Annotated[int, Field(ge=0, le=100), INTEGRAL] = Field(
-        default=_DEFAULT_REPLAN.max_replans, description="Most replans of one session or run."
-    )
-
-    def to_planner(self) -> ReplanPolicy:
-        return ReplanPolicy(
-            enabled=self.enabled,
-            lateral_threshold_m=self.lateral_threshold_m,
-            heading_threshold_rad=math.radians(self.heading_threshold_deg),
-            along_threshold_m=self.along_threshold_m,
-            max_replans=self.max_replans,
-        )
+def step_policy_to_planner(model: StepPolicyModel) -> StepPolicy:
+    """The planner's ``StepPolicy`` of ``model``."""
+    return StepPolicy(model.adaptive, model.target_lateral_m, model.min_step_m)
 
 
-class StepPolicyModel(Wire):
-    """Adaptive step length (``planner.control.config.StepPolicy``)."""
-
-    adaptive: bool = Field(
-        default=_DEFAULT_STEP_POLICY.adaptive,
-        description="Shorter steps when the estimate is uncertain or off the line.",
+def gate_to_planner(model: GateModel) -> GateConfig:
+    """The planner's ``GateConfig`` of ``model`` (angles in radians)."""
+    return GateConfig(
+        innovation_gate=model.innovation_gate,
+        innovation_probability=model.innovation_probability,
+        noise_sigmas=model.noise_sigmas,
+        corridor_margin_m=model.corridor_margin_m,
+        start_radius_m=model.start_radius_m,
+        start_heading_tolerance_rad=min(math.radians(model.start_heading_tolerance_deg), math.pi),
+        max_consecutive_rejections=model.max_consecutive_rejections,
     )
-    target_lateral_m: Annotated[float, Field(allow_inf_nan=False, ge=1e-3, le=1.0)] = Field(
-        default=_DEFAULT_STEP_POLICY.target_lateral_m,
-        description="Lateral accuracy the adaptive policy aims for [m].",
-    )
-    min_step_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10.0)] = Field(
-        default=_DEFAULT_STEP_POLICY.min_step_m,
-        description="Shortest step the adaptive policy commands [m/step].",
-    )
-
-    def to_planner(self) -> StepPolicy:
-        return StepPolicy(self.adaptive, self.target_lateral_m, self.min_step_m)
-
-
-class GateModel(Wire):
-    """How each measurement is checked before it is fused.
-
-    (``planner.estimation.gating.GateConfig``)
-    """
-
-    innovation_gate: bool = Field(
-        default=_DEFAULT_GATE.innovation_gate,
-        description="Gate the SVD-UKF's innovation (the physical gates always apply).",
-    )
-    innovation_probability: Annotated[float, Field(allow_inf_nan=False, ge=0.5, le=1.0 - 1e-12)] = (
-        Field(
-            default=_DEFAULT_GATE.innovation_probability,
-            description="Chi-square (3 dof) probability the squared Mahalanobis distance of the "
-            "innovation is checked against.",
-        )
-    )
-    noise_sigmas: Annotated[float, Field(allow_inf_nan=False, ge=1.0, le=100.0)] = Field(
-        default=_DEFAULT_GATE.noise_sigmas,
-        description="Standard deviations of noise the physical gate allows beyond one step "
-        "length and one turn limit.",
-    )
-    corridor_margin_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1000.0)] = Field(
-        default=_DEFAULT_GATE.corridor_margin_m,
-        description="A pose farther than this beyond the corridor's edge holds the session.",
-    )
-    start_radius_m: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=10000.0)] = Field(
-        default=_DEFAULT_GATE.start_radius_m,
-        description="The first pose must lie within this distance of the plan's start.",
-    )
-    start_heading_tolerance_deg: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=180.0)] = (
-        Field(
-            default=45.0,
-            description="... and its heading within this angle of the start heading.",
-        )
-    )
-    max_consecutive_rejections: Annotated[int, Field(ge=1, le=1000), INTEGRAL] = Field(
-        default=_DEFAULT_GATE.max_consecutive_rejections,
-        description="Rejected poses in a row after which the session holds.",
-    )
-
-    def to_planner(self) -> GateConfig:
-        return GateConfig(
-            innovation_gate=self.innovation_gate,
-            innovation_probability=self.innovation_probability,
-            noise_sigmas=self.noise_sigmas,
-            corridor_margin_m=self.corridor_margin_m,
-            start_radius_m=self.start_radius_m,
-            start_heading_tolerance_rad=min(
-                math.radians(self.start_heading_tolerance_deg), math.pi
-            ),
-            max_consecutive_rejections=self.max_consecutive_rejections,
-        )
 
 
 # --- one step's outputs ------------------------------------------------------------------------
-
-TrackerStatus = Literal["executing", "holding", "succeeded", "aborted"]
-
-
-class EstimateOut(BaseModel):
-    """The state estimator's estimate after the step's measurement."""
-
-    pose: PoseOut = Field(description="Estimated pose of P (mine frame).")
-    slip_left: float = Field(description="Estimated slip of the left track.")
-    slip_right: float = Field(description="Estimated slip of the right track.")
-
-
-class PoseErrorOut(BaseModel):
-    """Estimated (or true) pose against the reference, in the reference's frame."""
-
-    along_m: float = Field(description="Ahead of the schedule > 0 [m].")
-    lateral_m: float = Field(description="Left of the reference > 0 [m].")
-    heading_deg: float = Field(
-        description="Heading minus the reference's, counter-clockwise > 0 [deg]."
-    )
-
-
-class CommandOut(BaseModel):
-    """The command of the step: what the machine drives next."""
-
-    v_m_per_step: float = Field(description="Step length [m/step].")
-    turn_deg_per_step: float = Field(description="Heading change over the step [deg/step].")
-    wheel_speeds: WheelSpeedsOut = Field(description="The drive wheel speeds that give it.")
-    saturated: bool = Field(description="A limit cut the control law's command.")
-
-
-class MeasurementCheckOut(BaseModel):
-    """Whether the pose was fused, and why not."""
-
-    accepted: bool = Field(
-        default=True, description="Whether the pose was fused into the estimate."
-    )
-    reason: (
-        Literal[
-            "outside-corridor", "far-from-start", "step-length", "turn", "innovation", "holding"
-        ]
-        | None
-    ) = Field(default=None, description="Why the pose was not fused; null when accepted.")
-    innovation_mahalanobis: float | None = Field(
-        default=None,
-        description="Mahalanobis distance of the SVD-UKF's innovation; null without one.",
-    )
-
-
-class FaultOut(BaseModel):
-    """Something of this step the operator should know about."""
-
-    model_config = ConfigDict(from_attributes=True)  # read from planner.control.state.Fault
-
-    kind: Literal["measurement-rejected", "replan-failed", "covariance-repaired", "holding"] = (
-        Field(description="What happened.")
-    )
-    detail: str = Field(description="The same for a human.")
 
 
 def command_out(command: Command, step_s: float) -> CommandOut:

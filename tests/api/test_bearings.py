@@ -18,7 +18,14 @@ from pydantic import ValidationError
 from api.cli.plan import format_plan
 from api.problem_hints import radians_hint
 from api.problems import PROBLEM_BASE
-from api.schemas import PlanOut, PoseModel, PoseOut, SimulationRequestModel, pose_out
+from api.schemas import (
+    PlanOut,
+    PoseModel,
+    PoseOut,
+    SimulationRequestModel,
+    pose_out,
+    simulation_to_planner,
+)
 from tests.api.conftest import TRACKING_PLAN_REQUEST, WORKED_START, raw, service
 
 pytestmark = pytest.mark.anyio
@@ -113,7 +120,7 @@ def test_a_bearing_becomes_its_heading_and_serialises_as_it() -> None:
         assert pose.heading_rad == math.radians(heading)
         assert pose.model_dump() == {"x_m": 1.0, "y_m": 2.0, "heading_deg": heading}
     simulation = SimulationRequestModel.model_validate({"plan_request": BEARING_PLAN_REQUEST})
-    assert simulation.to_planner().request.start.heading_rad == math.radians(95.0)
+    assert simulation_to_planner(simulation).request.start.heading_rad == math.radians(95.0)
 
 
 def test_every_answered_pose_has_its_bearing() -> None:

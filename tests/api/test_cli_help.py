@@ -24,7 +24,7 @@ import pytest
 from api.cli import build_parser, main
 from api.cli.common import EXIT_MEANINGS
 from api.cli.simulate import _WIRE_GAINS, format_trials
-from api.schemas import ControllerModel, SessionCreateModel
+from api.schemas import ControllerModel, SessionCreateModel, session_to_planner
 from planner.control.law import ControllerGains
 from planner.sim import tuning
 from planner.sim.tuning import Trial
@@ -255,7 +255,8 @@ def _printed_controller(text: str) -> dict[str, float]:
 def _through_the_api(controller: dict[str, float]) -> ControllerGains:
     """The gains a session gets from a POST /v1/sessions body with this controller."""
     body = {"plan_request": {"start": {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}}}
-    return SessionCreateModel.model_validate({**body, "controller": controller}).to_planner().gains
+    model = SessionCreateModel.model_validate({**body, "controller": controller})
+    return session_to_planner(model).gains
 
 
 def _assert_same_gains(got: ControllerGains, want: ControllerGains) -> None:

@@ -27,7 +27,7 @@ from api.compare_scenario import ScenarioError, load_scenario, parse_scenario
 from api.compare_table import table_row
 from api.problems import PROBLEM_BASE
 from api.report import render_html
-from api.schemas import CompareOut, PlanRequestModel
+from api.schemas import CompareOut, PlanRequestModel, plan_request_to_planner
 from planner.model.errors import PlanInfeasible
 from planner.model.plan import Plan
 from planner.planning.search import plan_with
@@ -190,7 +190,8 @@ def test_the_table_equals_the_planners_metrics_for_every_variant(paper_out: Path
     assert [r["head_crossed_centre_line"] for r in rows[:2]] == [True, False]
     for variant, r in zip(data["variants"], rows, strict=True):
         # compare plans with quality "best" unless the file says otherwise (docs/cli.md)
-        request = replace(_independent_request(data["base"], variant).to_planner(), quality="best")
+        independent = plan_request_to_planner(_independent_request(data["base"], variant))
+        request = replace(independent, quality="best")
         planner = variant.get("planner", "optimal")
         assert r["planner"] == planner
         if variant["name"] == "constant controls":
@@ -222,7 +223,7 @@ def test_the_table_equals_the_planners_metrics_for_every_variant(paper_out: Path
 def test_the_simulation_columns_equal_the_seed_runs(paper_out: Path) -> None:
     data = tomllib.loads(PAPER.read_text())
     row = _table(paper_out)["rows"][0]
-    request = _independent_request(data["base"], data["variants"][0]).to_planner()
+    request = plan_request_to_planner(_independent_request(data["base"], data["variants"][0]))
     config = SimulationConfig(request, filter=PAPER_FILTER, band=NOISY_BAND, steps=30)
     runs = run_seeds(config, range(SEEDS))
     residuals = [r.metrics.residual_lateral_m for r in runs]

@@ -17,7 +17,7 @@ import shapely
 
 from api.client import AsyncRoadheaderClient, ProblemError
 from api.problems import PROBLEM_BASE, planner_problem
-from api.schemas import PlanRequestModel, SessionCreateModel, prefixed
+from api.schemas import PlanRequestModel, SessionCreateModel, plan_request_to_planner, prefixed
 from planner.model.errors import PlanInfeasible, Relaxation
 from tests.api.conftest import (
     AWAY_ZONE,
@@ -83,7 +83,7 @@ def hand_pose(s: float) -> tuple[float, float, float]:
 
 def test_the_hand_geometry_is_the_bend() -> None:
     """The oracle against the planner's own roadway at a few points (both must agree)."""
-    road = PlanRequestModel.model_validate(BEND_BODY).to_planner().roadway
+    road = plan_request_to_planner(PlanRequestModel.model_validate(BEND_BODY)).roadway
     for s, d in [(-3.0, 1.0), (12.0, -2.0), (20.0, 2.5), (25.0, -1.0), (40.0, 2.0), (60.0, 0.0)]:
         p = road.to_mine(np.array([s, d]))
         assert hand_road(p) == pytest.approx((s, d), abs=1e-9)

@@ -38,6 +38,7 @@ from api.schemas import (
     RequirementsModel,
     RoadwayModel,
     VehicleModel,
+    plan_request_to_planner,
 )
 from tests.api.conftest import (
     AWAY_ZONE,
@@ -535,9 +536,11 @@ async def test_get_viewer_serves_the_page_open_under_an_api_key(tmp_path: Path) 
         # the placeholders are valid requests' roadway and zones
         roadway = json.loads(page.by_id("roadway_json").attrs["placeholder"])
         zones = json.loads(page.by_id("keep_out_json").attrs["placeholder"])
-        PlanRequestModel.model_validate(
-            {"start": WORKED_START, "roadway": roadway, "keep_out": zones}
-        ).to_planner()
+        plan_request_to_planner(
+            PlanRequestModel.model_validate(
+                {"start": WORKED_START, "roadway": roadway, "keep_out": zones}
+            )
+        )
         assert page.by_id("plan-svg").attrs["role"] == "img"
 
         # the form's defaults are the API's
