@@ -1,8 +1,10 @@
-"""planner/ is the pure numerical core: no web, api or I/O imports (docs/architecture.md)."""
+"""planner/ is the pure numerical core: no web, api or I/O imports; roadheader_client (the client
+distribution's package, client/) needs httpx and pydantic alone (docs/architecture.md)."""
 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,7 @@ FORBIDDEN = {
     "httpx",
     "uvicorn",
     "api",
+    "roadheader_client",  # the wire models are pydantic's: the edge converts to and from them
     "sqlite3",
     "requests",
     "socket",
@@ -91,11 +94,26 @@ def test_roles_import_only_towards_the_model(role: str) -> None:
         assert not stray, f"planner/{role}/{path.name} imports {sorted(stray)}"
 
 
+CLIENT = PLANNER.parent / "client" / "roadheader_client"
+CLIENT_MAY_IMPORT = {"httpx", "pydantic", "pydantic_core", "roadheader_client"}
+"""What the client's package imports besides the standard library: its distribution requires
+httpx and pydantic alone (pydantic_core is pydantic's own), not the planner or the service."""
+
+
+@pytest.mark.parametrize(
+    "path", sorted(CLIENT.rglob("*.py")), ids=lambda p: str(p.relative_to(CLIENT))
+)
+def test_client_module_needs_httpx_and_pydantic_alone(path: Path) -> None:
+    stray = _imported_roots(path) - CLIENT_MAY_IMPORT - sys.stdlib_module_names
+    assert not stray, f"roadheader_client/{path.relative_to(CLIENT)} imports {sorted(stray)}"
+
+
 MAX_MODULE_LINES = 400
-"""A module is read in one sitting: none in planner/ or api/ is longer (docs/architecture.md)."""
+"""A module is read in one sitting: none in planner/, api/ or roadheader_client/ is longer
+(docs/architecture.md)."""
 
 
-@pytest.mark.parametrize("package", ["planner", "api"])
+@pytest.mark.parametrize("package", ["planner", "api", "client/roadheader_client"])
 def test_no_module_is_over_400_lines(package: str) -> None:
     root = PLANNER.parent / package
     long = {

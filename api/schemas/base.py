@@ -10,6 +10,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 
+from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
+from planner.model.units import bearing_from_heading_deg
 from roadheader_client.models.base import (
     INTEGRAL,
     Angle,
@@ -25,9 +27,6 @@ from roadheader_client.models.base import (
     Wire,
     degrees_at_most,
 )
-
-from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
-from planner.model.units import bearing_from_heading_deg
 
 __all__ = [
     "INTEGRAL",

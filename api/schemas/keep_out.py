@@ -3,11 +3,10 @@ planner's ``KeepOutZone`` (which checks that a ring is a simple polygon with a p
 
 from __future__ import annotations
 
-from roadheader_client.models.keep_out import KeepOutList, KeepOutModel, PolygonModel
-
 from api.schemas.roadway import indexed
 from planner.model.errors import InvalidGeometry, InvalidParameter
 from planner.model.keep_out import KeepOutZone
+from roadheader_client.models.keep_out import KeepOutList, KeepOutModel, PolygonModel
 
 __all__ = ["KeepOutList", "KeepOutModel", "PolygonModel", "zones_to_planner"]
 

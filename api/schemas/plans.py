@@ -9,6 +9,13 @@ import math
 from typing import Any
 
 import shapely
+
+from api.schemas.base import PointOut, WheelSpeedsOut, pose_out
+from api.schemas.keep_out import zones_to_planner
+from api.schemas.roadway import check_centre_line, corridor_out, roadway_to_planner
+from planner.model import problem as pp
+from planner.model.plan import Plan, PlanStep
+from planner.model.vehicle import Slip, Vehicle
 from roadheader_client.models.plans import (
     CandidateOut,
     GeometryOut,
@@ -22,13 +29,6 @@ from roadheader_client.models.plans import (
     StepOut,
     VehicleModel,
 )
-
-from api.schemas.base import PointOut, WheelSpeedsOut, pose_out
-from api.schemas.keep_out import zones_to_planner
-from api.schemas.roadway import check_centre_line, corridor_out, roadway_to_planner
-from planner.model import problem as pp
-from planner.model.plan import Plan, PlanStep
-from planner.model.vehicle import Slip, Vehicle
 
 __all__ = [
     "CandidateOut",

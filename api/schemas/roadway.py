@@ -14,6 +14,12 @@ from typing import Any
 
 import numpy as np
 import shapely
+
+from planner.model import problem as pp
+from planner.model.centre_line import ArcElement, CentreLine, LineElement
+from planner.model.errors import InvalidGeometry, InvalidParameter
+from planner.model.roadway import Roadway
+from planner.model.units import FloatArray
 from roadheader_client.models.base import PointOut
 from roadheader_client.models.roadway import (
     ELEMENT_KINDS,
@@ -25,12 +31,6 @@ from roadheader_client.models.roadway import (
     LineStringOut,
     RoadwayModel,
 )
-
-from planner.model import problem as pp
-from planner.model.centre_line import ArcElement, CentreLine, LineElement
-from planner.model.errors import InvalidGeometry, InvalidParameter
-from planner.model.roadway import Roadway
-from planner.model.units import FloatArray
 
 __all__ = [
     "ELEMENT_KINDS",

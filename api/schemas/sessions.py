@@ -4,19 +4,6 @@ step's answer from the planner's ``TrackerOutput``."""
 
 from __future__ import annotations
 
-from roadheader_client.models.sessions import (
-    RFC3339,
-    MeasurementModel,
-    MeasurementOut,
-    MeasurementRecordOut,
-    RelocaliseModel,
-    SessionCreatedOut,
-    SessionCreateModel,
-    SessionOut,
-    SessionStatus,
-    Timestamp,
-)
-
 from api.schemas.plans import PlanOut, plan_request_to_planner
 from api.schemas.tracker import (
     EstimateOut,
@@ -33,6 +20,18 @@ from api.schemas.tracker import (
 )
 from planner.control.config import TrackerConfig
 from planner.control.state import TrackerOutput
+from roadheader_client.models.sessions import (
+    RFC3339,
+    MeasurementModel,
+    MeasurementOut,
+    MeasurementRecordOut,
+    RelocaliseModel,
+    SessionCreatedOut,
+    SessionCreateModel,
+    SessionOut,
+    SessionStatus,
+    Timestamp,
+)
 
 __all__ = [
     "RFC3339",

@@ -6,16 +6,6 @@ from __future__ import annotations
 
 import math
 
-from roadheader_client.models.simulations import (
-    MAX_SIMULATION_STEPS,
-    NoiseModelIn,
-    SimulationMetricsOut,
-    SimulationOut,
-    SimulationRequestModel,
-    SimulationStepOut,
-    StartOffsetModel,
-)
-
 from api.schemas.plans import plan_out, plan_request_to_planner
 from api.schemas.tracker import (
     EstimateOut,
@@ -32,6 +22,15 @@ from api.schemas.tracker import (
 )
 from planner.sim.plant import NoiseModel
 from planner.sim.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
+from roadheader_client.models.simulations import (
+    MAX_SIMULATION_STEPS,
+    NoiseModelIn,
+    SimulationMetricsOut,
+    SimulationOut,
+    SimulationRequestModel,
+    SimulationStepOut,
+    StartOffsetModel,
+)
 
 __all__ = [
     "MAX_SIMULATION_STEPS",

@@ -7,6 +7,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from api.schemas.base import PoseOut, WheelSpeedsOut, pose_out
+from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy
+from planner.control.law import Command, ControllerGains
+from planner.control.state import Fault
+from planner.estimation.gating import GateConfig, MeasurementCheck
+from planner.model.vehicle import WheelSpeeds
 from roadheader_client.models.tracker import (
     CommandOut,
     ControllerModel,
@@ -23,13 +29,6 @@ from roadheader_client.models.tracker import (
     StepPolicyModel,
     TrackerStatus,
 )
-
-from api.schemas.base import PoseOut, WheelSpeedsOut, pose_out
-from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy
-from planner.control.law import Command, ControllerGains
-from planner.control.state import Fault
-from planner.estimation.gating import GateConfig, MeasurementCheck
-from planner.model.vehicle import WheelSpeeds
 
 __all__ = [
     "CommandOut",

@@ -127,12 +127,16 @@ class PoseModel(Wire):
 
     @model_validator(mode="after")
     def _one_direction(self) -> PoseModel:
-        if (self.heading_deg is None) == (self.bearing_deg is None):
+        # The heading a bearing became is not a given field (not in model_fields_set): pydantic
+        # runs this again on a pose passed as a model's field value, where both are set.
+        heading_given = self.heading_deg is not None and "heading_deg" in self.model_fields_set
+        bearing_given = self.bearing_deg is not None
+        if heading_given == bearing_given:
             # neither is answered as heading_deg missing, as before bearings (api.problem_hints)
-            kind = "direction_missing" if self.heading_deg is None else "direction_conflict"
+            kind = "direction_conflict" if heading_given else "direction_missing"
             raise PydanticCustomError(kind, ONE_DIRECTION)
         if self.bearing_deg is not None:
-            self.heading_deg = heading_from_bearing_deg(self.bearing_deg)
+            self.__dict__["heading_deg"] = heading_from_bearing_deg(self.bearing_deg)
         return self
 
     @property
