@@ -20,8 +20,8 @@ run: $(BIN)/activate
 	$(BIN)/roadheader serve --host $(HOST) --port $(PORT)
 
 lint: $(BIN)/activate
-	$(BIN)/ruff check planner api tests bench
-	$(BIN)/ruff format --check planner api tests bench
+	$(BIN)/ruff check planner api client tests bench
+	$(BIN)/ruff format --check planner api client tests bench
 
 typecheck: $(BIN)/activate
 	$(BIN)/mypy

@@ -25,6 +25,7 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY planner ./planner
 COPY api ./api
+COPY client/roadheader_client ./client/roadheader_client
 RUN pip install . \
     && rm -rf /src/build /src/*.egg-info
 

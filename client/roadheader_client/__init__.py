@@ -5,7 +5,7 @@
     >>> request = PlanRequestModel(start=PoseModel(x_m=0.8, y_m=0.0, heading_deg=95.0))
     >>> with RoadheaderClient("http://127.0.0.1:8000") as client:  # doctest: +SKIP
     ...     client.plan(request).metrics.derived_area_m2
-    2.72...
+    2.47...
 
 ``RoadheaderClient`` (blocking) and ``AsyncRoadheaderClient`` (``await``ed) have a method per
 operation of the contract (``roadheader_client.client``); ``roadheader_client.models`` holds the

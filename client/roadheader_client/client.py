@@ -4,7 +4,7 @@
     >>> with RoadheaderClient("http://127.0.0.1:8000") as client:  # doctest: +SKIP
     ...     plan = client.plan({"start": {"x_m": 0.8, "y_m": 0.0, "heading_deg": 95.0}})
     ...     plan.metrics.derived_area_m2
-    2.72...
+    2.47...
 
 Requests are pydantic models of ``roadheader_client.models`` or plain dicts (sent as they are,
 so a test can send what a model would refuse); answers are the response models. A problem answer

@@ -78,7 +78,8 @@ def test_the_client_wheel_holds_the_client_package_alone(client_wheel: zipfile.Z
 
 def test_the_service_wheel_ships_the_client_package_too(tmp_path: Path) -> None:
     copy = tmp_path / "src"
-    keep = ("planner", "api", "client", "pyproject.toml", "README.md")
+    # what the image copies (docker/Dockerfile): the client's package, not its distribution's files
+    keep = ("planner", "api", "client/roadheader_client", "pyproject.toml", "README.md")
     skip = shutil.ignore_patterns("__pycache__", "build", "*.egg-info")
     for name in keep:
         source = ROOT / name
