@@ -1,8 +1,8 @@
 """Wire models of the v1 contract and their conversion to and from planner types.
 
 The models themselves are the client's (``roadheader_client.models``: pydantic alone, so that
-the client distribution needs no planner); this package re-exports them and adds the server's
-side: each request model to the planner's dataclass (``plan_request_to_planner``,
+the client distribution needs no planner); this package re-exports every one of them and adds the
+server's side: each request model to the planner's dataclass (``plan_request_to_planner``,
 ``session_to_planner``, ``simulation_to_planner``, ...) and each planner result to its answer
 model (``plan_out``, ``measurement_out``, ``simulation_out``, ...).
 
@@ -11,122 +11,24 @@ docs/model.md. Field names are fixed by the contract (docs/api.md); fields may b
 model is strict (no string-to-number coercion), rejects unknown fields, and rejects NaN and
 infinities, so bad input fails here with the offending field's path.
 
-Modules: ``base`` (number types, the strict base model, poses, field-path prefixes), ``roadway``
-(the straight form or a centre line with bends; the answer's corridor), ``keep_out`` (keep-out
-zones), ``plans`` (plans), ``comparisons`` (plan comparisons), ``tracker`` (the tracker's
-parameters and one step's outputs, shared by sessions and simulations), ``sessions`` (tracking
-sessions), ``simulations`` (closed-loop runs), ``problems`` (problem details, health). Import the
-models and conversions from this package.
+Modules, each the conversions of its part of ``roadheader_client.models``: ``base`` (poses,
+field-path prefixes), ``roadway`` (the straight form or a centre line with bends; the answer's
+corridor), ``keep_out`` (keep-out zones), ``plans`` (plans), ``comparisons`` (merging a
+variant onto the base), ``tracker`` (the tracker's parameters and one step's outputs, shared by
+sessions and simulations), ``sessions`` (tracking sessions), ``simulations`` (closed-loop runs).
+Import the models and conversions from this package.
 """
 
 from __future__ import annotations
 
-from api.schemas.base import (
-    INTEGRAL,
-    Angle,
-    Coord,
-    Length,
-    PlannerName,
-    PointModel,
-    PointOut,
-    PoseModel,
-    PoseOut,
-    SlipRatio,
-    WheelSpeedsOut,
-    Wire,
-    degrees_at_most,
-    pose_out,
-    prefixed,
-    prefixed_errors,
-    wire_field,
-)
-from api.schemas.comparisons import (
-    MAX_VARIANTS,
-    CompareOut,
-    CompareRequestModel,
-    CompareRowOut,
-    VariantModel,
-    merge,
-    merge_request,
-)
-from api.schemas.keep_out import KeepOutModel, PolygonModel, zones_to_planner
-from api.schemas.plans import (
-    CandidateOut,
-    GeometryOut,
-    LimitsModel,
-    MetricsOut,
-    PlanOut,
-    PlanRequestModel,
-    RequirementsModel,
-    SlipModel,
-    SolverOut,
-    StepOut,
-    VehicleModel,
-    plan_id_for,
-    plan_out,
-    plan_request_to_planner,
-)
-from api.schemas.problems import (
-    FieldErrorOut,
-    LivezOut,
-    PoolOut,
-    ProblemOut,
-    ReadyzOut,
-    RelaxationOut,
-)
-from api.schemas.roadway import (
-    ELEMENT_KINDS,
-    ArcElementModel,
-    CentreLineModel,
-    ChainageTickOut,
-    CorridorOut,
-    LineElementModel,
-    LineStringOut,
-    RoadwayModel,
-    centre_line_to_planner,
-    roadway_to_planner,
-)
-from api.schemas.sessions import (
-    RFC3339,
-    MeasurementModel,
-    MeasurementOut,
-    MeasurementRecordOut,
-    RelocaliseModel,
-    SessionCreatedOut,
-    SessionCreateModel,
-    SessionOut,
-    SessionStatus,
-    Timestamp,
-    measurement_out,
-    session_to_planner,
-)
-from api.schemas.simulations import (
-    MAX_SIMULATION_STEPS,
-    NoiseModelIn,
-    SimulationMetricsOut,
-    SimulationOut,
-    SimulationRequestModel,
-    SimulationStepOut,
-    StartOffsetModel,
-    noise_to_planner,
-    simulation_out,
-    simulation_to_planner,
-)
+from api.schemas.base import pose_out, prefixed, prefixed_errors, wire_field
+from api.schemas.comparisons import merge, merge_request
+from api.schemas.keep_out import zones_to_planner
+from api.schemas.plans import plan_id_for, plan_out, plan_request_to_planner
+from api.schemas.roadway import centre_line_to_planner, roadway_to_planner
+from api.schemas.sessions import measurement_out, session_to_planner
+from api.schemas.simulations import noise_to_planner, simulation_out, simulation_to_planner
 from api.schemas.tracker import (
-    CommandOut,
-    ControllerModel,
-    EstimateOut,
-    FaultOut,
-    FilterModel,
-    Gain,
-    GateModel,
-    MeasurementCheckOut,
-    PoseErrorOut,
-    Ratio,
-    ReplanModel,
-    Sigma,
-    StepPolicyModel,
-    TrackerStatus,
     check_out,
     command_out,
     controller_model,
@@ -139,88 +41,14 @@ from api.schemas.tracker import (
     replan_to_planner,
     step_policy_to_planner,
 )
+from roadheader_client import models as _wire
+from roadheader_client.models import *  # noqa: F403 (every wire model, as _wire.__all__ lists them)
 
 __all__ = [
-    "ELEMENT_KINDS",
-    "INTEGRAL",
-    "MAX_SIMULATION_STEPS",
-    "MAX_VARIANTS",
-    "RFC3339",
-    "Angle",
-    "ArcElementModel",
-    "CandidateOut",
-    "CentreLineModel",
-    "ChainageTickOut",
-    "CommandOut",
-    "CompareOut",
-    "CompareRequestModel",
-    "CompareRowOut",
-    "ControllerModel",
-    "Coord",
-    "CorridorOut",
-    "EstimateOut",
-    "FaultOut",
-    "FieldErrorOut",
-    "FilterModel",
-    "Gain",
-    "GateModel",
-    "GeometryOut",
-    "KeepOutModel",
-    "Length",
-    "LimitsModel",
-    "LineElementModel",
-    "LineStringOut",
-    "LivezOut",
-    "MeasurementCheckOut",
-    "MeasurementModel",
-    "MeasurementOut",
-    "MeasurementRecordOut",
-    "MetricsOut",
-    "NoiseModelIn",
-    "PlanOut",
-    "PlanRequestModel",
-    "PlannerName",
-    "PointModel",
-    "PointOut",
-    "PolygonModel",
-    "PoolOut",
-    "PoseErrorOut",
-    "PoseModel",
-    "PoseOut",
-    "ProblemOut",
-    "Ratio",
-    "ReadyzOut",
-    "RelaxationOut",
-    "RelocaliseModel",
-    "ReplanModel",
-    "RequirementsModel",
-    "RoadwayModel",
-    "SessionCreateModel",
-    "SessionCreatedOut",
-    "SessionOut",
-    "SessionStatus",
-    "Sigma",
-    "SimulationMetricsOut",
-    "SimulationOut",
-    "SimulationRequestModel",
-    "SimulationStepOut",
-    "SlipModel",
-    "SlipRatio",
-    "SolverOut",
-    "StartOffsetModel",
-    "StepOut",
-    "StepPolicyModel",
-    "Timestamp",
-    "TrackerStatus",
-    "VariantModel",
-    "VehicleModel",
-    "WheelSpeedsOut",
-    "Wire",
     "centre_line_to_planner",
     "check_out",
     "command_out",
     "controller_model",
-    "degrees_at_most",
     "faults_out",
     "filter_to_planner",
     "gains_to_planner",
@@ -246,3 +74,4 @@ __all__ = [
     "wire_field",
     "zones_to_planner",
 ]
+__all__ += _wire.__all__

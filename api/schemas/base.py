@@ -13,40 +13,8 @@ from dataclasses import replace
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.model.units import bearing_from_heading_deg
 from roadheader_client.models.base import (
-    INTEGRAL,
-    Angle,
-    Coord,
-    Length,
-    PlannerName,
-    PointModel,
-    PointOut,
-    PoseModel,
     PoseOut,
-    SlipRatio,
-    WheelSpeedsOut,
-    Wire,
-    degrees_at_most,
 )
-
-__all__ = [
-    "INTEGRAL",
-    "Angle",
-    "Coord",
-    "Length",
-    "PlannerName",
-    "PointModel",
-    "PointOut",
-    "PoseModel",
-    "PoseOut",
-    "SlipRatio",
-    "WheelSpeedsOut",
-    "Wire",
-    "degrees_at_most",
-    "pose_out",
-    "prefixed",
-    "prefixed_errors",
-    "wire_field",
-]
 
 
 def pose_out(x_m: float, y_m: float, heading_rad: float) -> PoseOut:

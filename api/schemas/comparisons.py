@@ -5,25 +5,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from roadheader_client.models.comparisons import (
-    MAX_VARIANTS,
-    CompareOut,
-    CompareRequestModel,
-    CompareRowOut,
-    VariantModel,
-)
-
-__all__ = [
-    "DIRECTIONS",
-    "MAX_VARIANTS",
-    "CompareOut",
-    "CompareRequestModel",
-    "CompareRowOut",
-    "VariantModel",
-    "merge",
-    "merge_request",
-]
-
 DIRECTIONS = ("heading_deg", "bearing_deg")
 """The two ways a pose gives its direction (``PoseModel``): exactly one of them."""
 

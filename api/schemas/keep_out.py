@@ -6,9 +6,7 @@ from __future__ import annotations
 from api.schemas.roadway import indexed
 from planner.model.errors import InvalidGeometry, InvalidParameter
 from planner.model.keep_out import KeepOutZone
-from roadheader_client.models.keep_out import KeepOutList, KeepOutModel, PolygonModel
-
-__all__ = ["KeepOutList", "KeepOutModel", "PolygonModel", "zones_to_planner"]
+from roadheader_client.models.keep_out import KeepOutModel
 
 
 def zones_to_planner(zones: list[KeepOutModel]) -> tuple[KeepOutZone, ...]:

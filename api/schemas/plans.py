@@ -10,42 +10,21 @@ from typing import Any
 
 import shapely
 
-from api.schemas.base import PointOut, WheelSpeedsOut, pose_out
+from api.schemas.base import pose_out
 from api.schemas.keep_out import zones_to_planner
 from api.schemas.roadway import check_centre_line, corridor_out, roadway_to_planner
 from planner.model import problem as pp
 from planner.model.plan import Plan, PlanStep
 from planner.model.vehicle import Slip, Vehicle
+from roadheader_client.models.base import PointOut, WheelSpeedsOut
 from roadheader_client.models.plans import (
-    CandidateOut,
     GeometryOut,
-    LimitsModel,
     MetricsOut,
     PlanOut,
     PlanRequestModel,
-    RequirementsModel,
-    SlipModel,
     SolverOut,
     StepOut,
-    VehicleModel,
 )
-
-__all__ = [
-    "CandidateOut",
-    "GeometryOut",
-    "LimitsModel",
-    "MetricsOut",
-    "PlanOut",
-    "PlanRequestModel",
-    "RequirementsModel",
-    "SlipModel",
-    "SolverOut",
-    "StepOut",
-    "VehicleModel",
-    "plan_id_for",
-    "plan_out",
-    "plan_request_to_planner",
-]
 
 
 def plan_request_to_planner(body: PlanRequestModel) -> pp.PlanRequest:

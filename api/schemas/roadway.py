@@ -22,32 +22,13 @@ from planner.model.roadway import Roadway
 from planner.model.units import FloatArray
 from roadheader_client.models.base import PointOut
 from roadheader_client.models.roadway import (
-    ELEMENT_KINDS,
     ArcElementModel,
     CentreLineModel,
     ChainageTickOut,
     CorridorOut,
-    LineElementModel,
     LineStringOut,
     RoadwayModel,
 )
-
-__all__ = [
-    "ELEMENT_KINDS",
-    "ArcElementModel",
-    "CentreLineModel",
-    "ChainageTickOut",
-    "CorridorOut",
-    "LineElementModel",
-    "LineStringOut",
-    "RoadwayModel",
-    "centre_line_to_planner",
-    "check_centre_line",
-    "corridor_out",
-    "indexed",
-    "offset_line",
-    "roadway_to_planner",
-]
 
 START_LATERAL_MARGIN_SHARE = 1.0
 """On a roadway with bends the start may be at most ``width_m / 2`` plus this share of

@@ -4,9 +4,8 @@ step's answer from the planner's ``TrackerOutput``."""
 
 from __future__ import annotations
 
-from api.schemas.plans import PlanOut, plan_request_to_planner
+from api.schemas.plans import plan_request_to_planner
 from api.schemas.tracker import (
-    EstimateOut,
     check_out,
     command_out,
     faults_out,
@@ -20,33 +19,9 @@ from api.schemas.tracker import (
 )
 from planner.control.config import TrackerConfig
 from planner.control.state import TrackerOutput
-from roadheader_client.models.sessions import (
-    RFC3339,
-    MeasurementModel,
-    MeasurementOut,
-    MeasurementRecordOut,
-    RelocaliseModel,
-    SessionCreatedOut,
-    SessionCreateModel,
-    SessionOut,
-    SessionStatus,
-    Timestamp,
-)
-
-__all__ = [
-    "RFC3339",
-    "MeasurementModel",
-    "MeasurementOut",
-    "MeasurementRecordOut",
-    "RelocaliseModel",
-    "SessionCreateModel",
-    "SessionCreatedOut",
-    "SessionOut",
-    "SessionStatus",
-    "Timestamp",
-    "measurement_out",
-    "session_to_planner",
-]
+from roadheader_client.models.plans import PlanOut
+from roadheader_client.models.sessions import MeasurementOut, SessionCreateModel
+from roadheader_client.models.tracker import EstimateOut
 
 
 def session_to_planner(body: SessionCreateModel) -> TrackerConfig:

@@ -8,7 +8,6 @@ import math
 
 from api.schemas.plans import plan_out, plan_request_to_planner
 from api.schemas.tracker import (
-    EstimateOut,
     check_out,
     command_out,
     faults_out,
@@ -23,27 +22,13 @@ from api.schemas.tracker import (
 from planner.sim.plant import NoiseModel
 from planner.sim.simulation import CLEAN_BAND, NOISY_BAND, SimulationConfig, SimulationResult
 from roadheader_client.models.simulations import (
-    MAX_SIMULATION_STEPS,
     NoiseModelIn,
     SimulationMetricsOut,
     SimulationOut,
     SimulationRequestModel,
     SimulationStepOut,
-    StartOffsetModel,
 )
-
-__all__ = [
-    "MAX_SIMULATION_STEPS",
-    "NoiseModelIn",
-    "SimulationMetricsOut",
-    "SimulationOut",
-    "SimulationRequestModel",
-    "SimulationStepOut",
-    "StartOffsetModel",
-    "noise_to_planner",
-    "simulation_out",
-    "simulation_to_planner",
-]
+from roadheader_client.models.tracker import EstimateOut
 
 
 def noise_to_planner(noise: NoiseModelIn) -> NoiseModel:

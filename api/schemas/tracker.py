@@ -7,56 +7,24 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from api.schemas.base import PoseOut, WheelSpeedsOut, pose_out
+from api.schemas.base import pose_out
 from planner.control.config import FilterConfig, ReplanPolicy, StepPolicy
 from planner.control.law import Command, ControllerGains
 from planner.control.state import Fault
 from planner.estimation.gating import GateConfig, MeasurementCheck
 from planner.model.vehicle import WheelSpeeds
+from roadheader_client.models.base import PoseOut, WheelSpeedsOut
 from roadheader_client.models.tracker import (
     CommandOut,
     ControllerModel,
-    EstimateOut,
     FaultOut,
     FilterModel,
-    Gain,
     GateModel,
     MeasurementCheckOut,
     PoseErrorOut,
-    Ratio,
     ReplanModel,
-    Sigma,
     StepPolicyModel,
-    TrackerStatus,
 )
-
-__all__ = [
-    "CommandOut",
-    "ControllerModel",
-    "EstimateOut",
-    "FaultOut",
-    "FilterModel",
-    "Gain",
-    "GateModel",
-    "MeasurementCheckOut",
-    "PoseErrorOut",
-    "Ratio",
-    "ReplanModel",
-    "Sigma",
-    "StepPolicyModel",
-    "TrackerStatus",
-    "check_out",
-    "command_out",
-    "controller_model",
-    "faults_out",
-    "filter_to_planner",
-    "gains_to_planner",
-    "gate_to_planner",
-    "pose_array_out",
-    "pose_error_out",
-    "replan_to_planner",
-    "step_policy_to_planner",
-]
 
 # --- parameters --------------------------------------------------------------------------------
 
