@@ -1,6 +1,6 @@
-"""Shared pieces of the wire models (``roadheader_client.models.base``: number types, the strict
-base model, poses, wheel speeds) and the server's side of them: poses from the planner's radians,
-and the field paths of planner errors raised for a nested request."""
+"""The server's side of the shared wire pieces (``roadheader_client.models.base``: number types,
+the strict base model, poses): poses from the planner's radians, and the field paths of planner
+errors raised for a nested request."""
 
 from __future__ import annotations
 
@@ -12,9 +12,7 @@ from dataclasses import replace
 
 from planner.model.errors import InvalidGeometry, InvalidParameter, PlanInfeasible, PlannerError
 from planner.model.units import bearing_from_heading_deg
-from roadheader_client.models.base import (
-    PoseOut,
-)
+from roadheader_client.models.base import PoseOut
 
 
 def pose_out(x_m: float, y_m: float, heading_rad: float) -> PoseOut:

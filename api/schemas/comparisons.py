@@ -1,5 +1,5 @@
-"""Plan comparisons on the server: the wire models (``roadheader_client.models.comparisons``) and
-how a variant's overrides merge onto the base request."""
+"""Plan comparisons on the server: how a variant's overrides (``VariantModel.overrides`` of
+``roadheader_client.models.comparisons``) merge onto the base request."""
 
 from __future__ import annotations
 

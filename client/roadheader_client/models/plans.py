@@ -70,8 +70,8 @@ class VehicleModel(Wire):
 class LimitsModel(Wire):
     """Per-step limits of the motion and the plan's length (docs/model.md, "Defaults")."""
 
-    # Wire defaults are the planner's (pp.Limits()), the angles in degrees, written as the round
-    # numbers they are (a test keeps them equal)
+    # Wire defaults are the planner's (planner.model.problem.Limits), the angles in degrees,
+    # written as the round numbers they are (a test keeps them equal)
     max_step_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=100.0)] = Field(
         default=0.8, description="Longest step P may drive [m/step]."
     )

@@ -1,12 +1,12 @@
 """Wire models of the roadway: the straight form (a point and a heading) or a designed centre line
-of straights and arcs, the rules between a centre line and the rest of a plan request, and the
-corridor geometry a plan answer carries so that a client can draw it (docs/api.md, "Roadways
-with bends").
+of straights and arcs, and the corridor geometry a plan answer carries so that a client can draw
+it (docs/api.md, "Roadways with bends"). The rules between a centre line and the rest of a plan
+request (an arc the machine can follow, a start near the line, a line long enough) are the
+service's, which answers a request that breaks one with a 422 naming the field.
 
 A roadway is either form, never both: ``{"point", "heading_deg", "width_m"}`` (the v1 form, the
 line x = 2 m along +y by default) or ``{"centre_line", "width_m"}``, whose start point and first
-heading are the roadway's. A centre line of straights only is the straight roadway it describes
-(the planner's straight frame, bit for bit).
+heading are the roadway's.
 """
 
 from __future__ import annotations
