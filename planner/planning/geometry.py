@@ -8,16 +8,16 @@ quadrilaterals fill them up to the circular segments under each corner's chord, 
 error (docs/model.md, "Excavation area"). Consecutive footprints are never joined by their convex
 hull: under rotation that hull covers ground the body never touches.
 
-Two shortcuts leave that union unchanged: quads lying inside one of their two footprints are
-dropped, and a quad twisted into a bow-tie is replaced by a triangle that differs from it only
-inside a footprint (see ``_untwisted``). GEOS's floating-point overlay can return wrong areas for
-nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
+Four shortcuts leave that union unchanged (planner/planning/swept_pieces.py): quads lying
+inside one of their two footprints are dropped; a quad twisted into a bow-tie is replaced by a
+triangle that differs from it only inside a footprint (``untwisted``); a run of convex quads of
+one corner is one polygon, its ribbon (``corner_ribbons``); and a run of footprints of one
+heading is one rectangle (``body_runs``). GEOS's floating-point overlay can return wrong areas
+for nearly coincident edges; degenerate paths (a body point creeping by under a micrometre) and the
 area metrics therefore use snap-rounding on a nanometre grid.
 """
 
 from __future__ import annotations
-
-from typing import TypeAlias
 
 import numpy as np
 import shapely
@@ -25,12 +25,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from planner.model.errors import InvalidParameter
 from planner.model.plan import AreaMetrics
+from planner.model.plan import Region as Region  # what swept_region returns (mine frame)
 from planner.model.roadway import Roadway
 from planner.model.units import FloatArray
 from planner.model.vehicle import CORNERS, Vehicle, body_points, subposes
-
-Region: TypeAlias = shapely.Polygon | shapely.MultiPolygon
-"""What ``swept_region`` returns (mine frame)."""
+from planner.planning.swept_pieces import (
+    body_runs,
+    closed_rings,
+    corner_ribbons,
+    inside_footprint,
+    polygonal,
+    untwisted,
+)
 
 # Sub-poses per step, measured (shapely 2.2, GEOS 3.14.1): area error of 15 steps of 0.8 m from
 # the worked example (0.8, 0, 95 deg) against 200 sub-poses per step. It falls as 1/m^2; the
@@ -51,9 +57,6 @@ DEFAULT_SAMPLES_PER_STEP = 3
 """Sub-poses per step of the swept-region union: the smallest count at which both the swept and
 the derived area (what the planner minimises) are within 0.1 % of 200 per step (measured above)."""
 
-_INSIDE_TOL_M = 1e-9
-"""Slack of the point-in-footprint test that drops redundant quads [m]: a dropped quad sticks out
-of its footprint by at most this much, so the region loses at most this times its perimeter."""
 
 _TINY_MOVE_M = 1e-6
 """A body point moving by more than 0 and less than this in a sub-step makes the path degenerate:
@@ -69,11 +72,6 @@ _BEND_DEPTH_SHARE = 0.95
 """On a bend, the left/right bands reach at most this share of the smallest radius: a region
 reaching further lies outside the roadway frame's domain (docs/model.md, "Roadways with
 bends")."""
-
-
-def _closed_rings(corners: FloatArray) -> FloatArray:
-    """Close rings of shape (..., k, 2) into (..., k+1, 2)."""
-    return np.concatenate([corners, corners[..., :1, :]], axis=-2)
 
 
 def _corner_array(poses: FloatArray, vehicle: Vehicle) -> FloatArray:
@@ -107,7 +105,7 @@ def footprints(poses: ArrayLike, vehicle: Vehicle) -> NDArray[np.object_]:
     p = np.asarray(poses, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3:
         raise InvalidParameter("poses", f"must have shape (K, 3), got {p.shape}")
-    rings: NDArray[np.object_] = shapely.polygons(_closed_rings(_corner_array(p, vehicle)))
+    rings: NDArray[np.object_] = shapely.polygons(closed_rings(_corner_array(p, vehicle)))
     return rings
 
 
@@ -121,48 +119,6 @@ def _controls(v: ArrayLike, omega: ArrayLike) -> tuple[FloatArray, FloatArray]:
     if not (np.all(np.isfinite(v_arr)) and np.all(np.isfinite(w_arr))):
         raise InvalidParameter("controls", "v and omega must be finite")
     return v_arr, w_arr
-
-
-def _inside(points: FloatArray, poses: FloatArray, vehicle: Vehicle) -> NDArray[np.bool_]:
-    """Whether ``points[..., :]`` (..., 2) lie in the footprint at ``poses`` (..., 3), closed."""
-    rel = points - poses[..., :2]
-    cos, sin = np.cos(poses[..., 2]), np.sin(poses[..., 2])
-    along = rel[..., 0] * cos + rel[..., 1] * sin
-    lateral = rel[..., 1] * cos - rel[..., 0] * sin
-    tol = _INSIDE_TOL_M
-    return (
-        (along <= vehicle.reference_from_front_m + tol)
-        & (along >= -vehicle.rear_from_reference_m - tol)
-        & (np.abs(lateral) <= vehicle.width_m / 2.0 + tol)
-    )
-
-
-def _untwisted(
-    c0: FloatArray,
-    c1: FloatArray,
-    p0: FloatArray,
-    p1: FloatArray,
-    p0_in_next: NDArray[np.bool_],
-    p1_in_prev: NDArray[np.bool_],
-) -> NDArray[np.object_]:
-    """Valid stand-ins for self-intersecting quads ``c0 c1 p1 p0`` (each (B, 2)), shape (B,).
-
-    A quad c_j c_{j+1} P_{j+1} P_j twists into a bow-tie where the corner's segment to P crosses
-    its next position (the instantaneous centre of rotation lies beside that segment) or the
-    corner crosses P's path. If P_j lies in footprint j+1 (``p0_in_next``), the triangle
-    c_j c_{j+1} P_j covers the bow-tie and differs from it only inside footprint j+1; mirrored
-    with P_{j+1} in footprint j. So the union with the footprints is unchanged. The lobes of
-    ``make_valid`` would touch their neighbours along nearly collinear edges, which GEOS 3.14
-    sometimes unions wrongly (it dropped whole lobes in our tests); the triangles do not.
-    """
-    apex = np.where(p0_in_next[:, None], p0, p1)
-    triangle = (p0_in_next | p1_in_prev)[:, None]
-    # a triangle is a ring with its apex repeated; P leaving both footprints keeps the quad
-    ring = np.stack([c0, c1, np.where(triangle, apex, p1), np.where(triangle, apex, p0)], axis=-2)
-    fixed: NDArray[np.object_] = shapely.polygons(_closed_rings(ring))
-    broken = ~shapely.is_valid(fixed)  # collapsed triangles, and the rare quads kept above
-    fixed[broken] = shapely.make_valid(fixed[broken], method="structure", keep_collapsed=False)
-    return fixed
 
 
 def swept_region(
@@ -222,15 +178,16 @@ def swept_region(
     c0, c1, p0, p1 = corners[:, :-1], corners[:, 1:], ref[:, :-1], ref[:, 1:]  # (4, K-1, 2)
     # A quad whose four vertices lie in one of its two footprints lies in it (both are convex), so
     # it adds nothing: dropping those halves the union's cost and leaves the region unchanged.
-    redundant = (_inside(c1, poses[:-1], vehicle) & _inside(p1, poses[:-1], vehicle)) | (
-        _inside(c0, poses[1:], vehicle) & _inside(p0, poses[1:], vehicle)
+    before, after = poses[:-1], poses[1:]
+    redundant = (inside_footprint(c1, before, vehicle) & inside_footprint(p1, before, vehicle)) | (
+        inside_footprint(c0, after, vehicle) & inside_footprint(p0, after, vehicle)
     )
-    quads = shapely.polygons(_closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
+    quads = shapely.polygons(closed_rings(np.stack([c0, c1, p1, p0], axis=-2)))  # (4, K-1)
     twisted = ~redundant & ~shapely.is_valid(quads)
     if np.any(twisted):
-        p_in_next = np.broadcast_to(_inside(p0[0], poses[1:], vehicle), twisted.shape)
-        p_in_prev = np.broadcast_to(_inside(p1[0], poses[:-1], vehicle), twisted.shape)
-        quads[twisted] = _untwisted(
+        p_in_next = np.broadcast_to(inside_footprint(p0[0], poses[1:], vehicle), twisted.shape)
+        p_in_prev = np.broadcast_to(inside_footprint(p1[0], poses[:-1], vehicle), twisted.shape)
+        quads[twisted] = untwisted(
             c0[twisted],
             c1[twisted],
             p0[twisted],
@@ -243,37 +200,21 @@ def swept_region(
     # (max-abs, not a norm: a step of 1e-300 m squared underflows to 0)
     moved = np.max(np.abs(np.diff(np.concatenate([corners, ref[:1]]), axis=1)), axis=-1)
     grid = _SNAP_GRID_M if np.any((moved > 0.0) & (moved < _TINY_MOVE_M)) else None
-    body = shapely.polygons(_closed_rings(np.moveaxis(corners, 0, -2)))  # (K,)
+    body = body_runs(poses, corners, vehicle)
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        # one strip per corner first: its quads share edges exactly, which GEOS unions fast
-        strips = [
-            _polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
-            for i in range(len(CORNERS))
-        ]
-        swept = _polygonal(shapely.union_all(np.concatenate([body, strips]), grid_size=grid))
+        if grid is None:
+            pieces = [
+                r
+                for i in range(len(CORNERS))
+                for r in corner_ribbons(c0[i], c1[i], p0[i], p1[i], quads[i], ~redundant[i])
+            ]
+        else:  # one strip per corner first: its quads share edges exactly, which GEOS unions fast
+            pieces = [
+                polygonal(shapely.union_all(quads[i][~redundant[i]], grid_size=grid))
+                for i in range(len(CORNERS))
+            ]
+        swept = polygonal(shapely.union_all(np.concatenate([body, pieces]), grid_size=grid))
     return swept
-
-
-def _polygonal(geom: shapely.Geometry) -> Region:
-    """The polygonal part of an overlay result, as a Polygon or MultiPolygon.
-
-    Snap-rounding can collapse a sliver thinner than the grid into a line, so an overlay of
-    polygons may return a GeometryCollection of polygons and lines; GEOS refuses such mixed
-    input to the next overlay ("Overlay input is mixed-dimension"). The lines have no area.
-
-    >>> line = shapely.LineString([(2, 0), (3, 0)])
-    >>> mixed = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), line])
-    >>> _polygonal(mixed).geom_type, float(_polygonal(mixed).area)
-    ('Polygon', 1.0)
-    """
-    if isinstance(geom, shapely.Polygon | shapely.MultiPolygon):
-        return geom
-    parts = shapely.get_parts(geom)
-    polys = [p for p in parts if isinstance(p, shapely.Polygon) and not p.is_empty]
-    polys += [q for p in parts if isinstance(p, shapely.MultiPolygon) for q in p.geoms]
-    if len(polys) == 1:
-        return polys[0]
-    return shapely.MultiPolygon(polys)
 
 
 def area_metrics(
@@ -390,7 +331,5 @@ def derived_region(
     # nanometre of the start footprint's, where the floating-point overlay can fail.
     grid = _SNAP_GRID_M
     with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        excavated = _polygonal(
-            shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid)
-        )
-        return _polygonal(shapely.difference(region, excavated, grid_size=grid))
+        excavated = polygonal(shapely.union(roadway.corridor(s_lo, s_hi), start_fp, grid_size=grid))
+        return polygonal(shapely.difference(region, excavated, grid_size=grid))
