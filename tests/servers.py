@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import socket
+from pathlib import Path
 
 
 def listening_socket() -> socket.socket:
@@ -26,3 +28,13 @@ def listening_socket() -> socket.socket:
         sock.close()
         raise
     return sock
+
+
+CHECKOUT = Path(__file__).resolve().parents[1]
+
+
+def checkout_pythonpath() -> str:
+    """``PYTHONPATH`` for a child process that runs this checkout's code rather than an installed
+    copy: the repository root (``planner``, ``api``, ``tests``) and ``client/`` (the client
+    distribution's ``roadheader_client``, which ``api`` imports)."""
+    return os.pathsep.join([str(CHECKOUT), str(CHECKOUT / "client")])

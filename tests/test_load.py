@@ -45,6 +45,7 @@ from tests.api.conftest import (
     wheel_rad_per_step,
 )
 from tests.common import OFF_LINE_STARTS, ON_LINE_STARTS, request
+from tests.servers import checkout_pythonpath
 
 pytestmark = pytest.mark.slow
 
@@ -116,7 +117,7 @@ def _untimed(node: Any) -> Any:
 
 
 def cli_answer() -> Any:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": checkout_pythonpath()}
     done = subprocess.run(CLI, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     return _untimed(json.loads(done.stdout))

@@ -12,7 +12,6 @@ import textwrap
 import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import psycopg
 import pytest
@@ -22,9 +21,9 @@ from api.pg_store import IDLE_IN_TRANSACTION_S, PostgresSessionStore
 from api.store import SchemaTooNew, SequenceConflict, StoreUnavailable
 from tests.api.test_store import _run_threads
 from tests.postgres import PostgresServer, postgres_server
+from tests.servers import checkout_pythonpath
 
 T0 = 1_700_000_000.0  # [s]
-REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -263,7 +262,7 @@ def test_a_replica_frozen_mid_write_loses_its_row_lock_to_the_others(
     url: str, store: PostgresSessionStore
 ) -> None:
     _start(store)
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "PYTHONPATH": checkout_pythonpath()}
     with subprocess.Popen(
         [sys.executable, "-c", FROZEN_WRITER, url], stdout=subprocess.PIPE, text=True, env=env
     ) as frozen:

@@ -39,6 +39,7 @@ from api.store import (
     StoreUnavailable,
 )
 from api.store_factory import open_store
+from tests.servers import checkout_pythonpath
 
 REPO = Path(__file__).resolve().parents[2]
 T0 = 1_700_000_000.0  # [s] an arbitrary epoch time
@@ -506,7 +507,7 @@ CHILD = textwrap.dedent(
 
 
 def _start_child(ledger: Ledger, ending: str, last: int) -> subprocess.Popen[str]:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "PYTHONPATH": checkout_pythonpath()}
     return subprocess.Popen(
         [sys.executable, "-c", CHILD, ledger.target, ending, str(last)],
         stdout=subprocess.PIPE,
