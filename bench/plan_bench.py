@@ -405,7 +405,7 @@ class Latency:
 def section_latency(args: argparse.Namespace, rng: np.random.Generator) -> Latency:
     """Section 2: plan latency over random starts, with the cached solvers."""
     from planner.model.errors import PlanInfeasible, SolverFailed
-    from planner.planning import assemble, search
+    from planner.planning import assemble, geometry, search
     from planner.planning.nlp import get_nlp
     from tests.common import ROADWAY, request_in_road_frame
 
@@ -416,19 +416,26 @@ def section_latency(args: argparse.Namespace, rng: np.random.Generator) -> Laten
     requests = [request_in_road_frame(s, d, h, roadway=ROADWAY) for s, d, h in starts]
 
     # Time spent inside the exact scoring that plan() does for every verified candidate
-    # (planner.planning.assemble.make_plan -> score): wrapped here for the breakdown only.
+    # (planner.planning.assemble.make_plan -> swept_region, area_metrics, cut_areas): wrapped
+    # here for the breakdown only (a region left for its first read costs nothing here).
     score_clock = {"t": 0.0, "calls": 0}
-    _score = assemble.score
+    scorers = {
+        name: getattr(assemble, name) for name in ("swept_region", "area_metrics", "cut_areas")
+    }
 
-    def timed_score(*a: Any, **k: Any) -> Any:
-        t = time.perf_counter()
-        try:
-            return _score(*a, **k)
-        finally:
-            score_clock["t"] += time.perf_counter() - t
-            score_clock["calls"] += 1
+    def timed(f: Any) -> Any:
+        def wrapper(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                score_clock["t"] += time.perf_counter() - t
+                score_clock["calls"] += 1
 
-    assemble.score = timed_score  # type: ignore[assignment]
+        return wrapper
+
+    for name, f in scorers.items():
+        setattr(assemble, name, timed(f))
 
     # first plan after the build (IPOPT's first call, numpy/shapely first use), then warm the
     # "fewer steps" solvers plan() also uses when the best plan cuts nothing (see notes)
@@ -486,9 +493,12 @@ def section_latency(args: argparse.Namespace, rng: np.random.Generator) -> Laten
         few_won += p.metrics.transition_steps < N_STEPS
         n_cands.append(len(p.solver.candidates))
         t0 = time.perf_counter()
-        _score(p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway)
+        geometry.score(
+            p.request.start.as_tuple(), p.v, p.omega, p.request.vehicle, p.request.roadway
+        )
         out.score_ms.append((time.perf_counter() - t0) * 1e3)
-    assemble.score = _score  # type: ignore[assignment]
+    for name, f in scorers.items():
+        setattr(assemble, name, f)
 
     def lat_row(name: str, xs: list[float]) -> list[object]:
         return [name, pct(xs, 50), pct(xs, 95), max(xs) if xs else math.nan]
