@@ -156,11 +156,7 @@ def swept_region(
     33.6
     """
     pieces, grid = _pieces(start_pose, v, omega, vehicle, samples_per_step)
-    if pieces.size == 1:
-        region: Region = pieces[0]
-        return region
-    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        return polygonal(shapely.union_all(pieces, grid_size=grid))
+    return _union(pieces, grid)
 
 
 def _pieces(
@@ -278,9 +274,11 @@ def score(
     roadway: Roadway,
     samples_per_step: int = DEFAULT_SAMPLES_PER_STEP,
 ) -> tuple[Region, AreaMetrics]:
-    """Swept region of a path and its area metrics: ``swept_region`` then ``area_metrics``."""
-    region = swept_region(start_pose, v, omega, vehicle, samples_per_step)
-    derived, left, right = cut_areas(start_pose, v, omega, vehicle, roadway, samples_per_step)
+    """Swept region of a path and its area metrics (those of ``area_metrics``; the cut as
+    ``cut_areas`` finds it), from one set of the region's pieces."""
+    pieces, grid = _pieces(start_pose, v, omega, vehicle, samples_per_step)
+    region = _union(pieces, grid)
+    derived, left, right = _cut(pieces, grid, start_pose, roadway, vehicle)
     return region, AreaMetrics(float(shapely.area(region)), derived, left, right)
 
 
@@ -306,17 +304,36 @@ def cut_areas(
     [2.8, 2.8, 0.0]
     """
     pieces, grid = _pieces(start_pose, v, omega, vehicle, samples_per_step)
+    return _cut(pieces, grid, start_pose, roadway, vehicle)
+
+
+def _cut(
+    pieces: NDArray[np.object_],
+    grid: float | None,
+    start_pose: ArrayLike,
+    roadway: Roadway,
+    vehicle: Vehicle,
+) -> tuple[float, float, float]:
+    """``cut_areas`` from the region's pieces and their union's grid (``_pieces``)."""
     if roadway.centre_line is None:
         s_lo, s_hi, _ = _road_extent(shapely.box(*shapely.total_bounds(pieces)), roadway)
         corridor = roadway.corridor(s_lo, s_hi)
         shapely.prepare(corridor)
         pieces = pieces[~shapely.within(pieces, corridor)]
-    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
-        cutting = polygonal(shapely.union_all(pieces, grid_size=grid))
+    cutting = _union(pieces, grid)
     if cutting.is_empty:  # (an empty piece, such as a collapsed quad, is not within anything)
         return 0.0, 0.0, 0.0
     m = area_metrics(cutting, start_pose, roadway, vehicle)
     return m.derived_area_m2, m.overcut_left_m2, m.overcut_right_m2
+
+
+def _union(pieces: NDArray[np.object_], grid: float | None) -> Region:
+    """The union of polygons as a Polygon or MultiPolygon (snap-rounded on ``grid`` if given)."""
+    if pieces.size == 1:
+        one: Region = pieces[0]
+        return one
+    with np.errstate(all="ignore"):  # GEOS's snap-rounding raises floating-point flags inside
+        return polygonal(shapely.union_all(pieces, grid_size=grid))
 
 
 def _road_extent(region: Region, roadway: Roadway) -> tuple[float, float, float]:
