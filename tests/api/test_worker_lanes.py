@@ -309,14 +309,23 @@ async def test_a_bulk_job_that_needs_a_solver_keeps_its_place_while_it_is_built(
         pool: WorkerPool = app.state.pool
         assert pool.bulk_limit == 1 and pool._bulk is not None
         job = asyncio.create_task(pool.run("simulate", 60.0, unbuilt_solver_job, bulk=True))
-        free: list[int] = []  # free places, polled: 1 until the job takes its place
+        # (time, free places), polled: 1 until the job takes its place
+        free: list[tuple[float, int]] = []
         while not job.done():
-            free.append(pool._bulk._value)
+            free.append((time.monotonic(), pool._bulk._value))
             await asyncio.sleep(0.005)
+        done_at = time.monotonic()
         pid, build_s = await job
         assert build_s > 0.0 and pid in pool.pids()
-        taken = free[free.index(0) :]
-        assert set(taken) == {0}, "the place was free during the build or the second run"
+        places = [value for _, value in free]
+        taken = free[places.index(0) :]
+        # The job's end frees the place a loop iteration or two before the job's task is done,
+        # so the last polls may see it free; freed at the first run's end instead, it would be
+        # free through the build and the second run, which holds its worker for 1 s.
+        freed = [t for t, value in taken if value == 1]
+        if freed:
+            assert all(value == 1 for t, value in taken if t >= freed[0]), "taken twice"
+            assert done_at - freed[0] < 0.5, "the place was free during the build or the rerun"
         assert pool._bulk._value == 1  # freed once at the end, not before and not twice
         metrics = (await raw(client).get("/metrics")).text
     count = "roadheader_solver_job_duration_seconds_count"
