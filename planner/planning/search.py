@@ -43,14 +43,15 @@ from planner.planning.nlp import Variant, build
 from planner.planning.nlp_layout import NLPResult
 from planner.planning.refine import refined_plan
 from planner.planning.step_search import diagnosis_step_counts
-from planner.planning.warm import CUTS_NOTHING_M2, corrected
+from planner.planning.warm import CUTS_NOTHING_M2, cleared, corrected
 from planner.planning.warm import WarmStart as WarmStart  # callers import it from here
 
 WARM_GUESS = "warm"
 """The guess name of a candidate solved from a warm start (``plan.solver.candidates``)."""
 CORRECTED_STATUS = "warm_corrected"
 """The status of a warm candidate that is the previous plan's controls corrected onto the new
-start without a solve (planner/planning/warm.py)."""
+start without a solve (planner/planning/warm.py: ``corrected``, then ``cleared`` when a corner
+leaves the corridor)."""
 ZONE_FREE_GUESS = "zone-free"
 """The guess name of a zone solver's candidate solved from the zone-free plan."""
 
@@ -249,10 +250,18 @@ def _warm_solve(search: CandidateSearch, warm: WarmStart, n: int) -> tuple[Plan,
     gv = fit(np.asarray(warm.v, dtype=float), n, search.request.limits.max_step_m)
     gw = fit(np.asarray(warm.omega, dtype=float), n, 0.0)  # mine frame
     t0 = time.perf_counter()  # for the report only
-    fixed = corrected(search.request, gv, gw) if search.frame.zones is None else None
+    no_zones = search.frame.zones is None
+    fixed = corrected(search.request, gv, gw) if no_zones else None
     # the previous controls corrected onto this start, unless their corners show a cut (None:
     # they cannot tell, and the exact score decides): no solve
     cut = corners_cut(search.request, *fixed) if fixed is not None else True
+    if cut is not False and no_zones:
+        # a corner leaves (or may leave) the corridor: move them all back in, or into the
+        # start footprint where it sticks out (still no solve)
+        moved = cleared(search.request, *(fixed if fixed is not None else (gv, gw)))
+        if moved is not None:
+            fixed = moved
+            cut = corners_cut(search.request, *fixed)
     if fixed is not None and cut is not True:
         elapsed_ms = (time.perf_counter() - t0) * 1e3
         res = search.unsolved(n, *fixed, CORRECTED_STATUS, elapsed_ms)
