@@ -130,7 +130,7 @@ def rows(res: WarmReplanResult) -> list[list[object]]:
         row("    of which corrected, no NLP solve", res.corrected_ms),
         row("  NLP solves (or the correction) inside the fast path", res.warm_nlp_ms),
         row("  along previous plans that cut nothing", res.clean_ms),
-        row("  along previous plans that cut rock (each a real solve)", res.cutting_ms),
+        row("  along previous plans that cut rock", res.cutting_ms),
         row("warm replan, then its swept region read", res.with_region_ms),
         row("cold plan, CPU time", res.cold_cpu_ms),
         row("warm replan, CPU time", res.warm_cpu_ms),

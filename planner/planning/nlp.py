@@ -37,6 +37,7 @@ import numpy as np
 from planner.model.errors import SolversNotBuilt
 from planner.model.units import FloatArray
 from planner.planning.bend_frame import PIECE_PARAMS, PIECES, CaCentreLine
+from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP
 from planner.planning.nlp_layout import (
     PARAM_NAMES,
     BlockStack,
@@ -47,7 +48,7 @@ from planner.planning.nlp_layout import (
     NLPResult,
     request_box,
 )
-from planner.planning.nlp_terms import ca_arc, shooting_poses, sigmoid, softplus
+from planner.planning.nlp_terms import ca_arc, corner_tracks, shooting_poses, sigmoid, softplus
 from planner.planning.zones import (
     ROW_EPS_M,
     ZONE_BLOCK,
@@ -286,6 +287,11 @@ class CorrectionNLP:
             ca.nlpsol(f"{name}_probe", "ipopt", problem, probe) if bend and not elastic else None
         )
         self._lock = threading.Lock()
+        # the main straight NLP carries the warm correction's corner tracks of its step count
+        # (planner/planning/warm.py ``cleared``), so that whatever builds it builds them too
+        self.corner_tracks: ca.Function | None = (
+            corner_tracks(n, DEFAULT_SAMPLES_PER_STEP) if variant == "main" else None
+        )
         self.build_time_s = time.perf_counter() - t0
 
     @property

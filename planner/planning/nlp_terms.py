@@ -55,3 +55,30 @@ def shooting_poses(
         s, d, th = s + chord * math.cos(mid), d + chord * math.sin(mid), th + omega[k]
         gs[k], gd[k], gth[k] = s, d, th
     return gs, gd, gth
+
+
+def corner_tracks(n: int, per_step: int) -> ca.Function:
+    """``(x, [front, rear, half]) -> (corners, Jacobian)``: the body corners at sub-poses
+    1 .. per_step * n of the controls ``x = (v, omega)`` (2n,), in the start's body frame, all
+    x then all y, four a sub-pose in the order of ``vehicle.CORNERS``; and their Jacobian in
+    x, dense (the warm correction's, planner/planning/warm.py ``cleared``)."""
+    x = ca.SX.sym("x", 2 * n)
+    body = ca.SX.sym("body", 3)
+    front, rear, half = body[0], body[1], body[2]
+    offsets = ((front, half), (-rear, half), (-rear, -half), (front, -half))  # vehicle.CORNERS
+    s, d, th = ca.SX(0.0), ca.SX(0.0), ca.SX(0.0)
+    xs: list[ca.SX] = []
+    ys: list[ca.SX] = []
+    per = per_step
+    for k in range(n):
+        for j in range(1, per + 1):
+            sj, dj, tj = ca_arc(s, d, th, x[k] * j / per, x[n + k] * j / per)
+            c, si = ca.cos(tj), ca.sin(tj)
+            for a, b in offsets:
+                xs.append(sj + a * c - b * si)
+                ys.append(dj + a * si + b * c)
+        s, d, th = ca_arc(s, d, th, x[k], x[n + k])
+    corners = ca.vertcat(*xs, *ys)
+    return ca.Function(
+        f"corner_tracks_{n}", [x, body], [corners, ca.densify(ca.jacobian(corners, x))]
+    )

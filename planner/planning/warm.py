@@ -21,9 +21,7 @@ bends or with keep-out zones near the plan the warm NLP solve runs directly.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass
-from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -33,7 +31,7 @@ from planner.model.plan import Plan
 from planner.model.problem import PlanRequest
 from planner.model.units import FloatArray
 from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP
-from planner.planning.nlp_terms import ca_arc
+from planner.planning.nlp import get_nlp
 from planner.planning.refine import ControlProblem
 from planner.planning.swept_pieces import INSIDE_TOL_M
 
@@ -271,17 +269,12 @@ def _min_norm_qp(a: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray | 
 
 class _CornerTracks:
     """The body corners at every sub-pose of an n-step transition, in the start's body frame
-    (``x`` forward, ``y`` left), and their Jacobian in the controls: one compiled CasADi
-    function per step count, built at first use and cached for the process."""
-
-    _cache: ClassVar[dict[int, ca.Function]] = {}
-    _lock: ClassVar[threading.Lock] = threading.Lock()
+    (``x`` forward, ``y`` left), and their Jacobian in the controls: the compiled function the
+    main NLP of n steps carries (``CorrectionNLP.corner_tracks``, built with it)."""
 
     def __init__(self, n: int) -> None:
-        with self._lock:
-            fn = self._cache.get(n)
-            if fn is None:
-                fn = self._cache[n] = _corner_function(n)
+        fn = get_nlp(n).corner_tracks
+        assert fn is not None  # the "main" variant always has them
         self.n = n
         self.fn = fn
 
@@ -302,27 +295,3 @@ class _CornerTracks:
             buf.set_res(i, arr.data)  # type: ignore[call-arg]
         run()
         return values[:k], values[k:], jac.T[:k], jac.T[k:]
-
-
-def _corner_function(n: int) -> ca.Function:
-    """``(x, [front, rear, half]) -> (corners, Jacobian)`` of ``_CornerTracks`` (dense)."""
-    x = ca.SX.sym("x", 2 * n)
-    body = ca.SX.sym("body", 3)
-    front, rear, half = body[0], body[1], body[2]
-    offsets = ((front, half), (-rear, half), (-rear, -half), (front, -half))  # vehicle.CORNERS
-    s, d, th = ca.SX(0.0), ca.SX(0.0), ca.SX(0.0)
-    xs: list[ca.SX] = []
-    ys: list[ca.SX] = []
-    per = DEFAULT_SAMPLES_PER_STEP
-    for k in range(n):
-        for j in range(1, per + 1):
-            sj, dj, tj = ca_arc(s, d, th, x[k] * j / per, x[n + k] * j / per)
-            c, si = ca.cos(tj), ca.sin(tj)
-            for a, b in offsets:
-                xs.append(sj + a * c - b * si)
-                ys.append(dj + a * si + b * c)
-        s, d, th = ca_arc(s, d, th, x[k], x[n + k])
-    corners = ca.vertcat(*xs, *ys)
-    return ca.Function(
-        f"corner_tracks_{n}", [x, body], [corners, ca.densify(ca.jacobian(corners, x))]
-    )
