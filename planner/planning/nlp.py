@@ -287,11 +287,8 @@ class CorrectionNLP:
             ca.nlpsol(f"{name}_probe", "ipopt", problem, probe) if bend and not elastic else None
         )
         self._lock = threading.Lock()
-        # the main straight NLP carries the warm correction's corner tracks of its step count
-        # (planner/planning/warm.py ``cleared``), so that whatever builds it builds them too
-        self.corner_tracks: ca.Function | None = (
-            corner_tracks(n, DEFAULT_SAMPLES_PER_STEP) if variant == "main" else None
-        )
+        tracks = corner_tracks(n, DEFAULT_SAMPLES_PER_STEP) if variant == "main" else None
+        self.corner_tracks = tracks  # warm.cleared's, built with the main NLP of n steps
         self.build_time_s = time.perf_counter() - t0
 
     @property

@@ -50,6 +50,19 @@ def guess(p: Plan, k: int) -> tuple[np.ndarray, np.ndarray]:
     return fit(np.array(w.v), 15, p.request.limits.max_step_m), fit(np.array(w.omega), 15, 0.0)
 
 
+def count_solves(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """The variants of every NLP solve from now on, in order (the list fills as they run)."""
+    solves: list[str] = []
+    solve = nlp.CorrectionNLP.solve
+
+    def counted(self: nlp.CorrectionNLP, *args: object, **kwargs: bool) -> nlp.NLPResult:
+        solves.append(self.variant)
+        return solve(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(nlp.CorrectionNLP, "solve", counted)
+    return solves
+
+
 @pytest.mark.parametrize("k", [1, 4, 8])
 @pytest.mark.parametrize("offset", [(0.01, 0.1), (-0.01, -0.1)])
 def test_the_corrected_controls_end_on_the_line(k: int, offset: tuple[float, float]) -> None:
@@ -100,14 +113,7 @@ def test_a_replan_that_cuts_nothing_takes_no_solve(monkeypatch: pytest.MonkeyPat
     p = previous()
     req = off_path(p, k, 0.01, 0.1)
     cold = plan(req)
-    solves = []
-    solve = nlp.CorrectionNLP.solve
-
-    def counted(self: nlp.CorrectionNLP, *args: object, **kwargs: bool) -> nlp.NLPResult:
-        solves.append(self.variant)
-        return solve(self, *args, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(nlp.CorrectionNLP, "solve", counted)
+    solves = count_solves(monkeypatch)
     warm = plan(req, warm=WarmStart.from_plan(p, k))
     assert solves == []
     [only] = warm.solver.candidates

@@ -27,14 +27,13 @@ from planner.model.vehicle import (
     max_wheel_speed_rad_per_step,
     subposes,
 )
-from planner.planning import nlp
 from planner.planning.assemble import corners_cut, plan_controls
 from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP, score
 from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, plan
 from planner.planning.warm import TARGET_SHARE, _CornerTracks, cleared, corrected
 from tests.common import request_in_road_frame
 from tests.oracle import check_plan, resimulate
-from tests.planner.planning.test_warm import guess
+from tests.planner.planning.test_warm import count_solves, guess
 from tests.planner.planning.test_warm_replans import off_path
 
 CUTTING = (-0.14, 0.78, 10.4)
@@ -151,14 +150,7 @@ def test_a_replan_along_a_cutting_plan_takes_no_solve(
     _, before = score(req.start.as_tuple(), *plan_controls(req, *fixed), req.vehicle, req.roadway)
     assert before.derived_area_m2 > 1e-4  # the first correction alone cuts
     cold = plan(req)
-    solves = []
-    solve = nlp.CorrectionNLP.solve
-
-    def counted(self: nlp.CorrectionNLP, *args: object, **kwargs: bool) -> nlp.NLPResult:
-        solves.append(self.variant)
-        return solve(self, *args, **kwargs)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(nlp.CorrectionNLP, "solve", counted)
+    solves = count_solves(monkeypatch)
     warm = plan(req, warm=WarmStart.from_plan(p, k))
     assert solves == []
     [only] = warm.solver.candidates
