@@ -93,19 +93,10 @@ def test_the_corner_tracks_are_the_body_points_and_their_jacobian_is_right(
         np.testing.assert_allclose(jy[:, i], fd[..., 1].ravel(), rtol=0.0, atol=1e-6)
 
 
-@pytest.mark.parametrize("k", [3, 6, 9])
-def test_the_cleared_controls_keep_every_corner_in_and_every_limit(k: int) -> None:
-    """Where the corrected controls swing a corner out of the corridor, the cleared ones keep
-    each corner in the corridor or in the start footprint, end within the tolerances and keep
-    the step, turn, turn-change and wheel-speed limits, all re-simulated independently."""
-    p = cutting()
-    req = off_path(p, k, 0.01 if k % 2 else -0.01, 0.1 if k % 2 else -0.1)
-    fixed = corrected(req, *guess(p, k))
-    assert fixed is not None
-    assert corners_cut(req, *fixed) is not False  # the case tests something
-    out = cleared(req, *fixed)
-    assert out is not None
-    v, w = out
+def assert_clear(req: PlanRequest, v: np.ndarray, w: np.ndarray) -> None:
+    """Every corner at every sub-pose of the transition in the corridor or in the start
+    footprint, the end within the tolerances it aims at, and the step, turn, turn-change and
+    wheel-speed limits kept: re-simulated by numpy and the oracle, not by ``cleared``."""
     veh, lim, tol = req.vehicle, req.limits, req.requirements
     corners = start_frame_corners(req, v, w)
     x0, y0, th0 = req.start.as_tuple()
@@ -134,6 +125,39 @@ def test_the_cleared_controls_keep_every_corner_in_and_every_limit(k: int) -> No
     wl, wr = inverse_kinematics(v, w, veh, req.slip)
     w_max = max_wheel_speed_rad_per_step(veh, lim.step_duration_s)
     assert max(np.abs(wl).max(), np.abs(wr).max()) <= w_max * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("k", [3, 6, 9])
+def test_the_cleared_controls_keep_every_corner_in_and_every_limit(k: int) -> None:
+    """Where the corrected controls swing a corner out of the corridor, the cleared ones keep
+    each corner in the corridor or in the start footprint, end within the tolerances and keep
+    the step, turn, turn-change and wheel-speed limits, all re-simulated independently."""
+    p = cutting()
+    req = off_path(p, k, 0.01 if k % 2 else -0.01, 0.1 if k % 2 else -0.1)
+    fixed = corrected(req, *guess(p, k))
+    assert fixed is not None
+    assert corners_cut(req, *fixed) is not False  # the case tests something
+    out = cleared(req, *fixed)
+    assert out is not None
+    assert_clear(req, *out)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    d=st.floats(-1.3, 1.3),
+    heading_deg=st.floats(-8.0, 8.0),
+    turns_deg=st.lists(st.floats(-3.0, 3.0), min_size=15, max_size=15),
+)
+def test_whatever_cleared_returns_keeps_every_corner_in_and_every_limit(
+    d: float, heading_deg: float, turns_deg: list[float]
+) -> None:
+    """From any start within 1.3 m and 8 deg of the line and any guess of full steps and turns
+    within the turn limit (which may break the turn-change limit and miss the line by metres),
+    ``cleared`` returns None or controls that pass ``assert_clear``."""
+    req = request_in_road_frame(0.0, d, heading_deg)
+    out = cleared(req, np.full(15, 0.8), np.radians(np.array(turns_deg)))
+    if out is not None:
+        assert_clear(req, *out)
 
 
 @pytest.mark.parametrize("k", [3, 6, 9])
