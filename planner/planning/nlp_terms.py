@@ -69,10 +69,10 @@ def corner_tracks(n: int, per_step: int) -> ca.Function:
     s, d, th = ca.SX(0.0), ca.SX(0.0), ca.SX(0.0)
     xs: list[ca.SX] = []
     ys: list[ca.SX] = []
-    per = per_step
     for k in range(n):
-        for j in range(1, per + 1):
-            sj, dj, tj = ca_arc(s, d, th, x[k] * j / per, x[n + k] * j / per)
+        for j in range(1, per_step + 1):
+            f = j / per_step
+            sj, dj, tj = ca_arc(s, d, th, x[k] * f, x[n + k] * f)
             c, si = ca.cos(tj), ca.sin(tj)
             for a, b in offsets:
                 xs.append(sj + a * c - b * si)

@@ -177,11 +177,10 @@ def cleared(
     start_x = np.array([front, -rear, -rear, front])
     start_y = np.array([half, half, -half, -half])
     start_out = np.abs(prob.d0 + start_x * s0 + start_y * c0) - hw > 0.0
-    evaluate = _CornerTracks(n)
     x = np.concatenate([v, omega]).astype(float)
     scale = prob.scale
     for _ in range(CLEAR_STEPS + 1):
-        xs, ys, jx, jy = evaluate(x, front, rear, half)
+        xs, ys, jx, jy = corner_tracks(n, x, front, rear, half)
         d_road = prob.d0 + xs * s0 + ys * c0  # lateral offset in the road frame
         j_road = jx * s0 + jy * c0
         out = np.abs(d_road) - hw
@@ -267,31 +266,24 @@ def _min_norm_qp(a: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray | 
     return np.asarray(sol["x"]).ravel()
 
 
-class _CornerTracks:
-    """The body corners at every sub-pose of an n-step transition, in the start's body frame
-    (``x`` forward, ``y`` left), and their Jacobian in the controls: the compiled function the
-    main NLP of n steps carries (``CorrectionNLP.corner_tracks``, built with it)."""
-
-    def __init__(self, n: int) -> None:
-        fn = get_nlp(n).corner_tracks
-        assert fn is not None  # the "main" variant always has them
-        self.n = n
-        self.fn = fn
-
-    def __call__(
-        self, x: FloatArray, front: float, rear: float, half: float
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """``(xs, ys, d xs/dx, d ys/dx)``: the corners of sub-poses 1 .. per_step * n, four a
-        sub-pose in the order of ``vehicle.CORNERS``, and their Jacobians (rows)."""
-        k = 4 * DEFAULT_SAMPLES_PER_STEP * self.n
-        values = np.zeros(2 * k)
-        jac = np.zeros((2 * self.n, 2 * k))  # column-major (2k, 2n) is row-major (2n, 2k)
-        args = (np.ascontiguousarray(x, dtype=float), np.array([front, rear, half]))
-        buf, run = self.fn.buffer()  # one work buffer per call: threads may share the function
-        # (casadi's stubs ask for a size argument its binding does not take: it reads the buffer's)
-        for i, arr in enumerate(args):
-            buf.set_arg(i, arr.data)  # type: ignore[call-arg]
-        for i, arr in enumerate((values, jac)):
-            buf.set_res(i, arr.data)  # type: ignore[call-arg]
-        run()
-        return values[:k], values[k:], jac.T[:k], jac.T[k:]
+def corner_tracks(
+    n: int, x: FloatArray, front: float, rear: float, half: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(xs, ys, d xs/dx, d ys/dx)``: the body corners at sub-poses 1 .. per_step * n of the
+    transition controls ``x = (v, omega)``, in the start's body frame (``x`` forward, ``y``
+    left), four a sub-pose in the order of ``vehicle.CORNERS``, and their Jacobians (rows); by
+    the compiled function the main NLP of n steps carries (``CorrectionNLP.corner_tracks``)."""
+    fn = get_nlp(n).corner_tracks
+    assert fn is not None  # the "main" variant always has them
+    k = 4 * DEFAULT_SAMPLES_PER_STEP * n
+    values = np.zeros(2 * k)
+    jac = np.zeros((2 * n, 2 * k))  # column-major (2k, 2n) is row-major (2n, 2k)
+    args = (np.ascontiguousarray(x, dtype=float), np.array([front, rear, half]))
+    buf, run = fn.buffer()  # one work buffer per call: threads may share the function
+    # (casadi's stubs ask for a size argument its binding does not take: it reads the buffer's)
+    for i, arr in enumerate(args):
+        buf.set_arg(i, arr.data)  # type: ignore[call-arg]
+    for i, arr in enumerate((values, jac)):
+        buf.set_res(i, arr.data)  # type: ignore[call-arg]
+    run()
+    return values[:k], values[k:], jac.T[:k], jac.T[k:]

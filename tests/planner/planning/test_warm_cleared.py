@@ -30,7 +30,7 @@ from planner.model.vehicle import (
 from planner.planning.assemble import corners_cut, plan_controls
 from planner.planning.geometry import DEFAULT_SAMPLES_PER_STEP, score
 from planner.planning.search import CORRECTED_STATUS, WARM_GUESS, WarmStart, plan
-from planner.planning.warm import TARGET_SHARE, _CornerTracks, cleared, corrected
+from planner.planning.warm import TARGET_SHARE, cleared, corner_tracks, corrected
 from tests.common import request_in_road_frame
 from tests.oracle import check_plan, resimulate
 from tests.planner.planning.test_warm import count_solves, guess
@@ -78,7 +78,7 @@ def test_the_corner_tracks_are_the_body_points_and_their_jacobian_is_right(
     v, w = np.array(steps), np.radians(np.array(turns_deg[:n]))
     veh = req.vehicle
     body = (veh.reference_from_front_m, veh.rear_from_reference_m, veh.width_m / 2.0)
-    xs, ys, jx, jy = _CornerTracks(n)(np.concatenate([v, w]), *body)
+    xs, ys, jx, jy = corner_tracks(n, np.concatenate([v, w]), *body)
     ref = start_frame_corners(req, v, w)  # (K, 4, 2)
     np.testing.assert_allclose(xs, ref[..., 0].ravel(), rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(ys, ref[..., 1].ravel(), rtol=0.0, atol=1e-9)
