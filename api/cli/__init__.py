@@ -20,9 +20,9 @@ wait for the answer): the solvers the command needs are built first, then the cl
 when it runs out the command says so and exits 5 (``api.deadline``). The answer never depends on
 the budget: it is the same answer in time, or exit 5.
 
-``tune`` and ``compare`` take ``--scheduler ADDRESS`` (or ``ROADHEADER_DASK_SCHEDULER``) or
-``--workers N`` to run their runs on a Dask cluster, with the same results (``sweep``,
-``api.sweeps``; docs/deployment.md).
+``simulate``, ``tune`` and ``compare`` take ``--scheduler ADDRESS`` (or
+``ROADHEADER_DASK_SCHEDULER``) or ``--workers N`` to run their runs on a Dask cluster, with the
+same results (``sweep``, ``api.sweeps``; docs/deployment.md).
 
 Exit codes: 0 success, 2 invalid input, 3 infeasible plan, 4 solver (or filter) failure, 5 out
 of time (``common.EXIT_MEANINGS``; each command's ``--help`` ends with its own). Every option's
@@ -33,9 +33,9 @@ stays clean.
 
 This package holds the entry point (``main``, the argument parser); each command group has its
 own module: ``plan``, ``simulate`` (simulate and tune), ``compare``, ``serve``, ``opcua`` (the
-sessions over OPC UA, docs/deployment.md), ``sweep`` (the Dask options of tune and compare), and
-``common`` what they share (exit codes, the time budget, progress bars). ``python -m api.cli``
-runs it.
+sessions over OPC UA, docs/deployment.md), ``sweep`` (the Dask options of simulate, tune and
+compare), and ``common`` what they share (exit codes, the time budget, progress bars).
+``python -m api.cli`` runs it.
 """
 
 from __future__ import annotations

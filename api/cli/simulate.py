@@ -96,9 +96,10 @@ def run_simulation(
     steps: int | None = None,
     quiet: bool = False,
     deadline: Deadline | None = None,
+    map_runs: RunMap = serial_map,
 ) -> tuple[SimulationConfig, list[SimulationResult]]:
     """Run scenario ``name`` once per seed, with a progress bar unless ``quiet``, within the
-    deadline (none: wait)."""
+    deadline (none: wait), its runs through ``map_runs`` (default: in this process)."""
     config = scenario_config(name, steps)
     deadline = deadline or Deadline(None)
     build_solvers(deadline, [config.request.limits.max_steps])
@@ -110,7 +111,7 @@ def run_simulation(
                 deadline.checkpoint()
                 bar.update()
 
-            return run_seeds(config, seeds, on_result=done)
+            return run_seeds(config, seeds, on_result=done, map_runs=map_runs)
 
     return config, within(deadline, "the simulation", work)
 
@@ -125,7 +126,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CliError(f"--plot: {exc}") from exc
     deadline = deadline_of(args)
-    config, results = run_simulation(args.scenario, seeds, args.steps, args.json, deadline)
+    with sweep_of(args) as map_runs:
+        config, results = run_simulation(
+            args.scenario, seeds, args.steps, args.json, deadline, map_runs
+        )
     if args.plot is not None:
         from api.plots import plot_simulation
 
@@ -293,6 +297,7 @@ def add_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         "--json", action="store_true", help="print the runs and the summary as JSON, not the table"
     )
     add_time_budget(sim, "all the runs")
+    add_sweep_options(sim)
     sim.set_defaults(func=cmd_simulate)
 
     tn = sub.add_parser(

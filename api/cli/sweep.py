@@ -1,5 +1,5 @@
-"""Where ``roadheader compare`` and ``tune`` run their runs: ``--scheduler`` (a Dask cluster),
-``--workers`` (a local one), or this process (``api.sweeps``; docs/deployment.md)."""
+"""Where ``roadheader compare``, ``tune`` and ``simulate`` run their runs: ``--scheduler`` (a
+Dask cluster), ``--workers`` (a local one), or this process (``api.sweeps``; docs/deployment.md)."""
 
 from __future__ import annotations
 

@@ -63,6 +63,8 @@ requirements = { constant_controls = true }
 """Two variants with a plan (one optimal, one baseline) and one infeasible one (its planner
 error comes back from a worker as the row's error)."""
 COMPARE_SEEDS = [0, 1]
+SIM_SCENARIO = "traj1-noisy-svdukf"
+"""A scenario with noise, so that every seed's run differs."""
 
 
 # --- the cluster -------------------------------------------------------------------------------
@@ -223,6 +225,36 @@ def _timeless(value: Any) -> Any:
     return value
 
 
+def _cluster_runs(scheduler: str) -> int:
+    """Tasks of sweeps (``api.sweeps._run``: dask's key prefix ``run``) the scheduler has seen
+    finish (enter the ``memory`` state)."""
+    from distributed import Client
+
+    def count(dask_scheduler: Any) -> int:
+        prefix = dask_scheduler.task_prefixes.get("run")
+        return 0 if prefix is None else int(prefix.state_counts.get("memory", 0))
+
+    with Client(scheduler, timeout=START_TIMEOUT_S) as client:
+        return int(client.run_on_scheduler(count))
+
+
+def test_simulate_on_the_cluster_prints_the_in_process_json(
+    scheduler: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Every run of every seed, in seed order, and the summary: the same numbers as the same
+    command run in this process (the noisy scenario's seeds differ, so the order shows)."""
+    argv = ["simulate", "--scenario", SIM_SCENARIO, "--seeds", "3", "--steps", "8", "--json"]
+    assert main(argv) == 0
+    serial = json.loads(capsys.readouterr().out)
+    before = _cluster_runs(scheduler)
+    assert main([*argv, "--scheduler", scheduler]) == 0
+    on_cluster = json.loads(capsys.readouterr().out)
+    assert _cluster_runs(scheduler) - before == 3  # one task a seed ran on the cluster
+    assert on_cluster == serial
+    runs = [json.dumps(r, sort_keys=True) for r in serial["runs"]]
+    assert len(set(runs)) == 3  # three different runs, in the same order
+
+
 # --- a local cluster ---------------------------------------------------------------------------
 
 
@@ -267,6 +299,17 @@ def test_an_unreachable_scheduler_or_a_bad_option_is_one_line_and_exit_2(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("roadheader: "), err
     assert message.format(port=port) in err
+
+
+def test_simulate_with_an_unreachable_scheduler_is_one_line_and_exit_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    port = _closed_port()
+    argv = ["simulate", "--scenario", TUNE_SCENARIO, "--seeds", "1", "--steps", "2"]
+    address = f"tcp://127.0.0.1:{port}"
+    assert main([*argv, "--scheduler", address, "--scheduler-timeout-s", "0.5"]) == EXIT_INVALID
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"cannot reach the Dask scheduler at {address}" in err, err
 
 
 def test_the_environment_names_the_scheduler_and_workers_overrides_it(
